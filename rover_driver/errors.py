@@ -1,0 +1,29 @@
+"""The project's one error hierarchy.
+
+Every error the driver raises on purpose is a :class:`RoverError`; library exceptions
+(``can.CanError``, ``OSError`` from sockets, ...) are wrapped with ``raise ... from`` at the
+edge where they happen, so callers only ever catch these.
+"""
+
+
+class RoverError(Exception):
+    """Base class of every error raised by rover-driver on purpose."""
+
+
+class ConfigError(RoverError):
+    """A configuration file, section, key or value is invalid.
+
+    The message names the file, the key, the value and what is allowed.
+    """
+
+
+class TrajectoryError(ConfigError):
+    """A trajectory cannot be built: unknown name, bad parameters or a bad waypoint file."""
+
+
+class LinkError(RoverError):
+    """A transport to the vehicle (CAN, MAVLink) failed or cannot be opened."""
+
+
+class RecordingError(RoverError):
+    """An MCAP log cannot be written or read."""

@@ -1,0 +1,71 @@
+"""Values that cross module boundaries: frozen, slotted dataclasses in SI units.
+
+Frame convention (see README, "Frames and units"): one planar world frame, x and y in
+metres, heading θ in radians measured from +x towards +y, so ẋ = v cos θ, ẏ = v sin θ,
+θ̇ = ω. MAVLink LOCAL_NED maps onto it as x = north, y = east, θ = yaw.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True, slots=True)
+class Pose2D:
+    """A measured planar pose.
+
+    ``t`` is the time of measurement in seconds on the source's clock (the vehicle's
+    boot time, the simulator's clock), not the time the driver received it.
+    """
+
+    t: float
+    x: float
+    y: float
+    theta: float
+
+    def is_finite(self) -> bool:
+        return (
+            math.isfinite(self.t)
+            and math.isfinite(self.x)
+            and math.isfinite(self.y)
+            and math.isfinite(self.theta)
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class Twist:
+    """A unicycle velocity command: forward speed ``v`` (m/s), yaw rate ``omega`` (rad/s)."""
+
+    v: float
+    omega: float
+
+
+@dataclass(frozen=True, slots=True)
+class WheelSpeeds:
+    """Angular speeds of the left and right drive wheels in rad/s (positive drives forward)."""
+
+    left: float
+    right: float
+
+
+@dataclass(frozen=True, slots=True)
+class Reference:
+    """The desired position of the rover at trajectory time ``t`` and its derivatives.
+
+    Position in m, velocity in m/s, acceleration in m/s².
+    """
+
+    t: float
+    x: float
+    y: float
+    vx: float
+    vy: float
+    ax: float
+    ay: float
+
+    def is_finite(self) -> bool:
+        return all(
+            math.isfinite(value)
+            for value in (self.t, self.x, self.y, self.vx, self.vy, self.ax, self.ay)
+        )
