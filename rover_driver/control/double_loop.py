@@ -1,0 +1,250 @@
+"""The paper's double-loop trajectory-tracking controller, and this project's extensions.
+
+Outer loop, position (eq. 5–18)::
+
+    x_e = x − x_d,  y_e = y − y_d                      (6)
+    u1 = ẋ_d − k1·x_e,  u2 = ẏ_d − k2·y_e              (9), (13)
+    θ_d = arctan(u2/u1),  v = u1 / cos θ_d             (17), (18)
+
+Inner loop, attitude (eq. 19–22), with the boundary-layer saturation of section 5 in
+place of sgn::
+
+    s3 = θ_e = θ − θ_d
+    ω  = θ̇_d − k3·s3 − η3·sat(s3/φ)                   (20)
+
+θ̇_d comes from the linear second-order differentiator of eq. 23
+(:mod:`rover_driver.control.differentiator`), or analytically from the trajectory's
+derivatives and the model (``theta_d_dot_source = "analytic"``).
+
+Heading modes:
+
+``paper``
+    Exactly the paper: θ_d = arctan(u2/u1) ∈ (−π/2, π/2), v = u1/cos θ_d (evaluated as
+    sign(u1)·√(u1² + u2²), which is the same number for u1 ≠ 0). At u1 = 0 the controller
+    takes the one-sided limit u1 → 0⁺: θ_d = sign(u2)·π/2 and v = |u2| (θ_d = 0, v = 0
+    when u2 = 0 too). θ_e = θ − θ_d is not wrapped; θ is the measured heading made
+    continuous across ±π, as in the paper's simulation. Where u1 changes sign θ_d jumps by
+    π: the singularity the paper warns about.
+``full`` (default)
+    θ_d = atan2(u2, u1), unwrapped so it is continuous through any number of turns; θ_e is
+    wrapped to (−π, π]; v = √(u1² + u2²) ≥ 0, by default scaled by max(cos θ_e, 0) so the
+    rover does not drive off while it is still turning towards θ_d (at θ_e = 0 this is
+    the paper's v). Where u1 = u2 = 0 (at rest on the reference) θ_d is held.
+
+Safety of the numbers: a non-finite or overflowing pose, reference or intermediate gives
+``valid = False`` with v = ω = 0 and leaves the internal state untouched; ``dt <= 0`` (or
+non-finite) does not advance the differentiator; a ``dt`` longer than ``reset_after_s``
+(the controller was not called for a while) restarts the differentiator on the current
+θ_d, as ArduPilot's controllers reset when they were not run recently.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+
+from rover_driver.control.angles import unwrap_near, wrap_to_pi
+from rover_driver.control.differentiator import (
+    DifferentiatorParams,
+    Discretisation,
+    InitialState,
+    LinearDifferentiator,
+)
+from rover_driver.params import param
+from rover_driver.types import Pose2D, Reference, Twist
+
+_HALF_PI = 0.5 * math.pi
+#: below this |u| (m/s) the desired heading is undefined and held
+_MIN_SPEED_FOR_HEADING_MPS = 1e-9
+
+
+class HeadingMode(StrEnum):
+    PAPER = "paper"
+    FULL = "full"
+
+
+class ThetaDDotSource(StrEnum):
+    DIFFERENTIATOR = "differentiator"
+    ANALYTIC = "analytic"
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerParams:
+    """Gains and options of the double-loop controller. Defaults are the paper's."""
+
+    mode: str = param(
+        HeadingMode.FULL.value,
+        choices=tuple(m.value for m in HeadingMode),
+        description="paper: arctan heading law as published; full: atan2, any heading",
+    )
+    k1: float = param(0.30, unit="1/s", gt=0.0, le=100.0, description="outer loop gain on x_e")
+    k2: float = param(0.30, unit="1/s", gt=0.0, le=100.0, description="outer loop gain on y_e")
+    k3: float = param(3.0, unit="1/s", gt=0.0, le=1000.0, description="inner loop gain on θ_e")
+    eta3: float = param(
+        0.50, unit="rad/s", ge=0.0, le=100.0, description="inner loop switching gain η3"
+    )
+    boundary_layer_rad: float = param(
+        0.10,
+        unit="rad",
+        gt=0.0,
+        le=math.pi,
+        description="φ: sat(s3/φ) replaces sgn(s3) (section 5: thickness 0.10)",
+    )
+    theta_d_dot_source: str = param(
+        ThetaDDotSource.DIFFERENTIATOR.value,
+        choices=tuple(s.value for s in ThetaDDotSource),
+        description="θ̇_d from the eq. 23 differentiator, or analytic from the trajectory",
+    )
+    project_speed_on_heading: bool = param(
+        True, description="full mode: v = |u|·max(cos θ_e, 0) instead of v = |u|"
+    )
+    reset_after_s: float = param(
+        0.5,
+        unit="s",
+        gt=0.0,
+        le=60.0,
+        description="a step longer than this restarts the differentiator",
+    )
+    differentiator: DifferentiatorParams = param(
+        default_factory=DifferentiatorParams, description="the θ̇_d differentiator (eq. 23)"
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class ControlOutput:
+    """One controller step: the command and every internal worth logging (SI units)."""
+
+    v: float
+    omega: float
+    x_e: float
+    y_e: float
+    theta_e: float
+    theta_d: float
+    theta_d_dot: float
+    u1: float
+    u2: float
+    s3: float
+    valid: bool
+
+    @property
+    def twist(self) -> Twist:
+        return Twist(self.v, self.omega)
+
+
+def saturation(z: float) -> float:
+    """sat(z): z clipped to [−1, 1] (the boundary-layer replacement of sgn)."""
+    return -1.0 if z < -1.0 else (1.0 if z > 1.0 else z)
+
+
+def paper_heading(u1: float, u2: float) -> tuple[float, float]:
+    """Eq. 17 and 18: (θ_d, v) with the limit u1 → 0⁺ at u1 = 0 (see the module doc)."""
+    if u1 == 0.0:
+        if u2 == 0.0:
+            return 0.0, 0.0
+        return math.copysign(_HALF_PI, u2), abs(u2)
+    return math.atan(u2 / u1), math.copysign(math.hypot(u1, u2), u1)
+
+
+def _all_finite(*values: float) -> bool:
+    return all(math.isfinite(value) for value in values)
+
+
+class DoubleLoopController:
+    """Stateful wrapper of the pure laws: keeps θ_d continuous and owns the differentiator."""
+
+    def __init__(self, params: ControllerParams | None = None) -> None:
+        self.params = params or ControllerParams()
+        p = self.params
+        self._mode = HeadingMode(p.mode)
+        self._analytic = ThetaDDotSource(p.theta_d_dot_source) is ThetaDDotSource.ANALYTIC
+        initial = InitialState(p.differentiator.initial_state)
+        if initial is InitialState.AUTO:
+            paper = self._mode is HeadingMode.PAPER
+            initial = InitialState.ZERO if paper else InitialState.FIRST_INPUT
+        self._differentiator = LinearDifferentiator(
+            p.differentiator.bandwidth_R,
+            initial_state=initial,
+            discretisation=Discretisation(p.differentiator.discretisation),
+        )
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all history: the next step starts like the first one."""
+        self._differentiator.reset()
+        self._theta_d: float | None = None
+        self._theta: float | None = None
+
+    def step(self, pose: Pose2D, reference: Reference, dt: float) -> ControlOutput:
+        """One control period: measured pose and reference at the same time, ``dt`` (s)
+        since the previous step."""
+        p = self.params
+        if not (pose.is_finite() and reference.is_finite()):
+            return self._invalid()
+        x_e = pose.x - reference.x
+        y_e = pose.y - reference.y
+        u1 = reference.vx - p.k1 * x_e
+        u2 = reference.vy - p.k2 * y_e
+        if not _all_finite(u1, u2, math.hypot(u1, u2)):
+            return self._invalid()
+
+        theta = pose.theta if self._theta is None else unwrap_near(pose.theta, self._theta)
+        if self._mode is HeadingMode.PAPER:
+            theta_d, v = paper_heading(u1, u2)
+            theta_e = theta - theta_d
+        else:
+            speed = math.hypot(u1, u2)
+            previous = theta if self._theta_d is None else self._theta_d
+            if speed > _MIN_SPEED_FOR_HEADING_MPS:
+                theta_d = unwrap_near(math.atan2(u2, u1), previous)
+            else:
+                theta_d = previous
+            theta_e = wrap_to_pi(theta - theta_d)
+            v = speed * max(math.cos(theta_e), 0.0) if p.project_speed_on_heading else speed
+
+        if self._analytic:
+            theta_d_dot = self._analytic_theta_d_dot(u1, u2, v, theta, reference)
+        else:
+            if not (dt <= p.reset_after_s):  # a long gap, or a non-finite dt
+                if math.isfinite(dt):
+                    self._differentiator.reset(theta_d)
+                dt = 0.0
+            theta_d_dot = self._differentiator.update(theta_d, dt)
+
+        s3 = theta_e
+        omega = theta_d_dot - p.k3 * s3 - p.eta3 * saturation(s3 / p.boundary_layer_rad)
+        if not _all_finite(v, omega, theta_d_dot):
+            self._differentiator.reset(theta_d)
+            return self._invalid()
+        self._theta = theta
+        self._theta_d = theta_d
+        return ControlOutput(
+            v=v,
+            omega=omega,
+            x_e=x_e,
+            y_e=y_e,
+            theta_e=theta_e,
+            theta_d=theta_d,
+            theta_d_dot=theta_d_dot,
+            u1=u1,
+            u2=u2,
+            s3=s3,
+            valid=True,
+        )
+
+    def _analytic_theta_d_dot(
+        self, u1: float, u2: float, v: float, theta: float, reference: Reference
+    ) -> float:
+        """d/dt atan2(u2, u1) = (u1·u̇2 − u2·u̇1)/(u1² + u2²), with u̇1 = ẍ_d − k1·(v cos θ − ẋ_d)
+        and u̇2 = ÿ_d − k2·(v sin θ − ẏ_d) from the model (eq. 4, 5)."""
+        norm_sq = u1 * u1 + u2 * u2
+        if norm_sq <= _MIN_SPEED_FOR_HEADING_MPS**2:
+            return 0.0
+        u1_dot = reference.ax - self.params.k1 * (v * math.cos(theta) - reference.vx)
+        u2_dot = reference.ay - self.params.k2 * (v * math.sin(theta) - reference.vy)
+        return (u1 * u2_dot - u2 * u1_dot) / norm_sq
+
+    def _invalid(self) -> ControlOutput:
+        nan = math.nan
+        theta_d = nan if self._theta_d is None else self._theta_d
+        return ControlOutput(0.0, 0.0, nan, nan, nan, theta_d, nan, nan, nan, nan, valid=False)
