@@ -1,0 +1,246 @@
+"""Typed, validated configuration from TOML.
+
+A config file has one table per component; every key has a default, a unit and a range
+(declared with :func:`rover_driver.params.param` next to the code that uses it)::
+
+    [controller]            ControllerParams   (gains, heading mode)
+    [controller.differentiator]
+    [vehicle]               VehicleParams      (geometry, limits)
+    [trajectory]            name, duration_s
+    [trajectory.<name>]     that trajectory's parameters
+    [service]               ServiceParams      (loop rate)
+    [simulator]             SimulatorParams    (the simulated rover's start pose)
+
+Anything wrong fails at start-up with a :class:`ConfigError` naming the file, the key, the
+value and what is allowed. Components receive only their own section.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import typing
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+from rover_driver.control.double_loop import ControllerParams
+from rover_driver.control.kinematics import VehicleParams
+from rover_driver.control.trajectories import PaperAperiodic
+from rover_driver.errors import ConfigError
+from rover_driver.params import describe_bounds, param
+from rover_driver.trajectory_catalog import TRAJECTORY_KINDS
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True, slots=True)
+class ServiceParams:
+    rate_hz: float = param(100.0, unit="Hz", ge=10.0, le=1000.0, description="control loop rate")
+
+
+@dataclass(frozen=True, slots=True)
+class SimulatorParams:
+    initial_x_m: float = param(0.0, unit="m", description="start pose of the simulated rover, x")
+    initial_y_m: float = param(0.0, unit="m", description="start pose of the simulated rover, y")
+    initial_theta_rad: float = param(
+        0.0, unit="rad", ge=-math.pi, le=math.pi, description="start heading of the simulated rover"
+    )
+
+
+@dataclass(frozen=True)
+class TrajectoryConfig:
+    """``[trajectory]``: which trajectory, its parameters, and how long to run it."""
+
+    name: str = "paper_aperiodic"
+    duration_s: float = 0.0  # 0: the trajectory's own end, or 20 s for endless shapes
+    params: object = field(default_factory=PaperAperiodic)
+
+
+@dataclass(frozen=True)
+class Config:
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    service: ServiceParams = field(default_factory=ServiceParams)
+    simulator: SimulatorParams = field(default_factory=SimulatorParams)
+    source: str = "<defaults>"
+    base_dir: Path = field(default_factory=Path.cwd)
+
+
+_SECTIONS: dict[str, type] = {
+    "controller": ControllerParams,
+    "vehicle": VehicleParams,
+    "service": ServiceParams,
+    "simulator": SimulatorParams,
+}
+_TRAJECTORY_KEYS = ("name", "duration_s")
+
+
+def load_config(path: Path | str | None, overrides: Sequence[str] = ()) -> Config:
+    """Read, override (``section.key=value``) and validate a config file (None: defaults)."""
+    if path is None:
+        return parse_config(apply_overrides({}, overrides, "<defaults>"), "<defaults>", Path.cwd())
+    path = Path(path)
+    try:
+        with path.open("rb") as handle:
+            table = tomllib.load(handle)
+    except FileNotFoundError as exc:
+        raise ConfigError(f"{path}: config file not found") from exc
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read config file: {exc}") from exc
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    table = apply_overrides(table, overrides, str(path))
+    return parse_config(table, str(path), path.resolve().parent)
+
+
+def apply_overrides(
+    table: Mapping[str, Any], overrides: Sequence[str], source: str
+) -> dict[str, Any]:
+    """A copy of ``table`` with ``dotted.key=value`` overrides; values are TOML, and a bare
+    word that is not TOML is taken as a string (``trajectory.name=circle``)."""
+    result: dict[str, Any] = _deep_copy(table)
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        parts = [p.strip() for p in key.strip().split(".")]
+        if not sep or len(parts) < 2 or not all(parts):
+            raise ConfigError(f"override {item!r}: expected section.key=value")
+        try:
+            value = tomllib.loads(f"value = {text.strip()}")["value"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()
+        node = result
+        for part in parts[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"{source}: override {item!r}: {part} is not a table")
+            node = child
+        node[parts[-1]] = value
+    return result
+
+
+def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Config:
+    """Validate a parsed TOML table into a :class:`Config`."""
+    allowed = (*_SECTIONS, "trajectory")
+    for key in table:
+        if key not in allowed:
+            raise ConfigError(f"{source}: unknown section [{key}]; allowed: {', '.join(allowed)}")
+    sections: dict[str, Any] = {}
+    for name, cls in _SECTIONS.items():
+        sections[name] = parse_section(cls, _table(table, name, source), source, name)
+    return Config(
+        trajectory=_parse_trajectory(_table(table, "trajectory", source), source),
+        source=source,
+        base_dir=base_dir,
+        **sections,
+    )
+
+
+def _parse_trajectory(table: Mapping[str, Any], source: str) -> TrajectoryConfig:
+    name = table.get("name", TrajectoryConfig.name)
+    if name not in TRAJECTORY_KINDS:
+        raise ConfigError(
+            f"{source}: [trajectory] name = {name!r}: must be one of "
+            + ", ".join(repr(k) for k in TRAJECTORY_KINDS)
+        )
+    for key, value in table.items():
+        if key not in _TRAJECTORY_KEYS and not (
+            key in TRAJECTORY_KINDS and isinstance(value, dict)
+        ):
+            raise ConfigError(
+                f"{source}: [trajectory] unknown key {key!r}; allowed: "
+                + ", ".join(_TRAJECTORY_KEYS)
+                + ", and a [trajectory.<name>] table for one of "
+                + ", ".join(TRAJECTORY_KINDS)
+            )
+    duration = table.get("duration_s", 0.0)
+    if isinstance(duration, bool) or not isinstance(duration, int | float):
+        raise ConfigError(f"{source}: [trajectory] duration_s = {duration!r}: must be a number (s)")
+    if not (math.isfinite(duration) and 0.0 <= duration <= 1e6):
+        raise ConfigError(
+            f"{source}: [trajectory] duration_s = {duration!r}: must be >= 0 and <= 1e+06 (s);"
+            " 0 means the trajectory's own end (20 s for endless shapes)"
+        )
+    # every [trajectory.<kind>] table present is validated, so a typo in one that is not
+    # selected today still fails now rather than on the day it is selected
+    params: dict[str, object] = {
+        kind: parse_section(cls, _table(table, kind, source), source, f"trajectory.{kind}")
+        for kind, cls in TRAJECTORY_KINDS.items()
+        if kind in table or kind == name
+    }
+    return TrajectoryConfig(name=name, duration_s=float(duration), params=params[name])
+
+
+def parse_section(cls: type[T], table: Mapping[str, Any], source: str, section: str) -> T:
+    """Build the parameter dataclass ``cls`` from a TOML table, checking every key's type,
+    range and choices against its :func:`~rover_driver.params.param` schema."""
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}  # type: ignore[arg-type]
+    hints = typing.get_type_hints(cls)
+    for key in table:
+        if key not in fields:
+            allowed = ", ".join(fields) or "(no keys)"
+            raise ConfigError(f"{source}: [{section}] unknown key {key!r}; allowed: {allowed}")
+    values: dict[str, Any] = {}
+    for name, f in fields.items():
+        if name not in table:
+            continue
+        kind = hints[name]
+        raw = table[name]
+        where = f"{source}: [{section}] {name} = {raw!r}"
+        if isinstance(kind, type) and dataclasses.is_dataclass(kind):
+            subsection = f"{section}.{name}"
+            nested = _table(table, name, source, where=f"[{section}] {name}")
+            values[name] = parse_section(kind, nested, source, subsection)
+            continue
+        values[name] = _check_value(kind, raw, f, where)
+    return cls(**values)
+
+
+def _check_value(kind: Any, raw: Any, f: dataclasses.Field[Any], where: str) -> Any:
+    meta = f.metadata
+    if kind is bool:
+        if not isinstance(raw, bool):
+            raise ConfigError(f"{where}: must be true or false")
+        return raw
+    if kind is float or kind is int:
+        if isinstance(raw, bool) or not isinstance(raw, int | float):
+            raise ConfigError(f"{where}: must be a number, {describe_bounds(f)}")
+        if kind is int and not isinstance(raw, int):
+            raise ConfigError(f"{where}: must be a whole number, {describe_bounds(f)}")
+        number = float(raw)
+        if not math.isfinite(number) or not _within(number, meta):
+            raise ConfigError(f"{where}: must be {describe_bounds(f)}")
+        return int(raw) if kind is int else number
+    if kind is str:
+        if not isinstance(raw, str):
+            raise ConfigError(f"{where}: must be a string, {describe_bounds(f)}")
+        if meta.get("choices") and raw not in meta["choices"]:
+            raise ConfigError(f"{where}: must be {describe_bounds(f)}")
+        return raw
+    raise ConfigError(f"{where}: unsupported parameter type {kind!r}")  # a programming error
+
+
+def _within(number: float, meta: Mapping[str, Any]) -> bool:
+    ge, gt, le, lt = (meta.get(key) for key in ("ge", "gt", "le", "lt"))
+    return (
+        (ge is None or number >= ge)
+        and (gt is None or number > gt)
+        and (le is None or number <= le)
+        and (lt is None or number < lt)
+    )
+
+
+def _table(
+    table: Mapping[str, Any], key: str, source: str, *, where: str | None = None
+) -> Mapping[str, Any]:
+    value = table.get(key, {})
+    if not isinstance(value, dict):
+        raise ConfigError(f"{source}: {where or key} = {value!r}: must be a table")
+    return value
+
+
+def _deep_copy(table: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: _deep_copy(v) if isinstance(v, Mapping) else v for k, v in table.items()}

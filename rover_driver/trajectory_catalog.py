@@ -1,0 +1,58 @@
+"""The literal registry of trajectories selectable by name in ``[trajectory] name``.
+
+Each kind maps to its parameter dataclass; its fields are the keys of the
+``[trajectory.<name>]`` table. Shapes are their own parameters (the dataclass *is* the
+trajectory); ``waypoints`` names a file that is read when the trajectory is built.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from rover_driver.control.trajectories import (
+    Circle,
+    EndVelocity,
+    FigureEight,
+    Line,
+    PaperAperiodic,
+    PaperPeriodic,
+    Trajectory,
+)
+from rover_driver.errors import TrajectoryError
+from rover_driver.waypoints import WaypointFile, load_waypoints
+
+TRAJECTORY_KINDS: dict[str, type] = {
+    "paper_aperiodic": PaperAperiodic,
+    "paper_periodic": PaperPeriodic,
+    "line": Line,
+    "circle": Circle,
+    "figure_eight": FigureEight,
+    "waypoints": WaypointFile,
+}
+
+#: the length of a run on an endless shape when ``duration_s`` is left at 0 (auto)
+DEFAULT_DURATION_S = 20.0
+
+
+def build_trajectory(params: object, base_dir: Path) -> Trajectory:
+    """The trajectory for validated parameters (an instance of a ``TRAJECTORY_KINDS`` type)."""
+    if isinstance(params, WaypointFile):
+        if not params.file:
+            raise TrajectoryError("[trajectory.waypoints] file: a waypoint CSV must be given")
+        path = Path(params.file)
+        if not path.is_absolute():
+            path = base_dir / path
+        return load_waypoints(path, EndVelocity(params.end_velocity))
+    if isinstance(params, tuple(TRAJECTORY_KINDS.values())):
+        trajectory: Trajectory = params  # type: ignore[assignment]
+        return trajectory
+    raise TrajectoryError(f"not trajectory parameters: {params!r}")
+
+
+def resolve_duration_s(duration_s: float, trajectory: Trajectory) -> float:
+    """``duration_s`` if set (> 0), else the trajectory's own end, else 20 s."""
+    if duration_s > 0.0:
+        return duration_s
+    end = trajectory.end_time_s
+    return end if math.isfinite(end) and end > 0.0 else DEFAULT_DURATION_S
