@@ -1,0 +1,61 @@
+"""``rover-driver``: one module per subcommand, each with ``add_arguments`` and ``run``.
+
+``main(argv)`` returns the exit code (tests call it directly). Errors the driver raises on
+purpose print ``error: ...`` and exit 1; a traceback is shown only with ``--debug``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Callable, Sequence
+from types import ModuleType
+
+from rover_driver import __version__
+from rover_driver.cli import demo, simulate
+from rover_driver.errors import RoverError
+
+#: the literal registry of subcommands: name → module with HELP, add_arguments, run
+SUBCOMMANDS: dict[str, ModuleType] = {
+    "simulate": simulate,
+    "demo": demo,
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rover-driver",
+        description="Double-loop trajectory tracking for differential-drive rovers.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, module in SUBCOMMANDS.items():
+        sub = commands.add_parser(name, help=module.HELP, description=module.HELP)
+        module.add_arguments(sub)
+        sub.set_defaults(run=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.debug else logging.WARNING,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+    for ours in ("rover_driver", "sim_bridge"):  # our INFO, not every library's
+        logging.getLogger(ours).setLevel(logging.DEBUG if args.debug else logging.INFO)
+    run: Callable[[argparse.Namespace], int] = args.run
+    try:
+        return run(args)
+    except RoverError as exc:
+        if args.debug:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130

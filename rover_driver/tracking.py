@@ -1,0 +1,98 @@
+"""A run as arrays (:class:`TrackingTrace`) and its summary figures (:class:`TrackingSummary`).
+
+Shared by the offline simulation, and by the log tools once they read MCAP files, so a
+run is summarised and plotted the same way wherever it came from.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class TrackingTrace:
+    """One sample per control period (SI units). ``theta`` is the measured heading,
+    ``theta_d`` the controller's desired heading (continuous in full mode)."""
+
+    t: FloatArray
+    x: FloatArray
+    y: FloatArray
+    theta: FloatArray
+    x_ref: FloatArray
+    y_ref: FloatArray
+    theta_d: FloatArray
+    theta_d_dot: FloatArray
+    theta_e: FloatArray
+    v: FloatArray
+    omega: FloatArray
+
+    @property
+    def position_error_m(self) -> FloatArray:
+        return np.hypot(self.x - self.x_ref, self.y - self.y_ref)
+
+
+@dataclass(frozen=True)
+class TrackingSummary:
+    """The figures ``rover-driver simulate`` prints; keys of its ``--json`` output."""
+
+    rms_error_m: float
+    max_error_m: float
+    final_error_m: float
+    final_heading_error_rad: float
+    max_abs_theta_d_rad: float
+    max_abs_v_mps: float
+    max_abs_omega_radps: float
+    duration_s: float
+    samples: int
+
+    def as_dict(self) -> dict[str, float | int]:
+        return asdict(self)
+
+
+def wrap_to_pi_array(angles: FloatArray) -> FloatArray:
+    wrapped: FloatArray = np.mod(angles + math.pi, 2.0 * math.pi) - math.pi
+    wrapped[wrapped == -math.pi] = math.pi
+    return wrapped
+
+
+def summarize(trace: TrackingTrace) -> TrackingSummary:
+    """Summary figures of a trace. |θ_d| is taken wrapped to (−π, π], so it reads the same
+    in both heading modes; the final heading error is θ − θ_d wrapped."""
+    if trace.t.size == 0:
+        raise ValueError("cannot summarise an empty trace")
+    error = trace.position_error_m
+    return TrackingSummary(
+        rms_error_m=float(np.sqrt(np.mean(error**2))),
+        max_error_m=float(np.max(error)),
+        final_error_m=float(error[-1]),
+        final_heading_error_rad=float(wrap_to_pi_array(trace.theta - trace.theta_d)[-1]),
+        max_abs_theta_d_rad=float(np.max(np.abs(wrap_to_pi_array(trace.theta_d)))),
+        max_abs_v_mps=float(np.max(np.abs(trace.v))),
+        max_abs_omega_radps=float(np.max(np.abs(trace.omega))),
+        duration_s=float(trace.t[-1] - trace.t[0]),
+        samples=int(trace.t.size),
+    )
+
+
+def format_summary(summary: TrackingSummary) -> str:
+    """The summary as aligned ``name  value unit`` lines for a terminal."""
+    rows = [
+        ("RMS position error", summary.rms_error_m, "m"),
+        ("max position error", summary.max_error_m, "m"),
+        ("final position error", summary.final_error_m, "m"),
+        ("final heading error", summary.final_heading_error_rad, "rad"),
+        ("max |θd|", summary.max_abs_theta_d_rad, "rad"),
+        ("max |v|", summary.max_abs_v_mps, "m/s"),
+        ("max |ω|", summary.max_abs_omega_radps, "rad/s"),
+        ("duration", summary.duration_s, "s"),
+    ]
+    width = max(len(name) for name, _, _ in rows)
+    lines = [f"{name:<{width}}  {value:>12.6g} {unit}" for name, value, unit in rows]
+    lines.append(f"{'samples':<{width}}  {summary.samples:>12d}")
+    return "\n".join(lines)
