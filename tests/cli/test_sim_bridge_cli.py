@@ -1,0 +1,41 @@
+"""``sim-bridge open-loop``: the plant driven by a constant command, as CSV."""
+
+import math
+
+import pytest
+from sim_bridge.cli import main
+
+
+def test_open_loop_circle_closes_after_one_lap(capsys) -> None:
+    # v = 1 m/s, ω = 1 rad/s: a unit circle, closed after 2π s
+    assert (
+        main(
+            [
+                "open-loop",
+                "--v",
+                "1",
+                "--omega",
+                "1",
+                "--duration",
+                str(2 * math.pi),
+                "--rate",
+                "100",
+            ]
+        )
+        == 0
+    )
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0] == "t_s,x_m,y_m,theta_rad"
+    t, x, y, _ = (float(c) for c in lines[-1].split(","))
+    assert t == pytest.approx(2 * math.pi, abs=0.01)
+    assert math.hypot(x, y) < 0.02
+    mid = [float(c) for c in lines[1 + len(lines) // 2].split(",")]
+    assert mid[2] == pytest.approx(2.0, abs=0.02)  # half way round: (0, 2)
+
+
+@pytest.mark.parametrize(
+    "argv", [["--v", "nan"], ["--duration", "0"], ["--rate", "-1"], ["--duration", "1e9"]]
+)
+def test_open_loop_refuses_bad_numbers(capsys, argv) -> None:
+    assert main(["open-loop", *argv]) == 1
+    assert capsys.readouterr().err.startswith("error: ")

@@ -1,0 +1,250 @@
+"""The double-loop controller: the paper's laws, its section 5 cases, and the full mode."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from rover_driver.control.differentiator import DifferentiatorParams
+from rover_driver.control.double_loop import (
+    ControllerParams,
+    DoubleLoopController,
+    paper_heading,
+    saturation,
+)
+from rover_driver.control.trajectories import Circle, FigureEight, PaperAperiodic, PaperPeriodic
+from rover_driver.simulation import SimulationSetup, simulate
+from rover_driver.tracking import summarize
+from rover_driver.types import Pose2D, Reference
+
+PAPER = ControllerParams(mode="paper")
+FULL = ControllerParams(mode="full")
+
+
+def test_defaults_are_the_papers_gains() -> None:
+    p = ControllerParams()
+    assert (p.k1, p.k2, p.k3, p.eta3, p.boundary_layer_rad) == (0.30, 0.30, 3.0, 0.50, 0.10)
+    assert p.differentiator.bandwidth_R == 100.0
+    assert p.mode == "full"
+
+
+def test_one_step_matches_the_equations_worked_by_hand() -> None:
+    # pose (1, 2, 0.5), reference (0.5, 1, v=(1, 0.5)):
+    #   x_e = 0.5, y_e = 1, u1 = 1 − 0.3·0.5 = 0.85, u2 = 0.5 − 0.3·1 = 0.2
+    #   θd = atan(0.2/0.85) = 0.2310907, v = 0.85/cos θd = √(0.85² + 0.2²) = 0.8732125
+    #   s3 = 0.5 − 0.2310907 = 0.2689093 > φ, so sat = 1
+    #   θ̇d = 0 (differentiator initialised on the first input)
+    #   ω = 0 − 3·0.2689093 − 0.5·1 = −1.3067280
+    params = ControllerParams(
+        mode="paper", differentiator=DifferentiatorParams(initial_state="first_input")
+    )
+    out = DoubleLoopController(params).step(
+        Pose2D(0.0, 1.0, 2.0, 0.5), Reference(0.0, 0.5, 1.0, 1.0, 0.5, 0.0, 0.0), 0.01
+    )
+    assert (out.x_e, out.y_e, out.u1, out.u2) == pytest.approx((0.5, 1.0, 0.85, 0.2))
+    assert out.theta_d == pytest.approx(0.2310907, abs=1e-7)
+    assert out.v == pytest.approx(0.8732125, abs=1e-7)
+    assert out.s3 == out.theta_e == pytest.approx(0.2689093, abs=1e-7)
+    assert out.theta_d_dot == 0.0
+    assert out.omega == pytest.approx(-1.3067280, abs=1e-7)
+    assert out.valid
+
+
+def test_saturation_is_linear_inside_the_boundary_layer_and_clipped_outside() -> None:
+    assert [saturation(z) for z in (-5.0, -1.0, -0.25, 0.0, 0.5, 1.0, 7.0)] == [
+        -1.0,
+        -1.0,
+        -0.25,
+        0.0,
+        0.5,
+        1.0,
+        1.0,
+    ]
+
+
+@given(
+    st.floats(-100, 100).filter(lambda u: abs(u) > 1e-6),
+    st.floats(-100, 100),
+)
+def test_paper_heading_is_arctan_and_v_is_u1_over_cos_theta_d(u1: float, u2: float) -> None:
+    theta_d, v = paper_heading(u1, u2)
+    assert theta_d == pytest.approx(math.atan(u2 / u1))
+    assert -math.pi / 2 <= theta_d <= math.pi / 2
+    assert v == pytest.approx(u1 / math.cos(theta_d), rel=1e-9)
+
+
+def test_paper_heading_at_u1_zero_is_the_limit_from_positive_u1() -> None:
+    assert paper_heading(0.0, 2.0) == (math.pi / 2, 2.0)
+    assert paper_heading(0.0, -2.0) == (-math.pi / 2, 2.0)
+    assert paper_heading(0.0, 0.0) == (0.0, 0.0)
+    near_theta, near_v = paper_heading(1e-12, 2.0)
+    assert paper_heading(0.0, 2.0) == pytest.approx((near_theta, near_v))
+
+
+# --- the paper's section 5.1: aperiodic trajectory, start [0 0 0] -------------------------
+
+
+@pytest.fixture(scope="module")
+def paper_aperiodic_trace():
+    return simulate(SimulationSetup(PaperAperiodic(), 20.0, 1000.0, PAPER))
+
+
+def test_paper_aperiodic_error_decays_at_the_outer_loop_rate(paper_aperiodic_trace) -> None:
+    # once θ tracks θd, ẏe = −k2·ye (eq. 12–15): ln|ye| falls with slope −k2 = −0.3
+    tr = paper_aperiodic_trace
+    window = (tr.t >= 3.0) & (tr.t <= 15.0)
+    slope = np.polyfit(tr.t[window], np.log(np.abs(tr.y[window] - tr.y_ref[window])), 1)[0]
+    assert slope == pytest.approx(-0.30, rel=0.03)
+    x_e = np.abs(tr.x - tr.x_ref)
+    assert np.max(x_e[tr.t >= 3.0]) < 0.01  # x_e(0) = 0 and stays small
+
+
+def test_paper_aperiodic_theta_d_stays_inside_the_open_half_plane(paper_aperiodic_trace) -> None:
+    summary = summarize(paper_aperiodic_trace)
+    assert summary.max_abs_theta_d_rad < math.pi / 2
+    assert summary.max_abs_theta_d_rad == pytest.approx(0.9526, abs=0.05)  # paper: 0.9526
+    assert summary.final_error_m < 0.005  # e^{−0.3·20} ≈ 2.5 mm of the initial 1 m remain
+
+
+def test_paper_aperiodic_inner_loop_converges_much_faster_than_the_outer(
+    paper_aperiodic_trace,
+) -> None:
+    tr = paper_aperiodic_trace
+    assert np.max(np.abs(tr.theta_e[tr.t >= 1.0])) < 0.01
+
+
+# --- the paper's section 5.2: periodic trajectory ---------------------------------------
+
+
+@pytest.fixture(scope="module")
+def periodic_traces():
+    return {
+        mode: simulate(SimulationSetup(PaperPeriodic(), 20.0, 1000.0, ControllerParams(mode=mode)))
+        for mode in ("paper", "full")
+    }
+
+
+def test_paper_mode_theta_d_jumps_by_pi_where_u1_changes_sign(periodic_traces) -> None:
+    tr = periodic_traces["paper"]
+    jumps = np.flatnonzero(np.abs(np.diff(tr.theta_d)) > 2.0)
+    assert jumps.size >= 5  # ẋd = 2 sin t + 2t cos t changes sign about every π s
+    assert np.allclose(np.abs(np.diff(tr.theta_d)[jumps]), math.pi, atol=0.05)
+    assert tr.t[jumps[0]] == pytest.approx(2.03, abs=0.05)  # first root of tan t = −t
+    assert summarize(tr).max_abs_omega_radps > 100.0  # θ̇d of a π step through R = 100
+
+
+def test_full_mode_keeps_theta_d_continuous_and_omega_bounded_on_the_periodic_case(
+    periodic_traces,
+) -> None:
+    tr = periodic_traces["full"]
+    assert np.max(np.abs(np.diff(tr.theta_d))) < 0.05  # at 1 kHz: no jumps
+    summary = summarize(tr)
+    assert summary.max_abs_omega_radps < 10.0
+    assert summary.final_error_m < 0.05
+    # the 1 m start error decays at k = 0.3/s while the reference speeds up to 30 m/s
+    assert np.max(tr.position_error_m[tr.t >= 12.0]) < 0.05
+    assert np.min(tr.v) >= 0.0
+
+
+# --- the full mode on shapes the paper's law cannot follow -------------------------------
+
+
+@pytest.mark.parametrize(
+    "trajectory",
+    [Circle(radius_m=2.0, speed_mps=1.0), FigureEight(period_s=30.0)],
+    ids=["circle", "figure_eight"],
+)
+def test_full_mode_tracks_shapes_with_any_heading(trajectory) -> None:
+    tr = simulate(SimulationSetup(trajectory, 40.0, 100.0, FULL))
+    assert np.max(tr.position_error_m[tr.t >= 10.0]) < 0.01
+    assert np.max(np.abs(np.diff(tr.theta_d))) < 0.1
+    assert np.min(tr.v) >= 0.0
+
+
+def test_full_mode_theta_d_is_continuous_through_many_turns() -> None:
+    circle = Circle(center_y_m=1.0, radius_m=1.0, speed_mps=1.0)  # from the origin, 2π s a lap
+    tr = simulate(SimulationSetup(circle, 4 * 2 * math.pi, 100.0, FULL))
+    assert tr.theta_d[-1] - tr.theta_d[0] == pytest.approx(4 * 2 * math.pi, abs=0.1)
+    assert np.all(np.diff(tr.theta_d) > -1e-6)
+
+
+def test_full_mode_turns_round_before_driving_when_started_facing_backwards() -> None:
+    setup = SimulationSetup(
+        Circle(radius_m=2.0, speed_mps=0.5),
+        30.0,
+        100.0,
+        FULL,
+        initial_pose=Pose2D(0, 0, 0, math.pi),
+    )
+    tr = simulate(setup)
+    assert np.min(tr.v) >= 0.0
+    assert tr.v[0] == 0.0  # θe = π: cos θe < 0, so no speed until it has turned
+    assert np.max(tr.position_error_m[tr.t >= 15.0]) < 0.01
+
+
+def test_analytic_theta_d_dot_agrees_with_the_differentiator_on_a_circle() -> None:
+    # on a circle of radius 2 at 1 m/s, once converged θ̇d = 0.5 rad/s
+    ref_circle = Circle(radius_m=2.0, speed_mps=1.0)
+    for source in ("analytic", "differentiator"):
+        tr = simulate(
+            SimulationSetup(ref_circle, 20.0, 100.0, ControllerParams(theta_d_dot_source=source))
+        )
+        assert np.allclose(tr.theta_d_dot[tr.t > 10.0], 0.5, atol=1e-3)
+
+
+# --- bad input and timing ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("pose", "reference"),
+    [
+        (Pose2D(0.0, math.nan, 0.0, 0.0), Reference(0, 0, 0, 1, 0, 0, 0)),
+        (Pose2D(0.0, 0.0, 0.0, math.inf), Reference(0, 0, 0, 1, 0, 0, 0)),
+        (Pose2D(0.0, 0.0, 0.0, 0.0), Reference(0, 0, 0, math.nan, 0, 0, 0)),
+        (Pose2D(0.0, 1e308, -1e308, 0.0), Reference(0, -1e308, 1e308, 1e308, 0, 0, 0)),
+    ],
+)
+def test_bad_input_gives_an_invalid_zero_command_and_leaves_the_state_alone(pose, reference):
+    good_pose, good_ref = Pose2D(0.0, 0.0, 0.0, 0.0), Reference(0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0)
+    clean, disturbed = DoubleLoopController(), DoubleLoopController()
+    for controller in (clean, disturbed):
+        controller.step(good_pose, good_ref, 0.01)
+    bad = disturbed.step(pose, reference, 0.01)
+    assert (bad.v, bad.omega, bad.valid) == (0.0, 0.0, False)
+    assert disturbed.step(good_pose, good_ref, 0.01) == clean.step(good_pose, good_ref, 0.01)
+
+
+def test_a_long_gap_restarts_the_differentiator_instead_of_spiking() -> None:
+    controller = DoubleLoopController(FULL)
+    ref = Reference(0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+    controller.step(Pose2D(0.0, 0.0, 0.0, 0.0), ref, 0.01)
+    # after 5 s away the desired heading has moved by 0.8 rad: no derivative of that step
+    turned = Reference(5.0, 0.0, 0.0, math.cos(0.8), math.sin(0.8), 0.0, 0.0)
+    out = controller.step(Pose2D(5.0, 0.0, 0.0, 0.8), turned, 5.0)
+    assert out.theta_d_dot == 0.0
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    pose=st.builds(Pose2D, st.floats(), st.floats(), st.floats(), st.floats()),
+    ref=st.builds(
+        Reference,
+        st.floats(),
+        st.floats(),
+        st.floats(),
+        st.floats(),
+        st.floats(),
+        st.floats(),
+        st.floats(),
+    ),
+    dt=st.floats(),
+    mode=st.sampled_from(["paper", "full"]),
+    source=st.sampled_from(["differentiator", "analytic"]),
+)
+def test_any_float_input_gives_a_finite_command(pose, ref, dt, mode, source) -> None:
+    controller = DoubleLoopController(ControllerParams(mode=mode, theta_d_dot_source=source))
+    for _ in range(2):
+        out = controller.step(pose, ref, dt)
+        assert math.isfinite(out.v)
+        assert math.isfinite(out.omega)
