@@ -9,6 +9,8 @@ _TWO_PI = 2.0 * math.pi
 
 def wrap_to_pi(angle_rad: float) -> float:
     """Wrap an angle to (−π, π]."""
+    if -math.pi < angle_rad <= math.pi:  # the common case, and the cheap one
+        return angle_rad
     wrapped = math.fmod(angle_rad + math.pi, _TWO_PI)
     if wrapped <= 0.0:
         wrapped += _TWO_PI

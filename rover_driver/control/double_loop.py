@@ -43,6 +43,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import NamedTuple
 
 from rover_driver.control.angles import unwrap_near, wrap_to_pi
 from rover_driver.control.differentiator import (
@@ -111,9 +112,11 @@ class ControllerParams:
     )
 
 
-@dataclass(frozen=True, slots=True)
-class ControlOutput:
-    """One controller step: the command and every internal worth logging (SI units)."""
+class ControlOutput(NamedTuple):
+    """One controller step: the command and every internal worth logging (SI units).
+
+    A NamedTuple rather than a dataclass: it is built every period, and that is 4× cheaper.
+    """
 
     v: float
     omega: float
@@ -146,10 +149,6 @@ def paper_heading(u1: float, u2: float) -> tuple[float, float]:
     return math.atan(u2 / u1), math.copysign(math.hypot(u1, u2), u1)
 
 
-def _all_finite(*values: float) -> bool:
-    return all(math.isfinite(value) for value in values)
-
-
 class DoubleLoopController:
     """Stateful wrapper of the pure laws: keeps θ_d continuous and owns the differentiator."""
 
@@ -179,13 +178,25 @@ class DoubleLoopController:
         """One control period: measured pose and reference at the same time, ``dt`` (s)
         since the previous step."""
         p = self.params
-        if not (pose.is_finite() and reference.is_finite()):
+        isfinite = math.isfinite
+        if not (
+            isfinite(pose.x)
+            and isfinite(pose.y)
+            and isfinite(pose.theta)
+            and isfinite(reference.x)
+            and isfinite(reference.y)
+            and isfinite(reference.vx)
+            and isfinite(reference.vy)
+            and isfinite(reference.ax)
+            and isfinite(reference.ay)
+        ):
             return self._invalid()
         x_e = pose.x - reference.x
         y_e = pose.y - reference.y
         u1 = reference.vx - p.k1 * x_e
         u2 = reference.vy - p.k2 * y_e
-        if not _all_finite(u1, u2, math.hypot(u1, u2)):
+        speed = math.hypot(u1, u2)
+        if not isfinite(speed):  # also catches overflow in u1 or u2
             return self._invalid()
 
         theta = pose.theta if self._theta is None else unwrap_near(pose.theta, self._theta)
@@ -193,7 +204,6 @@ class DoubleLoopController:
             theta_d, v = paper_heading(u1, u2)
             theta_e = theta - theta_d
         else:
-            speed = math.hypot(u1, u2)
             previous = theta if self._theta_d is None else self._theta_d
             if speed > _MIN_SPEED_FOR_HEADING_MPS:
                 theta_d = unwrap_near(math.atan2(u2, u1), previous)
@@ -213,7 +223,7 @@ class DoubleLoopController:
 
         s3 = theta_e
         omega = theta_d_dot - p.k3 * s3 - p.eta3 * saturation(s3 / p.boundary_layer_rad)
-        if not _all_finite(v, omega, theta_d_dot):
+        if not (isfinite(v) and isfinite(omega)):
             self._differentiator.reset(theta_d)
             return self._invalid()
         self._theta = theta

@@ -19,13 +19,15 @@ order:
 5. if that rate-limited point breaks a wheel limit (it can, at a corner of the box), it is
    pulled back along the straight line from the last command, which satisfied every limit.
 
-So every output satisfies every limit, whatever the input (NaN, ±inf, 1e308, any dt).
+So every output satisfies every limit, whatever the input (NaN, ±inf, 1e308, any dt). A
+``dt`` that is not positive and finite counts as no time passed: the last command holds.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from typing import NamedTuple
 
 from rover_driver.params import param
 from rover_driver.types import Twist, WheelSpeeds
@@ -78,6 +80,93 @@ def wheels_to_twist(wheels: WheelSpeeds, wheel_radius_m: float, track_width_m: f
     )
 
 
+class LimitedCommand(NamedTuple):
+    """What the vehicle is sent: the twist, the same as wheel speeds, and what limited it."""
+
+    twist: Twist
+    wheels: WheelSpeeds
+    saturated: bool  # a speed or wheel limit cut the request
+    rate_limited: bool  # an acceleration limit held the command back
+
+
+class CommandLimiter:
+    """Applies :class:`VehicleParams` to desired twists; remembers the last command sent.
+
+    Runs once per control period, so it works on plain floats and builds only its outputs.
+    """
+
+    def __init__(self, params: VehicleParams) -> None:
+        self.params = params
+        self._last_v = 0.0
+        self._last_omega = 0.0
+
+    @property
+    def last(self) -> Twist:
+        return Twist(self._last_v, self._last_omega)
+
+    def reset(self, twist: Twist | None = None) -> None:
+        """Set the command the next acceleration limit starts from (default: at rest)."""
+        self._last_v = self._last_omega = 0.0
+        if twist is not None and math.isfinite(twist.v) and math.isfinite(twist.omega):
+            self._last_v, self._last_omega = self._within_speed_limits(twist.v, twist.omega)
+
+    def limit(self, desired: Twist, dt: float) -> LimitedCommand:
+        """The command to send ``dt`` seconds after the previous one."""
+        p = self.params
+        v, omega = desired.v, desired.omega
+        if not (math.isfinite(v) and math.isfinite(omega)):
+            v = omega = 0.0
+        target_v, target_omega = self._within_speed_limits(v, omega)
+        saturated = target_v != v or target_omega != omega
+
+        if not (dt > 0.0 and math.isfinite(dt)):  # no (believable) time passed: hold
+            dt = 0.0
+        last_v, last_omega = self._last_v, self._last_omega
+        # with an infinite limit and dt = 0 the step is NaN, every comparison below is
+        # False and the target passes: "no limit" stays no limit
+        v_step = (p.max_decel_mps2 if abs(target_v) < abs(last_v) else p.max_accel_mps2) * dt
+        omega_step = p.max_yaw_accel_radps2 * dt
+        new_v = _step_towards(last_v, target_v, v_step)
+        new_omega = _step_towards(last_omega, target_omega, omega_step)
+        rate_limited = new_v != target_v or new_omega != target_omega
+
+        r, half_track, w_max = p.wheel_radius_m, 0.5 * p.track_width_m, p.max_wheel_speed_radps
+        left = (new_v - new_omega * half_track) / r
+        right = (new_v + new_omega * half_track) / r
+        if abs(left) > w_max or abs(right) > w_max:
+            # the rate-limited corner of the box broke a wheel limit: pull it back along the
+            # line from the last command (which kept every limit) to the furthest point that
+            # keeps them all
+            last_left = (last_v - last_omega * half_track) / r
+            last_right = (last_v + last_omega * half_track) / r
+            fraction = min(
+                _fraction_within(last_left, left, w_max), _fraction_within(last_right, right, w_max)
+            )
+            new_v = last_v + fraction * (new_v - last_v)
+            new_omega = last_omega + fraction * (new_omega - last_omega)
+            left = (new_v - new_omega * half_track) / r
+            right = (new_v + new_omega * half_track) / r
+        self._last_v, self._last_omega = new_v, new_omega
+        return LimitedCommand(
+            Twist(new_v, new_omega),
+            WheelSpeeds(_clamp(left, w_max), _clamp(right, w_max)),  # the last bit of rounding
+            saturated,
+            rate_limited,
+        )
+
+    def _within_speed_limits(self, v: float, omega: float) -> tuple[float, float]:
+        """Steps 2 and 3: clamp |v| and |ω|, then scale both so the wheels are within limits."""
+        p = self.params
+        v = _clamp(v, p.max_speed_mps)
+        omega = _clamp(omega, p.max_yaw_rate_radps)
+        spin = omega * 0.5 * p.track_width_m
+        fastest = (abs(v) + abs(spin)) / p.wheel_radius_m  # the faster wheel's |speed|
+        if fastest > p.max_wheel_speed_radps:
+            scale = p.max_wheel_speed_radps / fastest
+            v, omega = v * scale, omega * scale
+        return v, omega
+
+
 def _clamp(value: float, limit: float) -> float:
     return -limit if value < -limit else (limit if value > limit else value)
 
@@ -90,87 +179,8 @@ def _step_towards(current: float, target: float, max_step: float) -> float:
     return target
 
 
-@dataclass(frozen=True, slots=True)
-class LimitedCommand:
-    """What the vehicle is sent: the twist, the same as wheel speeds, and what limited it."""
-
-    twist: Twist
-    wheels: WheelSpeeds
-    saturated: bool  # a speed or wheel limit cut the request
-    rate_limited: bool  # an acceleration limit held the command back
-
-
-class CommandLimiter:
-    """Applies :class:`VehicleParams` to desired twists; remembers the last command sent."""
-
-    def __init__(self, params: VehicleParams) -> None:
-        self.params = params
-        self._last = Twist(0.0, 0.0)
-
-    @property
-    def last(self) -> Twist:
-        return self._last
-
-    def reset(self, twist: Twist | None = None) -> None:
-        """Set the command the next acceleration limit starts from (default: at rest)."""
-        self._last = Twist(0.0, 0.0)
-        if twist is not None:
-            self._last = self._within_speed_limits(twist)[0]
-
-    def limit(self, desired: Twist, dt: float) -> LimitedCommand:
-        """The command to send ``dt`` seconds after the previous one."""
-        p = self.params
-        if not (math.isfinite(desired.v) and math.isfinite(desired.omega)):
-            desired = Twist(0.0, 0.0)
-        target, saturated = self._within_speed_limits(desired)
-
-        if not (dt > 0.0):  # also NaN: no time has passed, nothing may change
-            dt = 0.0
-        last = self._last
-        v_step = (p.max_decel_mps2 if abs(target.v) < abs(last.v) else p.max_accel_mps2) * dt
-        omega_step = p.max_yaw_accel_radps2 * dt
-        command = Twist(
-            _step_towards(last.v, target.v, v_step),
-            _step_towards(last.omega, target.omega, omega_step),
-        )
-        rate_limited = command != target
-        command = self._pull_back_into_wheel_limits(last, command)
-
-        wheels = twist_to_wheels(command, p.wheel_radius_m, p.track_width_m)
-        wheels = WheelSpeeds(  # guard against the last bit of rounding
-            _clamp(wheels.left, p.max_wheel_speed_radps),
-            _clamp(wheels.right, p.max_wheel_speed_radps),
-        )
-        self._last = command
-        return LimitedCommand(command, wheels, saturated, rate_limited)
-
-    def _within_speed_limits(self, desired: Twist) -> tuple[Twist, bool]:
-        p = self.params
-        v = _clamp(desired.v, p.max_speed_mps)
-        omega = _clamp(desired.omega, p.max_yaw_rate_radps)
-        wheels = twist_to_wheels(Twist(v, omega), p.wheel_radius_m, p.track_width_m)
-        fastest = max(abs(wheels.left), abs(wheels.right))
-        if fastest > p.max_wheel_speed_radps:
-            scale = p.max_wheel_speed_radps / fastest
-            v, omega = v * scale, omega * scale
-        limited = Twist(v, omega)
-        return limited, limited != desired
-
-    def _pull_back_into_wheel_limits(self, start: Twist, end: Twist) -> Twist:
-        """The point furthest along start → end whose wheels are within limits (start is)."""
-        p = self.params
-        w_max = p.max_wheel_speed_radps
-        w_start = twist_to_wheels(start, p.wheel_radius_m, p.track_width_m)
-        w_end = twist_to_wheels(end, p.wheel_radius_m, p.track_width_m)
-        fraction = 1.0
-        for a, b in ((w_start.left, w_end.left), (w_start.right, w_end.right)):
-            if abs(b) > w_max:
-                bound = math.copysign(w_max, b)
-                fraction = min(fraction, max(0.0, (bound - a) / (b - a)))
-        if fraction >= 1.0:
-            return end
-        return replace(
-            end,
-            v=start.v + fraction * (end.v - start.v),
-            omega=start.omega + fraction * (end.omega - start.omega),
-        )
+def _fraction_within(start: float, end: float, limit: float) -> float:
+    """The largest f in [0, 1] with |start + f·(end − start)| <= limit, given |start| <= limit."""
+    if abs(end) <= limit:
+        return 1.0
+    return max(0.0, (math.copysign(limit, end) - start) / (end - start))
