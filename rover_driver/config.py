@@ -30,7 +30,7 @@ from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import PaperAperiodic
 from rover_driver.errors import ConfigError
-from rover_driver.params import describe_bounds, param
+from rover_driver.params import coordinate, describe_bounds, param
 from rover_driver.trajectory_catalog import TRAJECTORY_KINDS
 
 T = TypeVar("T")
@@ -43,8 +43,8 @@ class ServiceParams:
 
 @dataclass(frozen=True, slots=True)
 class SimulatorParams:
-    initial_x_m: float = param(0.0, unit="m", description="start pose of the simulated rover, x")
-    initial_y_m: float = param(0.0, unit="m", description="start pose of the simulated rover, y")
+    initial_x_m: float = coordinate(0.0, description="start pose of the simulated rover, x")
+    initial_y_m: float = coordinate(0.0, description="start pose of the simulated rover, y")
     initial_theta_rad: float = param(
         0.0, unit="rad", ge=-math.pi, le=math.pi, description="start heading of the simulated rover"
     )
@@ -70,7 +70,7 @@ class Config:
     base_dir: Path = field(default_factory=Path.cwd)
 
 
-_SECTIONS: dict[str, type] = {
+SECTIONS: dict[str, type] = {
     "controller": ControllerParams,
     "vehicle": VehicleParams,
     "service": ServiceParams,
@@ -124,12 +124,12 @@ def apply_overrides(
 
 def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Config:
     """Validate a parsed TOML table into a :class:`Config`."""
-    allowed = (*_SECTIONS, "trajectory")
+    allowed = (*SECTIONS, "trajectory")
     for key in table:
         if key not in allowed:
             raise ConfigError(f"{source}: unknown section [{key}]; allowed: {', '.join(allowed)}")
     sections: dict[str, Any] = {}
-    for name, cls in _SECTIONS.items():
+    for name, cls in SECTIONS.items():
         sections[name] = parse_section(cls, _table(table, name, source), source, name)
     return Config(
         trajectory=_parse_trajectory(_table(table, "trajectory", source), source),

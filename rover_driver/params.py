@@ -41,15 +41,28 @@ def param(
     return field(default=default, metadata=metadata)
 
 
+#: the bound on world coordinates in config files (m): 1000 km, far beyond any field
+WORLD_LIMIT_M = 1e6
+
+
+def coordinate(default: float, *, description: str) -> Any:
+    """A world x or y coordinate in metres, within ±``WORLD_LIMIT_M``."""
+    return param(default, unit="m", ge=-WORLD_LIMIT_M, le=WORLD_LIMIT_M, description=description)
+
+
 def describe_bounds(f: Field[Any]) -> str:
     """Human-readable allowed values of a field, e.g. ``"> 0 and <= 100 (1/s)"``."""
     meta = f.metadata
     if meta.get("choices"):
         return "one of " + ", ".join(repr(c) for c in meta["choices"])
+    if isinstance(f.default, bool):
+        return "true or false"
+    if isinstance(f.default, str):
+        return "a string"
     parts = []
     for key, symbol in (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<=")):
         if meta.get(key) is not None:
             parts.append(f"{symbol} {meta[key]:g}")
-    text = " and ".join(parts) if parts else "any value"
+    text = " and ".join(parts) if parts else "any finite number"
     unit = meta.get("unit")
     return f"{text} ({unit})" if unit else text

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import ClassVar, Protocol
 
-from rover_driver.params import param
+from rover_driver.params import coordinate, param
 from rover_driver.types import Reference
 
 
@@ -73,8 +73,8 @@ class PaperPeriodic:
 class Line:
     """A straight line at constant speed from a start point along a fixed heading."""
 
-    start_x_m: float = param(0.0, unit="m", description="start point, world x")
-    start_y_m: float = param(0.0, unit="m", description="start point, world y")
+    start_x_m: float = coordinate(0.0, description="start point, world x")
+    start_y_m: float = coordinate(0.0, description="start point, world y")
     heading_rad: float = param(
         0.0, unit="rad", ge=-math.pi, le=math.pi, description="direction of travel"
     )
@@ -93,8 +93,8 @@ class Line:
 class Circle:
     """A circle at constant speed. The defaults start at the origin heading +x, turning left."""
 
-    center_x_m: float = param(0.0, unit="m", description="centre, world x")
-    center_y_m: float = param(2.0, unit="m", description="centre, world y")
+    center_x_m: float = coordinate(0.0, description="centre, world x")
+    center_y_m: float = coordinate(2.0, description="centre, world y")
     radius_m: float = param(2.0, unit="m", gt=0.0, le=10_000.0, description="radius")
     speed_mps: float = param(0.5, unit="m/s", gt=0.0, le=100.0, description="tangential speed")
     start_angle_rad: float = param(
@@ -131,8 +131,8 @@ class FigureEight:
     vanish together), so the heading is always defined.
     """
 
-    center_x_m: float = param(0.0, unit="m", description="centre (the crossing), world x")
-    center_y_m: float = param(0.0, unit="m", description="centre (the crossing), world y")
+    center_x_m: float = coordinate(0.0, description="centre (the crossing), world x")
+    center_y_m: float = coordinate(0.0, description="centre (the crossing), world y")
     half_length_m: float = param(3.0, unit="m", gt=0.0, le=10_000.0, description="a: half length")
     half_width_m: float = param(
         1.5, unit="m", gt=0.0, le=10_000.0, description="b: half width of each lobe"
