@@ -1,0 +1,25 @@
+"""Run every benchmark and print one table (``python -m benchmarks``)."""
+
+from __future__ import annotations
+
+import time
+
+from benchmarks import controller_step, paper_cases, tracking_vs_rate
+from benchmarks.common import Row, report
+
+#: the literal list of benchmarks, in the order they print
+BENCHMARKS = (controller_step, tracking_vs_rate, paper_cases)
+
+
+def main() -> None:
+    rows: list[Row] = []
+    for module in BENCHMARKS:
+        start = time.perf_counter()
+        rows += module.run()
+        name = module.__name__.rsplit(".", 1)[-1]
+        rows.append(Row(name, "wall time of this benchmark", time.perf_counter() - start, "s"))
+    report(rows, "latest")
+
+
+if __name__ == "__main__":
+    main()
