@@ -1,5 +1,6 @@
 """Differential-drive kinematics and the command limiter: every limit holds for any input."""
 
+import dataclasses
 import math
 
 import pytest
@@ -123,16 +124,7 @@ def test_without_elapsed_time_the_command_does_not_change(dt: float) -> None:
 def test_a_rate_limited_corner_is_pulled_back_inside_the_wheel_limits() -> None:
     # from (1.5, 0) asking (0, 3): per-axis steps give (1.3, 0.6), wheels (1.3 ± 0.15)/0.1
     # = 14.5 / 11.5, inside; make the wheel limit tight so the corner is outside
-    tight = VehicleParams(
-        wheel_radius_m=0.1,
-        track_width_m=0.5,
-        max_speed_mps=1.5,
-        max_yaw_rate_radps=3.0,
-        max_wheel_speed_radps=15.0,
-        max_accel_mps2=1.0,
-        max_decel_mps2=2.0,
-        max_yaw_accel_radps2=6.0,
-    )
+    tight = dataclasses.replace(VEHICLE, max_wheel_speed_radps=15.0)
     limiter = CommandLimiter(tight)
     limiter.reset(Twist(1.5, 0.0))
     out = limiter.limit(Twist(0.0, 3.0), 0.1)
