@@ -180,7 +180,8 @@ def _step_towards(current: float, target: float, max_step: float) -> float:
 
 
 def _fraction_within(start: float, end: float, limit: float) -> float:
-    """The largest f in [0, 1] with |start + f·(end − start)| <= limit, given |start| <= limit."""
-    if abs(end) <= limit:
+    """The largest f in [0, 1] with |start + f·(end − start)| <= limit, given |start| <= limit
+    (to rounding: a start a few ulps over the limit with end == start needs no pulling)."""
+    if abs(end) <= limit or end == start:
         return 1.0
     return max(0.0, (math.copysign(limit, end) - start) / (end - start))

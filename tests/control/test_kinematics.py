@@ -4,7 +4,7 @@ import dataclasses
 import math
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from rover_driver.control.kinematics import (
     CommandLimiter,
@@ -70,6 +70,8 @@ def _assert_within_limits(out, params: VehicleParams) -> None:
         max_size=30,
     )
 )
+# found by Hypothesis: a command left a rounding error over a wheel limit, then held (dt = 0)
+@example([(2.0, 0.0, 2.0), (-2.0, 2.00001, 2.0), (0.0, 0.0, 0.0)])
 def test_every_output_is_within_every_limit_for_any_input_sequence(requests) -> None:
     limiter = CommandLimiter(VEHICLE)
     previous = Twist(0.0, 0.0)
