@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import IntEnum
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,3 +70,17 @@ class Reference:
             math.isfinite(value)
             for value in (self.t, self.x, self.y, self.vx, self.vy, self.ax, self.ay)
         )
+
+
+class DriverState(IntEnum):
+    """The driver's state, as the service runs it and the links report it to the vehicle.
+
+    The values are the wire values of the CAN ``DriverHeartbeat.State`` signal.
+    """
+
+    IDLE = 0
+    WAITING_FOR_LINK = 1
+    WAITING_FOR_POSE = 2
+    TRACKING = 3
+    FINISHED = 4
+    FAILSAFE = 5
