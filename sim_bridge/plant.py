@@ -1,6 +1,8 @@
 """The rover as a kinematic unicycle (the paper's eq. 4), integrated exactly.
 
-Pure: ``step(state, command, dt) -> state``; no clock, no I/O. A command (v, ω) is held
+Pure: ``step(state, command, dt) -> state``; no clock, no I/O. :class:`SimulatedRover`
+wraps it with what a real rover adds (motor limits and lag, disturbances, pose noise,
+command delay), seeded so every run is the same. A command (v, ω) is held
 constant over the step (zero-order hold, as a real motor controller holds its last
 setpoint), and for constant (v, ω) eq. 4 has the closed-form solution::
 
@@ -16,10 +18,13 @@ to (−π, π] as a vehicle would report it.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
+import numpy as np
 from rover_driver.control.angles import wrap_to_pi
-from rover_driver.types import Pose2D, Twist
+from rover_driver.params import param
+from rover_driver.types import Pose2D, Twist, WheelSpeeds
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,3 +61,153 @@ def step(state: PlantState, command: Twist, dt: float) -> PlantState:
 def measure(state: PlantState) -> Pose2D:
     """The pose a vehicle reports: measurement time and heading wrapped to (−π, π]."""
     return Pose2D(t=state.t, x=state.x, y=state.y, theta=wrap_to_pi(state.theta))
+
+
+# --- the rover behind its motor controllers: wheels, disturbances, noise, delay ----------
+
+
+@dataclass(frozen=True, slots=True)
+class DisturbanceParams:
+    """Additive disturbances on v and ω: constant + A·sin(2π·f·t) + N(0, σ²) per step."""
+
+    v_constant_mps: float = param(0.0, unit="m/s", ge=-10.0, le=10.0, description="bias on v")
+    v_amplitude_mps: float = param(0.0, unit="m/s", ge=0.0, le=10.0, description="sine on v")
+    v_frequency_hz: float = param(0.1, unit="Hz", ge=0.0, le=100.0, description="its frequency")
+    v_noise_std_mps: float = param(
+        0.0, unit="m/s", ge=0.0, le=10.0, description="white noise on v, drawn every plant step"
+    )
+    omega_constant_radps: float = param(
+        0.0, unit="rad/s", ge=-10.0, le=10.0, description="bias on ω"
+    )
+    omega_amplitude_radps: float = param(
+        0.0, unit="rad/s", ge=0.0, le=10.0, description="sine on ω"
+    )
+    omega_frequency_hz: float = param(0.1, unit="Hz", ge=0.0, le=100.0, description="its frequency")
+    omega_noise_std_radps: float = param(
+        0.0, unit="rad/s", ge=0.0, le=10.0, description="white noise on ω, drawn every plant step"
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class PlantParams:
+    """``[simulator.plant]``: the simulated rover's geometry, motors and imperfections."""
+
+    wheel_radius_m: float = param(0.10, unit="m", gt=0.0, le=5.0, description="wheel radius")
+    track_width_m: float = param(0.50, unit="m", gt=0.0, le=20.0, description="track width")
+    max_wheel_speed_radps: float = param(
+        30.0, unit="rad/s", gt=0.0, le=1000.0, description="the motors' own speed limit"
+    )
+    wheel_time_constant_s: float = param(
+        0.0, unit="s", ge=0.0, le=10.0, description="first-order wheel response; 0: instant"
+    )
+    command_delay_s: float = param(
+        0.0, unit="s", ge=0.0, le=5.0, description="time from setpoint received to applied"
+    )
+    pose_noise_xy_m: float = param(
+        0.0, unit="m", ge=0.0, le=10.0, description="std of Gaussian noise on measured x and y"
+    )
+    pose_noise_theta_rad: float = param(
+        0.0, unit="rad", ge=0.0, le=1.0, description="std of Gaussian noise on measured θ"
+    )
+    seed: int = param(0, ge=0, le=2**32 - 1, description="seed of the noise and disturbances")
+    disturbance: DisturbanceParams = param(
+        default_factory=DisturbanceParams, description="additive disturbances on v and ω"
+    )
+
+
+def wheel_response(
+    current: float, command: float, dt: float, time_constant_s: float
+) -> tuple[float, float]:
+    """A first-order wheel driven by a held command over ``dt``: (speed at the end of the
+    step, mean speed over it), both exact; ``time_constant_s = 0`` is an instant wheel."""
+    if time_constant_s <= 0.0:
+        return command, command
+    decay = math.exp(-dt / time_constant_s)
+    end = command + (current - command) * decay
+    mean = command + (current - command) * time_constant_s / dt * (1.0 - decay)
+    return end, mean
+
+
+class SimulatedRover:
+    """The plant with wheels, disturbances, pose noise and command delay.
+
+    Not thread-safe on its own; the bus nodes lock around it. Wheel commands are clamped
+    to the motors' limit, wait ``command_delay_s`` and are then applied at the start of the
+    first plant step that begins at or after their due time. Over a step the wheels follow
+    their first-order response; the unicycle is advanced with their mean speeds plus the
+    disturbance (exact for instant wheels, a very close approximation otherwise).
+    """
+
+    def __init__(self, params: PlantParams | None = None, start: Pose2D | None = None) -> None:
+        self.params = params or PlantParams()
+        start = start or Pose2D(0.0, 0.0, 0.0, 0.0)
+        self.state = PlantState(start.t, start.x, start.y, start.theta)
+        self.wheels = WheelSpeeds(0.0, 0.0)  # the actual wheel speeds
+        self._target = WheelSpeeds(0.0, 0.0)
+        self._pending: deque[tuple[float, WheelSpeeds]] = deque()
+        self._rng = np.random.default_rng(self.params.seed)
+        self.last_disturbance = Twist(0.0, 0.0)
+
+    def command(self, wheels: WheelSpeeds) -> None:
+        """A wheel setpoint received now (at ``state.t``)."""
+        limit = self.params.max_wheel_speed_radps
+        clamped = WheelSpeeds(
+            min(max(wheels.left, -limit), limit), min(max(wheels.right, -limit), limit)
+        )
+        self._pending.append((self.state.t + self.params.command_delay_s, clamped))
+
+    def stop(self) -> None:
+        """Zero the wheel targets now (a motor controller's watchdog; no delay)."""
+        self._pending.clear()
+        self._target = WheelSpeeds(0.0, 0.0)
+
+    @property
+    def wheels_saturated(self) -> bool:
+        limit = self.params.max_wheel_speed_radps
+        return abs(self._target.left) >= limit or abs(self._target.right) >= limit
+
+    def advance(self, dt: float) -> PlantState:
+        if not dt > 0.0:
+            return self.state
+        p = self.params
+        while self._pending and self._pending[0][0] <= self.state.t + 1e-12:
+            self._target = self._pending.popleft()[1]
+        left_end, left_mean = wheel_response(
+            self.wheels.left, self._target.left, dt, p.wheel_time_constant_s
+        )
+        right_end, right_mean = wheel_response(
+            self.wheels.right, self._target.right, dt, p.wheel_time_constant_s
+        )
+        v = 0.5 * p.wheel_radius_m * (left_mean + right_mean)
+        omega = p.wheel_radius_m * (right_mean - left_mean) / p.track_width_m
+        self.last_disturbance = self._disturbance(self.state.t)
+        command = Twist(v + self.last_disturbance.v, omega + self.last_disturbance.omega)
+        self.wheels = WheelSpeeds(left_end, right_end)
+        self.state = step(self.state, command, dt)
+        return self.state
+
+    def _disturbance(self, t: float) -> Twist:
+        d = self.params.disturbance
+        v = d.v_constant_mps + d.v_amplitude_mps * math.sin(2.0 * math.pi * d.v_frequency_hz * t)
+        omega = d.omega_constant_radps + d.omega_amplitude_radps * math.sin(
+            2.0 * math.pi * d.omega_frequency_hz * t
+        )
+        if d.v_noise_std_mps > 0.0:
+            v += float(self._rng.normal(0.0, d.v_noise_std_mps))
+        if d.omega_noise_std_radps > 0.0:
+            omega += float(self._rng.normal(0.0, d.omega_noise_std_radps))
+        return Twist(v, omega)
+
+    def measure(self) -> Pose2D:
+        """The pose as the vehicle reports it now: noisy if configured, θ wrapped."""
+        p = self.params
+        pose = measure(self.state)
+        if p.pose_noise_xy_m == 0.0 and p.pose_noise_theta_rad == 0.0:
+            return pose
+        nx, ny, nt = self._rng.normal(0.0, 1.0, 3)
+        return Pose2D(
+            t=pose.t,
+            x=pose.x + p.pose_noise_xy_m * float(nx),
+            y=pose.y + p.pose_noise_xy_m * float(ny),
+            theta=wrap_to_pi(pose.theta + p.pose_noise_theta_rad * float(nt)),
+        )

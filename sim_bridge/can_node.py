@@ -1,0 +1,230 @@
+"""The simulated rover on a CAN bus, speaking the driver's own protocol (same codec).
+
+It publishes the pose (both halves, same counter, with the measurement time), the wheel
+feedback and its status at configured rates; it applies every valid wheel setpoint it
+receives (after the plant's command delay) and, as a motor controller's watchdog does,
+stops the wheels when no valid setpoint has arrived for ``setpoint_timeout_s``.
+
+Time is the simulation's (``rover.state.t``): the node is driven by a runner
+(:mod:`sim_bridge.runner`) in real time or in lock-step.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+import can
+from rover_driver.links.can import (
+    DRIVER_FRAMES,
+    CanLinkParams,
+    frame_from_message,
+    message_from_frame,
+    open_bus,
+)
+from rover_driver.links.can_codec import (
+    CounterCheck,
+    CounterSource,
+    FrameKind,
+    Rejection,
+    RoverCanCodec,
+    VehicleState,
+)
+from rover_driver.params import param
+from rover_driver.types import DriverState, WheelSpeeds
+
+from sim_bridge.plant import SimulatedRover
+
+log = logging.getLogger(__name__)
+_US_WRAP = 1 << 32
+
+
+@dataclass(frozen=True, slots=True)
+class CanNodeParams:
+    """``[simulator.can]``: what the simulated rover publishes and its watchdog."""
+
+    pose_rate_hz: float = param(100.0, unit="Hz", ge=1.0, le=1000.0, description="pose frames")
+    feedback_rate_hz: float = param(
+        50.0, unit="Hz", ge=1.0, le=1000.0, description="wheel feedback frames"
+    )
+    status_rate_hz: float = param(10.0, unit="Hz", ge=0.5, le=100.0, description="status frames")
+    setpoint_timeout_s: float = param(
+        0.3, unit="s", gt=0.0, le=10.0, description="watchdog: stop the wheels after this silence"
+    )
+
+
+class _Listener(can.Listener):
+    def __init__(self, node: CanSimNode) -> None:
+        self._node = node
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self._node._on_message(msg)
+
+    def on_error(self, exc: Exception) -> None:
+        log.warning("sim CAN node: bus error %s", exc)
+        time.sleep(0.05)
+
+    def stop(self) -> None:
+        pass
+
+
+class CanSimNode:
+    def __init__(
+        self,
+        rover: SimulatedRover,
+        bus_params: CanLinkParams | None = None,
+        params: CanNodeParams | None = None,
+    ) -> None:
+        self.rover = rover
+        self.bus_params = bus_params or CanLinkParams()
+        self.params = params or CanNodeParams()
+        self.codec = RoverCanCodec(self.bus_params.ids)
+        self._lock = threading.Condition()
+        self._counters_in = CounterCheck(
+            self.bus_params.max_counter_delta, self.bus_params.counter_resync_s
+        )
+        self._counters_out = CounterSource()
+        self.rejected: Counter[str] = Counter()
+        self.setpoints_received = 0
+        self.last_setpoint: WheelSpeeds | None = None
+        self.driver_state: DriverState | None = None
+        self.watchdog_tripped = False
+        self._last_setpoint_t: float | None = None
+        self._next_due = {"pose": 0.0, "feedback": 0.0, "status": 0.0}
+        self._bus: Any = None
+        self._notifier: can.Notifier | None = None
+
+    # --- lifecycle --------------------------------------------------------------------
+
+    def open(self) -> None:
+        self._bus = open_bus(self.bus_params)
+        self._notifier = can.Notifier(self._bus, [_Listener(self)], timeout=0.05)
+        start = self.rover.state.t
+        self._next_due = dict.fromkeys(self._next_due, start)
+
+    def close(self) -> None:
+        if self._notifier is not None:
+            self._notifier.stop(timeout=1.0)
+            self._notifier = None
+        if self._bus is not None:
+            self._bus.shutdown()
+            self._bus = None
+
+    def __enter__(self) -> CanSimNode:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- time steps (called by a runner) ----------------------------------------------
+
+    def advance(self, dt: float) -> None:
+        """Advance the plant by ``dt`` and apply the watchdog."""
+        with self._lock:
+            self.rover.advance(dt)
+            t = self.rover.state.t
+            silence_s = 0.0 if self._last_setpoint_t is None else t - self._last_setpoint_t
+            if silence_s > self.params.setpoint_timeout_s and not self.watchdog_tripped:
+                self.watchdog_tripped = True
+                self.rover.stop()
+                log.warning("sim CAN node: no setpoint for %.3f s, wheels stopped", silence_s)
+
+    def publish_due(self) -> None:
+        """Send whatever is due at the current simulation time (real-time runs)."""
+        t = self.rover.state.t
+        schedule = (
+            ("pose", self.params.pose_rate_hz, self.publish_pose),
+            ("feedback", self.params.feedback_rate_hz, self.publish_feedback),
+            ("status", self.params.status_rate_hz, self.publish_status),
+        )
+        for what, rate_hz, publish in schedule:
+            if t + 1e-9 >= self._next_due[what]:
+                self._next_due[what] = max(self._next_due[what] + 1.0 / rate_hz, t)
+                publish()
+
+    def publish_pose(self) -> None:
+        with self._lock:
+            pose = self.rover.measure()
+        counter = self._counters_out.next(FrameKind.POSE_POSITION)
+        self._counters_out.next(FrameKind.POSE_HEADING)
+        meas_us = round(pose.t * 1e6) % _US_WRAP
+        self._send(self.codec.encode(FrameKind.POSE_POSITION, {"X": pose.x, "Y": pose.y}, counter))
+        self._send(
+            self.codec.encode(
+                FrameKind.POSE_HEADING, {"Heading": pose.theta, "MeasTime": meas_us}, counter
+            )
+        )
+
+    def publish_feedback(self) -> None:
+        with self._lock:
+            wheels = self.rover.wheels
+        counter = self._counters_out.next(FrameKind.WHEEL_FEEDBACK)
+        signals = {"Left": _clip(wheels.left, 300.0), "Right": _clip(wheels.right, 300.0)}
+        self._send(self.codec.encode(FrameKind.WHEEL_FEEDBACK, signals, counter))
+
+    def publish_status(self) -> None:
+        with self._lock:
+            if self.watchdog_tripped:
+                state = VehicleState.STOPPED
+            elif self._last_setpoint_t is None:
+                state = VehicleState.READY
+            else:
+                state = VehicleState.DRIVING
+            signals: dict[str, float] = {
+                "State": int(state),
+                "SetpointTimeout": int(self.watchdog_tripped),
+                "WheelLimit": int(self.rover.wheels_saturated),
+                "MotorFault": 0,
+                "EmergencyStop": 0,
+                "LocalisationLost": 0,
+            }
+        counter = self._counters_out.next(FrameKind.VEHICLE_STATUS)
+        self._send(self.codec.encode(FrameKind.VEHICLE_STATUS, signals, counter))
+
+    def wait_for_setpoints(self, count: int, timeout_s: float) -> bool:
+        """Block until ``count`` valid setpoints have arrived in all (lock-step runs)."""
+        with self._lock:
+            return self._lock.wait_for(lambda: self.setpoints_received >= count, timeout_s)
+
+    # --- bus side ---------------------------------------------------------------------
+
+    def _send(self, frame: Any) -> None:
+        if self._bus is None:
+            return
+        try:
+            self._bus.send(message_from_frame(frame), timeout=0.002)
+        except (can.CanError, OSError) as exc:
+            log.warning("sim CAN node: send failed: %s", exc)
+
+    def _on_message(self, msg: can.Message) -> None:
+        decoded = self.codec.decode(frame_from_message(msg), accept=DRIVER_FRAMES)
+        with self._lock:
+            if isinstance(decoded, Rejection):
+                self.rejected[decoded.value] += 1
+                return
+            rejection = self._counters_in.check(decoded.kind, decoded.counter, time.monotonic())
+            if rejection is not None:
+                self.rejected[rejection.value] += 1
+                return
+            if decoded.kind is FrameKind.WHEEL_SETPOINT:
+                wheels = WheelSpeeds(decoded.signals["Left"], decoded.signals["Right"])
+                self.rover.command(wheels)
+                self.last_setpoint = wheels
+                self._last_setpoint_t = self.rover.state.t
+                self.watchdog_tripped = False
+                self.setpoints_received += 1
+                self._lock.notify_all()
+            elif decoded.kind is FrameKind.DRIVER_HEARTBEAT:
+                try:
+                    self.driver_state = DriverState(int(decoded.signals["State"]))
+                except ValueError:
+                    self.rejected[Rejection.OUT_OF_RANGE.value] += 1
+
+
+def _clip(value: float, limit: float) -> float:
+    return min(max(value, -limit), limit)
