@@ -9,7 +9,11 @@ A config file has one table per component; every key has a default, a unit and a
     [trajectory]            name, duration_s
     [trajectory.<name>]     that trajectory's parameters
     [service]               ServiceParams      (loop rate)
+    [link]                  kind
+    [link.<kind>]           that transport's parameters (CanLinkParams, ...)
     [simulator]             SimulatorParams    (the simulated rover's start pose)
+    [simulator.plant]       PlantParams        (wheels, disturbances, noise, delay)
+    [simulator.can]         CanNodeParams      (its CAN node: rates, watchdog)
 
 Anything wrong fails at start-up with a :class:`ConfigError` naming the file, the key, the
 value and what is allowed. Components receive only their own section.
@@ -26,14 +30,22 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
+from sim_bridge.can_node import CanNodeParams
+from sim_bridge.plant import PlantParams
+
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import PaperAperiodic
 from rover_driver.errors import ConfigError
+from rover_driver.links.can import CanLinkParams
 from rover_driver.params import coordinate, describe_bounds, param
 from rover_driver.trajectory_catalog import TRAJECTORY_KINDS
+from rover_driver.types import Pose2D
 
 T = TypeVar("T")
+
+#: the transports' parameter classes by kind: the keys of [link.<kind>]
+LINK_PARAMS: dict[str, type] = {"can": CanLinkParams}
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,11 +55,41 @@ class ServiceParams:
 
 @dataclass(frozen=True, slots=True)
 class SimulatorParams:
+    """``[simulator]``: the simulated rover (in-process or ``sim-bridge``)."""
+
     initial_x_m: float = coordinate(0.0, description="start pose of the simulated rover, x")
     initial_y_m: float = coordinate(0.0, description="start pose of the simulated rover, y")
     initial_theta_rad: float = param(
         0.0, unit="rad", ge=-math.pi, le=math.pi, description="start heading of the simulated rover"
     )
+    plant: PlantParams = param(default_factory=PlantParams, description="the simulated rover")
+    can: CanNodeParams = param(default_factory=CanNodeParams, description="its CAN node")
+
+    def start_pose(self) -> Pose2D:
+        return Pose2D(0.0, self.initial_x_m, self.initial_y_m, self.initial_theta_rad)
+
+
+@dataclass(frozen=True, slots=True)
+class TrajectoryOptions:
+    """The scalar keys of ``[trajectory]``."""
+
+    name: str = param(
+        "paper_aperiodic", choices=tuple(TRAJECTORY_KINDS), description="which trajectory"
+    )
+    duration_s: float = param(
+        0.0,
+        unit="s",
+        ge=0.0,
+        le=1e6,
+        description="run length; 0: the trajectory's own end (its last waypoint), or 20 s",
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class LinkOptions:
+    """The scalar keys of ``[link]``."""
+
+    kind: str = param("can", choices=tuple(LINK_PARAMS), description="which transport")
 
 
 @dataclass(frozen=True)
@@ -60,12 +102,21 @@ class TrajectoryConfig:
 
 
 @dataclass(frozen=True)
+class LinkConfig:
+    """``[link]``: which transport, and its parameters from ``[link.<kind>]``."""
+
+    kind: str = "can"
+    params: object = field(default_factory=CanLinkParams)
+
+
+@dataclass(frozen=True)
 class Config:
     controller: ControllerParams = field(default_factory=ControllerParams)
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     service: ServiceParams = field(default_factory=ServiceParams)
     simulator: SimulatorParams = field(default_factory=SimulatorParams)
+    link: LinkConfig = field(default_factory=LinkConfig)
     source: str = "<defaults>"
     base_dir: Path = field(default_factory=Path.cwd)
 
@@ -76,7 +127,6 @@ SECTIONS: dict[str, type] = {
     "service": ServiceParams,
     "simulator": SimulatorParams,
 }
-_TRAJECTORY_KEYS = ("name", "duration_s")
 
 
 def load_config(path: Path | str | None, overrides: Sequence[str] = ()) -> Config:
@@ -124,54 +174,65 @@ def apply_overrides(
 
 def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Config:
     """Validate a parsed TOML table into a :class:`Config`."""
-    allowed = (*SECTIONS, "trajectory")
+    allowed = (*SECTIONS, "trajectory", "link")
     for key in table:
         if key not in allowed:
             raise ConfigError(f"{source}: unknown section [{key}]; allowed: {', '.join(allowed)}")
     sections: dict[str, Any] = {}
     for name, cls in SECTIONS.items():
         sections[name] = parse_section(cls, _table(table, name, source), source, name)
+    trajectory, trajectory_params = _parse_kinds(
+        _table(table, "trajectory", source),
+        source,
+        "trajectory",
+        options_cls=TrajectoryOptions,
+        selector="name",
+        kinds=TRAJECTORY_KINDS,
+    )
+    link, link_params = _parse_kinds(
+        _table(table, "link", source),
+        source,
+        "link",
+        options_cls=LinkOptions,
+        selector="kind",
+        kinds=LINK_PARAMS,
+    )
     return Config(
-        trajectory=_parse_trajectory(_table(table, "trajectory", source), source),
+        trajectory=TrajectoryConfig(trajectory.name, trajectory.duration_s, trajectory_params),
+        link=LinkConfig(link.kind, link_params),
         source=source,
         base_dir=base_dir,
         **sections,
     )
 
 
-def _parse_trajectory(table: Mapping[str, Any], source: str) -> TrajectoryConfig:
-    name = table.get("name", TrajectoryConfig.name)
-    if name not in TRAJECTORY_KINDS:
-        raise ConfigError(
-            f"{source}: [trajectory] name = {name!r}: must be one of "
-            + ", ".join(repr(k) for k in TRAJECTORY_KINDS)
-        )
-    for key, value in table.items():
-        if key not in _TRAJECTORY_KEYS and not (
-            key in TRAJECTORY_KINDS and isinstance(value, dict)
-        ):
+def _parse_kinds(
+    table: Mapping[str, Any],
+    source: str,
+    section: str,
+    *,
+    options_cls: type[T],
+    selector: str,
+    kinds: Mapping[str, type],
+) -> tuple[T, object]:
+    """A section that selects one of several kinds (``[trajectory] name``, ``[link] kind``)
+    and holds each kind's parameters in a ``[section.<kind>]`` table. Every such table
+    present is validated, so a typo in one that is not selected today still fails now."""
+    scalars = {k: v for k, v in table.items() if not (k in kinds and isinstance(v, dict))}
+    for key, value in scalars.items():
+        if isinstance(value, dict):
             raise ConfigError(
-                f"{source}: [trajectory] unknown key {key!r}; allowed: "
-                + ", ".join(_TRAJECTORY_KEYS)
-                + ", and a [trajectory.<name>] table for one of "
-                + ", ".join(TRAJECTORY_KINDS)
+                f"{source}: [{section}.{key}] is not a known table; allowed: "
+                + ", ".join(f"[{section}.{k}]" for k in kinds)
             )
-    duration = table.get("duration_s", 0.0)
-    if isinstance(duration, bool) or not isinstance(duration, int | float):
-        raise ConfigError(f"{source}: [trajectory] duration_s = {duration!r}: must be a number (s)")
-    if not (math.isfinite(duration) and 0.0 <= duration <= 1e6):
-        raise ConfigError(
-            f"{source}: [trajectory] duration_s = {duration!r}: must be >= 0 and <= 1e+06 (s);"
-            " 0 means the trajectory's own end (20 s for endless shapes)"
-        )
-    # every [trajectory.<kind>] table present is validated, so a typo in one that is not
-    # selected today still fails now rather than on the day it is selected
+    options = parse_section(options_cls, scalars, source, section)
+    selected = getattr(options, selector)
     params: dict[str, object] = {
-        kind: parse_section(cls, _table(table, kind, source), source, f"trajectory.{kind}")
-        for kind, cls in TRAJECTORY_KINDS.items()
-        if kind in table or kind == name
+        kind: parse_section(cls, _table(table, kind, source), source, f"{section}.{kind}")
+        for kind, cls in kinds.items()
+        if kind in table or kind == selected
     }
-    return TrajectoryConfig(name=name, duration_s=float(duration), params=params[name])
+    return options, params[selected]
 
 
 def parse_section(cls: type[T], table: Mapping[str, Any], source: str, section: str) -> T:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import typing
 
-from rover_driver.config import SECTIONS
+from rover_driver.config import LINK_PARAMS, SECTIONS, LinkOptions, TrajectoryOptions
 from rover_driver.params import describe_bounds
 from rover_driver.trajectory_catalog import TRAJECTORY_KINDS
 
@@ -53,11 +53,14 @@ def section_markdown(cls: type, section: str) -> str:
 
 def markdown() -> str:
     parts = [section_markdown(cls, name) for name, cls in SECTIONS.items()]
+    parts.append(section_markdown(TrajectoryOptions, "trajectory"))
     parts += [
         section_markdown(cls, f"trajectory.{name}")
         for name, cls in TRAJECTORY_KINDS.items()
         if dataclasses.fields(cls)
     ]
+    parts.append(section_markdown(LinkOptions, "link"))
+    parts += [section_markdown(cls, f"link.{name}") for name, cls in LINK_PARAMS.items()]
     return "\n".join(parts)
 
 

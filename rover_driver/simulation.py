@@ -10,14 +10,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
-from rover_driver.control.double_loop import ControllerParams, DoubleLoopController
+from rover_driver.control.double_loop import ControllerParams, ControlOutput, DoubleLoopController
 from rover_driver.control.kinematics import CommandLimiter, VehicleParams
 from rover_driver.control.trajectories import Trajectory
+from rover_driver.errors import LinkError
+from rover_driver.links.base import LinkBase
 from rover_driver.tracking import TrackingTrace
-from rover_driver.types import Pose2D
+from rover_driver.types import Pose2D, Reference, Twist, WheelSpeeds
 from sim_bridge import plant
 
 
@@ -37,6 +40,37 @@ class SimulationSetup:
             raise ValueError(f"rate_hz must be finite and > 0, got {self.rate_hz!r}")
 
 
+class _TraceBuilder:
+    """Collects one row per control period and builds the :class:`TrackingTrace`."""
+
+    def __init__(self) -> None:
+        self._rows: list[tuple[float, ...]] = []
+
+    def add(
+        self, t: float, pose: Pose2D, reference: Reference, output: ControlOutput, command: Twist
+    ) -> None:
+        """One period at trajectory time ``t``: the measured pose and what came of it."""
+        self._rows.append(
+            (
+                t,
+                pose.x,
+                pose.y,
+                pose.theta,
+                reference.x,
+                reference.y,
+                output.theta_d,
+                output.theta_d_dot,
+                output.theta_e,
+                command.v,
+                command.omega,
+            )
+        )
+
+    def build(self) -> TrackingTrace:
+        columns = np.asarray(self._rows, dtype=np.float64).reshape(-1, 11).T
+        return TrackingTrace(*columns)
+
+
 def simulate(setup: SimulationSetup) -> TrackingTrace:
     """Run the closed loop for ``duration_s`` and return one sample per period (+ the end)."""
     dt = 1.0 / setup.rate_hz
@@ -45,7 +79,7 @@ def simulate(setup: SimulationSetup) -> TrackingTrace:
     limiter = CommandLimiter(setup.vehicle)
     start = setup.initial_pose
     state = plant.PlantState(0.0, start.x, start.y, start.theta)
-    columns: dict[str, list[float]] = {name: [] for name in TrackingTrace.__dataclass_fields__}
+    trace = _TraceBuilder()
     for k in range(steps + 1):
         t = k * dt
         state = plant.PlantState(t, state.x, state.y, state.theta)  # no float drift in t
@@ -53,19 +87,50 @@ def simulate(setup: SimulationSetup) -> TrackingTrace:
         reference = setup.trajectory.sample(t)
         output = controller.step(pose, reference, dt)
         command = limiter.limit(output.twist, dt).twist
-        for name, value in (
-            ("t", t),
-            ("x", pose.x),
-            ("y", pose.y),
-            ("theta", state.theta),
-            ("x_ref", reference.x),
-            ("y_ref", reference.y),
-            ("theta_d", output.theta_d),
-            ("theta_d_dot", output.theta_d_dot),
-            ("theta_e", output.theta_e),
-            ("v", command.v),
-            ("omega", command.omega),
-        ):
-            columns[name].append(value)
+        trace.add(t, pose, reference, output, command)
         state = plant.step(state, command, dt)
-    return TrackingTrace(**{name: np.asarray(values) for name, values in columns.items()})
+    return trace.build()
+
+
+class LockStepVehicle(Protocol):
+    """A simulated vehicle on a bus that a lock-step loop can drive step by step."""
+
+    def publish_pose(self) -> None: ...
+    def wait_for_setpoints(self, count: int, timeout_s: float) -> bool: ...
+    def advance(self, dt: float) -> None: ...
+
+
+def simulate_over_link(
+    setup: SimulationSetup, link: LinkBase, vehicle: LockStepVehicle, timeout_s: float = 2.0
+) -> TrackingTrace:
+    """The closed loop of :func:`simulate`, but through a real link and a simulated vehicle
+    on a bus, in lock-step: each period the vehicle publishes its pose, the driver waits for
+    it on the link, computes, sends the setpoint, the vehicle waits for that and advances.
+
+    The controller's ``dt`` is the difference of the poses' measurement times, and the
+    trajectory is sampled at the pose's measurement time since the first pose: what the
+    service does. ``link`` and ``vehicle`` must be open; a missing pose or setpoint raises
+    :class:`LinkError` after ``timeout_s``.
+    """
+    dt = 1.0 / setup.rate_hz
+    steps = round(setup.duration_s * setup.rate_hz)
+    controller = DoubleLoopController(setup.controller)
+    limiter = CommandLimiter(setup.vehicle)
+    trace = _TraceBuilder()
+    start_t: float | None = None
+    previous_t = -math.inf
+    for k in range(steps + 1):
+        vehicle.publish_pose()
+        pose = link.wait_for_pose(previous_t, timeout_s).pose
+        step_dt = dt if start_t is None else pose.t - previous_t
+        start_t = pose.t if start_t is None else start_t
+        previous_t = pose.t
+        reference = setup.trajectory.sample(pose.t - start_t)
+        output = controller.step(pose, reference, step_dt)
+        command = limiter.limit(output.twist, step_dt)
+        link.send(command.wheels if link.command_type is WheelSpeeds else command.twist)
+        if not vehicle.wait_for_setpoints(k + 1, timeout_s):
+            raise LinkError(f"the simulated vehicle got no setpoint {k + 1} within {timeout_s} s")
+        trace.add(pose.t - start_t, pose, reference, output, command.twist)
+        vehicle.advance(dt)
+    return trace.build()

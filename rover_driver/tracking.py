@@ -17,8 +17,9 @@ FloatArray = npt.NDArray[np.float64]
 
 @dataclass(frozen=True)
 class TrackingTrace:
-    """One sample per control period (SI units). ``theta`` is the measured heading,
-    ``theta_d`` the controller's desired heading (continuous in full mode)."""
+    """One sample per control period (SI units). ``theta`` is the measured heading (wrapped
+    to (−π, π] as a vehicle reports it), ``theta_d`` the controller's desired heading
+    (continuous in full mode)."""
 
     t: FloatArray
     x: FloatArray
