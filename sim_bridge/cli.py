@@ -1,28 +1,61 @@
 """``sim-bridge``: run the simulated rover.
 
-``sim-bridge open-loop`` drives the plant with a constant (v, ω) and prints its path as CSV
-(t, x, y, θ), a quick way to check the plant model and a vehicle's geometry by hand. The
-bus nodes (``sim-bridge can``, ``sim-bridge mavlink``) arrive with the link issues.
+* ``sim-bridge can``: the rover on a CAN bus, speaking the driver's protocol, in real time.
+  With ``--config`` it takes the bus and ids from ``[link.can]`` and the rover from
+  ``[simulator]`` of the driver's own config file, so both ends agree. python-can's
+  ``virtual`` bus only reaches buses of the same process: for a separate process use
+  ``--interface socketcan --channel vcan0`` on a Linux host.
+* ``sim-bridge open-loop``: drive the plant with a constant (v, ω) and print its path as
+  CSV (t, x, y, θ), a quick way to check the plant model and a vehicle's geometry.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
+import logging
 import math
+import signal
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+from types import FrameType
 
+from rover_driver.config import load_config
+from rover_driver.errors import RoverError
+from rover_driver.links.can import CanLinkParams
 from rover_driver.types import Twist
 
 from sim_bridge import plant
+from sim_bridge.can_node import CanSimNode
+from sim_bridge.runner import RealTimeRunner
+
+log = logging.getLogger("sim_bridge")
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sim-bridge", description="The simulated rover.")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    can_cmd = commands.add_parser(
+        "can", help="run the simulated rover on a CAN bus in real time (until Ctrl-C)"
+    )
+    can_cmd.add_argument("--config", type=Path, help="driver config: [link.can] and [simulator]")
+    can_cmd.add_argument("--interface", help="python-can interface (overrides the config)")
+    can_cmd.add_argument("--channel", help="bus channel, e.g. vcan0 (overrides the config)")
+    can_cmd.add_argument("--bitrate", type=int, help="bit/s (overrides the config)")
+    can_cmd.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key"
+    )
+    can_cmd.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    can_cmd.add_argument(
+        "--step", type=float, default=0.001, metavar="S", help="plant step (default 0.001 s)"
+    )
+
     open_loop = commands.add_parser(
-        "open-loop",
-        help="drive the plant with a constant (v, ω) and print t,x,y,theta as CSV",
+        "open-loop", help="drive the plant with a constant (v, ω) and print t,x,y,theta as CSV"
     )
     open_loop.add_argument("--v", type=float, default=0.5, help="forward speed (m/s)")
     open_loop.add_argument("--omega", type=float, default=0.0, help="yaw rate (rad/s)")
@@ -33,17 +66,73 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.debug else logging.WARNING,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
+    logging.getLogger("sim_bridge").setLevel(logging.DEBUG if args.debug else logging.INFO)
+    try:
+        return run_can(args) if args.command == "can" else run_open_loop(args)
+    except RoverError as exc:
+        if args.debug:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+
+
+def run_can(args: argparse.Namespace) -> int:
+    overrides = [*args.set, "link.kind=can"]
+    for key in ("interface", "channel"):
+        if getattr(args, key) is not None:  # as a TOML string, so "0" stays a string
+            overrides.append(f"link.can.{key}={json.dumps(getattr(args, key))}")
+    if args.bitrate is not None:
+        overrides.append(f"link.can.bitrate={args.bitrate}")
+    config = load_config(args.config, overrides)
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise RoverError(f"--duration must be > 0, got {args.duration}")
+    if not (math.isfinite(args.step) and 1e-4 <= args.step <= 0.1):
+        raise RoverError(f"--step must be within 0.0001..0.1 s, got {args.step}")
+    bus_params = config.link.params
+    assert isinstance(bus_params, CanLinkParams)
+    sim = config.simulator
+    rover = plant.SimulatedRover(sim.plant, sim.start_pose())
+    node = CanSimNode(rover, bus_params, sim.can)
+    runner = RealTimeRunner(node, step_s=args.step)
+
+    def stop(signum: int, frame: FrameType | None) -> None:
+        del signum, frame
+        runner.stop(timeout_s=0.0)
+
+    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with node:
+            log.info(
+                "simulated rover on %s %s, ids %s, plant %s",
+                bus_params.interface or "(python-can config)",
+                bus_params.channel or "",
+                node.codec.frame_ids(),
+                dataclasses.asdict(sim.plant),
+            )
+            runner.run_for(math.inf if args.duration is None else args.duration)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    print(
+        f"simulated {rover.state.t:.3f} s: {node.setpoints_received} setpoints, "
+        f"rejected {dict(node.rejected) or 'none'}, watchdog "
+        f"{'tripped' if node.watchdog_tripped else 'ok'}"
+    )
+    return 0
+
+
+def run_open_loop(args: argparse.Namespace) -> int:
     values = (args.v, args.omega, args.duration, args.rate)
     if not all(math.isfinite(v) for v in values) or args.duration <= 0 or args.rate <= 0:
-        print(
-            "error: --v and --omega must be finite; --duration and --rate must be > 0",
-            file=sys.stderr,
-        )
-        return 1
+        raise RoverError("--v and --omega must be finite; --duration and --rate must be > 0")
     rows = round(args.duration * args.rate)
     if rows > 1_000_000:
-        print("error: more than 1,000,000 rows requested", file=sys.stderr)
-        return 1
+        raise RoverError("more than 1,000,000 rows requested")
     dt = 1.0 / args.rate
     state = plant.PlantState(0.0, 0.0, 0.0, 0.0)
     command = Twist(args.v, args.omega)

@@ -11,3 +11,47 @@ from hypothesis import settings
 settings.register_profile("deterministic", derandomize=True, database=None)
 settings.register_profile("explore", max_examples=2000)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))
+
+
+# --- leak guard: every test must close the buses and stop the threads it starts ---------
+
+import threading  # noqa: E402
+import time  # noqa: E402
+import weakref  # noqa: E402
+
+import can  # noqa: E402
+import pytest  # noqa: E402
+
+_buses: "weakref.WeakSet[can.BusABC]" = weakref.WeakSet()
+_original_bus_init = can.BusABC.__init__
+
+
+def _tracking_init(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+    _original_bus_init(self, *args, **kwargs)
+    _buses.add(self)
+
+
+can.BusABC.__init__ = _tracking_init  # type: ignore[method-assign]
+
+THREAD_GRACE_S = 2.0
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_buses_or_threads():
+    """Fails a test that leaves a python-can bus open or a thread running behind it."""
+    threads_before = set(threading.enumerate())
+    buses_before = set(_buses)
+    yield
+    leaked_buses = [b for b in _buses if b not in buses_before and not b._is_shutdown]
+    for bus in leaked_buses:
+        bus.shutdown()
+    deadline = time.monotonic() + THREAD_GRACE_S
+    while True:
+        leaked_threads = [
+            t for t in threading.enumerate() if t not in threads_before and t.is_alive()
+        ]
+        if not leaked_threads or time.monotonic() > deadline:
+            break
+        time.sleep(0.01)
+    assert not leaked_buses, f"test left CAN buses open: {leaked_buses}"
+    assert not leaked_threads, f"test left threads running: {leaked_threads}"

@@ -169,7 +169,7 @@ class RoverCanCodec:
             )
         except (cantools.database.EncodeError, KeyError, ValueError, TypeError) as exc:
             raise LinkError(f"cannot encode {message.name} {signals}: {exc}") from exc
-        data = payload[:7] + bytes([_checksum(message.frame_id, payload)])
+        data = payload[:7] + bytes([frame_checksum(message.frame_id, payload)])
         return CanFrame(message.frame_id, data)
 
     # --- decoding ---------------------------------------------------------------------
@@ -193,7 +193,7 @@ class RoverCanCodec:
         data = bytes(frame.data)
         if len(data) != FRAME_LENGTH:
             return Rejection.WRONG_LENGTH
-        if data[7] != _checksum(frame.arbitration_id, data):
+        if data[7] != frame_checksum(frame.arbitration_id, data):
             return Rejection.BAD_CHECKSUM
         try:
             signals = self._messages[kind].decode(data, decode_choices=False, scaling=True)
@@ -209,9 +209,14 @@ class RoverCanCodec:
         return Decoded(kind, counter, {k: float(v) for k, v in signals.items()})
 
 
-def _checksum(frame_id: int, payload: bytes) -> int:
-    """CRC-8 SAE J1850 over the data id (frame id, low byte first) and bytes 0..6."""
-    return int(_CRC.checksum(bytes([frame_id & 0xFF, (frame_id >> 8) & 0xFF]) + payload[:7]))
+def crc8_sae_j1850(data: bytes) -> int:
+    """CRC-8 SAE J1850 (poly 0x1D, init 0xFF, xor-out 0xFF) of ``data``."""
+    return int(_CRC.checksum(data))
+
+
+def frame_checksum(frame_id: int, payload: bytes) -> int:
+    """The frame's CRC: over the data id (frame id, low byte first) and bytes 0..6."""
+    return crc8_sae_j1850(bytes([frame_id & 0xFF, (frame_id >> 8) & 0xFF]) + payload[:7])
 
 
 class CounterCheck:

@@ -39,3 +39,16 @@ def test_open_loop_circle_closes_after_one_lap(capsys) -> None:
 def test_open_loop_refuses_bad_numbers(capsys, argv) -> None:
     assert main(["open-loop", *argv]) == 1
     assert capsys.readouterr().err.startswith("error: ")
+
+
+def test_can_node_runs_in_real_time_for_a_bounded_duration(capsys) -> None:
+    assert (
+        main(["can", "--interface", "virtual", "--channel", "cli-test", "--duration", "0.2"]) == 0
+    )
+    out = capsys.readouterr().out
+    assert out.startswith("simulated 0.2") and "0 setpoints" in out
+
+
+def test_can_node_reports_a_bus_it_cannot_open(capsys) -> None:
+    assert main(["can", "--interface", "no-such-interface", "--duration", "0.1"]) == 1
+    assert "cannot open CAN bus" in capsys.readouterr().err

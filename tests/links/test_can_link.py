@@ -1,0 +1,198 @@
+"""Contract of the CAN link against the simulated rover's CAN node, on every bus backend.
+
+Each test opens a link and a node on the same bus (a fresh ``virtual`` channel, or vcan0
+where the host has it) and closes both; the leak guard in ``tests/conftest.py`` fails a
+test that does not.
+"""
+
+import math
+import time
+from collections.abc import Iterator
+from dataclasses import replace
+
+import can
+import pytest
+from rover_driver.errors import ConfigError, LinkError
+from rover_driver.links.base import LINK_KINDS, link_class, make_link
+from rover_driver.links.can import CanLink, CanLinkParams, message_from_frame
+from rover_driver.links.can_codec import CanFrame, FrameKind, RoverCanCodec
+from rover_driver.types import DriverState, Pose2D, Twist, WheelSpeeds
+from sim_bridge.can_node import CanNodeParams, CanSimNode
+from sim_bridge.plant import PlantParams, SimulatedRover
+
+TIMEOUT_S = 2.0
+
+
+@pytest.fixture
+def link(bus_params: CanLinkParams) -> Iterator[CanLink]:
+    with CanLink(bus_params) as opened:
+        yield opened
+
+
+@pytest.fixture
+def node(bus_params: CanLinkParams) -> Iterator[CanSimNode]:
+    rover = SimulatedRover(PlantParams(), Pose2D(12.5, 1.234, -5.678, 2.5))
+    with CanSimNode(rover, bus_params, CanNodeParams(setpoint_timeout_s=0.3)) as opened:
+        yield opened
+
+
+@pytest.fixture
+def raw_bus(bus_params: CanLinkParams) -> Iterator[can.BusABC]:
+    bus = can.Bus(interface=bus_params.interface, channel=bus_params.channel)
+    yield bus
+    bus.shutdown()
+
+
+def _wait(condition, timeout_s: float = TIMEOUT_S) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.002)
+    return bool(condition())
+
+
+def test_the_pose_arrives_with_its_values_and_measurement_time(link, node) -> None:
+    node.publish_pose()
+    pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
+    assert pose.t == pytest.approx(12.5, abs=1e-6)  # the vehicle's clock, not arrival time
+    assert (pose.x, pose.y) == pytest.approx((1.234, -5.678), abs=5e-4)
+    assert pose.theta == pytest.approx(2.5, abs=5e-5)
+    health = link.health()
+    assert health.poses_received == 1 and health.frames_received == 2
+    assert health.last_pose_age_s is not None and health.last_pose_age_s < TIMEOUT_S
+    assert health.frames_rejected == 0 and health.healthy
+
+
+def test_wheel_setpoints_move_the_plant_as_the_kinematics_say(link, node) -> None:
+    # left 5, right 15 rad/s with r = 0.1, b = 0.5: v = 1 m/s, ω = 2 rad/s
+    link.send(WheelSpeeds(5.0, 15.0))
+    assert node.wait_for_setpoints(1, TIMEOUT_S)
+    start = node.rover.state
+    for _ in range(100):
+        node.advance(0.001)  # 0.1 s, within the 0.3 s watchdog
+    end = node.rover.state
+    assert end.theta - start.theta == pytest.approx(2.0 * 0.1, abs=1e-9)
+    travelled = math.hypot(end.x - start.x, end.y - start.y)
+    assert travelled == pytest.approx(2 * (1.0 / 2.0) * math.sin(0.1), abs=1e-9)  # chord
+    assert node.last_setpoint == WheelSpeeds(5.0, 15.0)
+
+
+def test_the_vehicle_watchdog_stops_the_wheels_and_the_link_sees_it(link, node) -> None:
+    link.send(WheelSpeeds(10.0, 10.0))
+    assert node.wait_for_setpoints(1, TIMEOUT_S)
+    for _ in range(40):
+        node.advance(0.01)  # 0.4 s without a setpoint > 0.3 s
+    assert node.watchdog_tripped and node.rover.wheels == WheelSpeeds(0.0, 0.0)
+    node.publish_status()
+    node.publish_feedback()
+    assert _wait(lambda: "SetpointTimeout" in link.health().vehicle_state)
+    assert link.health().vehicle_state.startswith("STOPPED")
+    assert _wait(lambda: link.latest_wheel_feedback() == WheelSpeeds(0.0, 0.0))
+
+
+def test_the_driver_heartbeat_reaches_the_vehicle(link, node) -> None:
+    link.send_status(DriverState.TRACKING)
+    assert _wait(lambda: node.driver_state is DriverState.TRACKING)
+
+
+def test_garbage_on_the_bus_is_counted_by_reason_and_the_pose_still_comes(
+    link, node, raw_bus
+) -> None:
+    codec = RoverCanCodec()
+    good = codec.encode(FrameKind.POSE_POSITION, {"X": 0.0, "Y": 0.0}, 0)
+    for frame in (
+        CanFrame(0x555, bytes(8)),  # unknown id
+        CanFrame(good.arbitration_id, good.data[:5]),  # wrong length
+        CanFrame(good.arbitration_id, good.data[:7] + bytes([good.data[7] ^ 0xFF])),  # checksum
+        CanFrame(0x120, bytes(8)),  # a driver frame: not ours to receive
+    ):
+        raw_bus.send(message_from_frame(frame))
+    assert _wait(lambda: link.health().frames_rejected == 4)
+    assert link.health().rejected == {"unknown_id": 2, "wrong_length": 1, "bad_checksum": 1}
+    node.publish_pose()
+    assert link.wait_for_pose(-math.inf, TIMEOUT_S).pose.t == pytest.approx(12.5)
+
+
+def test_repeated_and_stale_counters_are_rejected(link, raw_bus) -> None:
+    codec = RoverCanCodec()
+    frames = [
+        codec.encode(FrameKind.WHEEL_FEEDBACK, {"Left": 1.0, "Right": 1.0}, c) for c in (4, 4, 12)
+    ]
+    for frame in frames:
+        raw_bus.send(message_from_frame(frame))
+    assert _wait(lambda: sum(link.health().rejected.values()) == 2)
+    assert link.health().rejected == {"repeated_counter": 1, "stale_counter": 1}
+
+
+def test_a_pose_half_without_its_partner_is_counted_and_not_used(link, node, raw_bus) -> None:
+    codec = RoverCanCodec()
+    raw_bus.send(message_from_frame(codec.encode(FrameKind.POSE_POSITION, {"X": 9, "Y": 9}, 7)))
+    raw_bus.send(message_from_frame(codec.encode(FrameKind.POSE_POSITION, {"X": 1, "Y": 1}, 8)))
+    assert _wait(lambda: link.health().rejected.get("unpaired_pose") == 1)
+    assert link.latest_pose() is None
+
+
+def test_measurement_time_is_unwrapped_across_the_32_bit_microsecond_wrap(link, raw_bus) -> None:
+    codec = RoverCanCodec()
+    for counter, raw_us in enumerate((2**32 - 1000, 500)):  # 71.6 min, then just past it
+        for kind, signals in (
+            (FrameKind.POSE_POSITION, {"X": 0.0, "Y": 0.0}),
+            (FrameKind.POSE_HEADING, {"Heading": 0.0, "MeasTime": raw_us}),
+        ):
+            raw_bus.send(message_from_frame(codec.encode(kind, signals, counter)))
+        link.wait_for_pose(-math.inf if counter == 0 else 4294.0, TIMEOUT_S)
+    assert link.latest_pose().pose.t == pytest.approx((2**32 + 500) * 1e-6)
+
+
+def test_a_failing_bus_is_counted_and_marks_the_link_unhealthy(link) -> None:
+    def broken_recv(timeout=None):
+        raise can.CanOperationError("interface went down")
+
+    link._bus.recv = broken_recv  # what python-can raises when a socket dies
+    assert _wait(lambda: link.health().bus_errors >= 1)
+    health = link.health()
+    assert not health.healthy and "interface went down" in health.detail
+
+
+def test_an_out_of_protocol_setpoint_is_replaced_by_zero_and_counted(link, node) -> None:
+    link.send(WheelSpeeds(math.nan, 400.0))
+    assert node.wait_for_setpoints(1, TIMEOUT_S)
+    assert node.last_setpoint == WheelSpeeds(0.0, 0.0)
+    assert link.health().send_errors == 1
+
+
+def test_the_link_sends_wheel_speeds_only_and_only_while_open(bus_params) -> None:
+    link = CanLink(bus_params)
+    with pytest.raises(LinkError, match="not open"):
+        link.send(WheelSpeeds(0.0, 0.0))
+    with link, pytest.raises(LinkError, match="sends WheelSpeeds, not Twist"):
+        link.send(Twist(1.0, 0.0))
+    link.close()  # idempotent
+    assert not link.health().is_open
+
+
+def test_a_vehicle_faster_than_the_protocol_is_refused_at_start() -> None:
+    with pytest.raises(ConfigError, match="carries at most 300 rad/s"):
+        CanLink(CanLinkParams(), max_wheel_speed_radps=400.0)
+
+
+def test_configured_ids_are_used_by_both_ends(bus_params) -> None:
+    params = replace(bus_params, ids=replace(bus_params.ids, base_id=0x400))
+    rover = SimulatedRover(PlantParams(), Pose2D(1.0, 0.0, 0.0, 0.0))
+    with CanLink(params) as link, CanSimNode(rover, params) as node:
+        node.publish_pose()
+        assert link.wait_for_pose(-math.inf, TIMEOUT_S).pose.t == pytest.approx(1.0)
+
+
+def test_an_unopenable_bus_is_a_link_error() -> None:
+    with pytest.raises(LinkError, match="cannot open CAN bus"):
+        CanLink(CanLinkParams(interface="no-such-interface", channel="x")).open()
+
+
+def test_the_registry_builds_links_by_kind(bus_params) -> None:
+    assert "can" in LINK_KINDS and link_class("can") is CanLink
+    link = make_link("can", bus_params)
+    assert isinstance(link, CanLink) and not link.health().is_open
+    with pytest.raises(LinkError, match="unknown link kind 'carrier-pigeon'"):
+        link_class("carrier-pigeon")
