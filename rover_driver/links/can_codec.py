@@ -265,3 +265,50 @@ class CounterSource:
 def can_id_fields() -> tuple[str, ...]:
     """The names of the per-frame id fields of :class:`CanIds`."""
     return tuple(f.name for f in fields(CanIds) if f.name != "base_id")
+
+
+_DIRECTION = {
+    FrameKind.POSE_POSITION: "vehicle → driver",
+    FrameKind.POSE_HEADING: "vehicle → driver",
+    FrameKind.WHEEL_FEEDBACK: "vehicle → driver",
+    FrameKind.VEHICLE_STATUS: "vehicle → driver",
+    FrameKind.WHEEL_SETPOINT: "driver → vehicle",
+    FrameKind.DRIVER_HEARTBEAT: "driver → vehicle",
+}
+
+
+def protocol_markdown() -> str:
+    """Every frame and signal of the DBC as Markdown tables (``python -m
+    rover_driver.links.can_codec`` prints it; the README keeps a checked copy)."""
+    codec = RoverCanCodec()
+    lines = [
+        "| frame | id (base 0x100) | direction | config key |",
+        "| --- | --- | --- | --- |",
+    ]
+    for kind, message in codec._messages.items():
+        offset = message.frame_id - DBC_BASE_ID
+        lines.append(
+            f"| `{message.name}` | 0x{message.frame_id:03X} (base + 0x{offset:02X}) "
+            f"| {_DIRECTION[kind]} | `{kind.value}_id` |"
+        )
+    lines += [
+        "",
+        "| frame | signal | bits (start, length) | type | scale | offset | unit | range |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for message in codec._messages.values():
+        for s in message.signals:
+            signedness = "signed" if s.is_signed else "unsigned"
+            values = ""
+            if s.choices:
+                values = " (" + ", ".join(f"{k} {v}" for k, v in s.choices.items()) + ")"
+            lines.append(
+                f"| `{message.name}` | `{s.name}` | {s.start}, {s.length} | {signedness} "
+                f"| {s.scale:g} | {s.offset:g} | {s.unit or '-'} "
+                f"| {s.minimum:.10g} … {s.maximum:.10g}{values} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    print(protocol_markdown(), end="")
