@@ -25,6 +25,7 @@ from rover_driver.links.can import (
     frame_from_message,
     message_from_frame,
     open_bus,
+    start_notifier,
 )
 from rover_driver.links.can_codec import (
     CounterCheck,
@@ -57,21 +58,6 @@ class CanNodeParams:
     )
 
 
-class _Listener(can.Listener):
-    def __init__(self, node: CanSimNode) -> None:
-        self._node = node
-
-    def on_message_received(self, msg: can.Message) -> None:
-        self._node._on_message(msg)
-
-    def on_error(self, exc: Exception) -> None:
-        log.warning("sim CAN node: bus error %s", exc)
-        time.sleep(0.05)
-
-    def stop(self) -> None:
-        pass
-
-
 class CanSimNode:
     def __init__(
         self,
@@ -102,7 +88,7 @@ class CanSimNode:
 
     def open(self) -> None:
         self._bus = open_bus(self.bus_params)
-        self._notifier = can.Notifier(self._bus, [_Listener(self)], timeout=0.05)
+        self._notifier = start_notifier(self._bus, self._on_message, self._on_error)
         start = self.rover.state.t
         self._next_due = dict.fromkeys(self._next_due, start)
 
@@ -200,6 +186,9 @@ class CanSimNode:
             self._bus.send(message_from_frame(frame), timeout=0.002)
         except (can.CanError, OSError) as exc:
             log.warning("sim CAN node: send failed: %s", exc)
+
+    def _on_error(self, exc: Exception) -> None:
+        log.warning("sim CAN node: bus error %s", exc)
 
     def _on_message(self, msg: can.Message) -> None:
         decoded = self.codec.decode(frame_from_message(msg), accept=DRIVER_FRAMES)

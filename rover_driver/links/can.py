@@ -52,7 +52,7 @@ DRIVER_FRAMES = frozenset({FrameKind.WHEEL_SETPOINT, FrameKind.DRIVER_HEARTBEAT}
 _STATUS_FLAGS = ("SetpointTimeout", "WheelLimit", "MotorFault", "EmergencyStop", "LocalisationLost")
 _US_WRAP = 1 << 32
 #: how long the receive thread waits in one recv(); bounds how long close() takes
-_NOTIFIER_POLL_S = 0.05
+NOTIFIER_POLL_S = 0.05
 #: how long a send may wait for room in the transmit queue before it counts as failed
 _SEND_TIMEOUT_S = 0.002
 
@@ -96,7 +96,9 @@ class _TimeUnwrapper:
         return (raw_us + self._offset) * 1e-6
 
 
-class _Receiver(can.Listener):
+class CallbackListener(can.Listener):
+    """A ``can.Listener`` that hands frames and receive errors to two callbacks."""
+
     def __init__(
         self, on_message: Callable[[can.Message], None], on_error: Callable[[Exception], None]
     ) -> None:
@@ -108,9 +110,17 @@ class _Receiver(can.Listener):
 
     def on_error(self, exc: Exception) -> None:
         self._on_error(exc)
+        time.sleep(NOTIFIER_POLL_S)  # a dead bus raises at once on every recv: do not spin
 
     def stop(self) -> None:
         pass
+
+
+def start_notifier(
+    bus: Any, on_message: Callable[[can.Message], None], on_error: Callable[[Exception], None]
+) -> can.Notifier:
+    """A ``can.Notifier`` thread delivering ``bus``'s frames to the callbacks."""
+    return can.Notifier(bus, [CallbackListener(on_message, on_error)], timeout=NOTIFIER_POLL_S)
 
 
 def frame_from_message(msg: can.Message) -> CanFrame:
@@ -185,9 +195,7 @@ class CanLink(LinkBase):
 
     def _open(self) -> None:
         self._bus = open_bus(self.params)
-        self._notifier = can.Notifier(
-            self._bus, [_Receiver(self._on_message, self._on_error)], timeout=_NOTIFIER_POLL_S
-        )
+        self._notifier = start_notifier(self._bus, self._on_message, self._on_error)
         log.info("CAN link open on %s (ids %s)", self._bus.channel_info, self.codec.frame_ids())
 
     def _close(self) -> None:
@@ -240,7 +248,6 @@ class CanLink(LinkBase):
     def _on_error(self, exc: Exception) -> None:
         self._set_failure(f"bus error: {exc}")
         log.warning("CAN bus error: %s", exc)
-        time.sleep(_NOTIFIER_POLL_S)  # a dead bus raises at once on every recv: do not spin
 
     def _on_message(self, msg: can.Message) -> None:
         self._count_received()

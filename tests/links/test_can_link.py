@@ -196,3 +196,27 @@ def test_the_registry_builds_links_by_kind(bus_params) -> None:
     assert isinstance(link, CanLink) and not link.health().is_open
     with pytest.raises(LinkError, match="unknown link kind 'carrier-pigeon'"):
         link_class("carrier-pigeon")
+
+
+def test_the_node_publishes_pose_feedback_and_status_at_their_rates(link, node) -> None:
+    # 0.1 s of plant time in 1 ms steps, both ends of it included: pose at 100 Hz (11),
+    # feedback at 50 Hz (6), status at 10 Hz (2)
+    for _ in range(100):
+        node.advance(0.001)
+        node.publish_due()
+    assert _wait(lambda: link.health().poses_received == 11)
+    assert _wait(lambda: link.health().frames_received == 11 * 2 + 6 + 2)
+    assert link.health().vehicle_state == "READY"
+
+
+def test_an_empty_interface_and_channel_come_from_python_can_config(monkeypatch) -> None:
+    monkeypatch.setenv("CAN_INTERFACE", "virtual")
+    monkeypatch.setenv("CAN_CHANNEL", "from-the-environment")
+    explicit = CanLinkParams(interface="virtual", channel="from-the-environment")
+    rover = SimulatedRover(PlantParams(), Pose2D(3.0, 0.0, 0.0, 0.0))
+    with (
+        CanLink(CanLinkParams(interface="", channel="")) as link,
+        CanSimNode(rover, explicit) as node,
+    ):
+        node.publish_pose()
+        assert link.wait_for_pose(-math.inf, TIMEOUT_S).pose.t == pytest.approx(3.0)
