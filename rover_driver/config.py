@@ -14,6 +14,7 @@ A config file has one table per component; every key has a default, a unit and a
     [simulator]             SimulatorParams    (the simulated rover's start pose)
     [simulator.plant]       PlantParams        (wheels, disturbances, noise, delay)
     [simulator.can]         CanNodeParams      (its CAN node: rates, watchdog)
+    [simulator.mavlink]     MavlinkVehicleParams (it as an ArduPilot-Rover-like vehicle)
 
 Anything wrong fails at start-up with a :class:`ConfigError` naming the file, the key, the
 value and what is allowed. Components receive only their own section.
@@ -31,6 +32,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from sim_bridge.can_node import CanNodeParams
+from sim_bridge.mavlink_node import MavlinkVehicleParams
 from sim_bridge.plant import PlantParams
 
 from rover_driver.control.double_loop import ControllerParams
@@ -38,6 +40,7 @@ from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import PaperAperiodic
 from rover_driver.errors import ConfigError
 from rover_driver.links.can import CanLinkParams
+from rover_driver.links.mavlink import MavlinkLinkParams
 from rover_driver.params import coordinate, describe_bounds, param
 from rover_driver.trajectory_catalog import TRAJECTORY_KINDS
 from rover_driver.types import Pose2D
@@ -45,7 +48,7 @@ from rover_driver.types import Pose2D
 T = TypeVar("T")
 
 #: the transports' parameter classes by kind: the keys of [link.<kind>]
-LINK_PARAMS: dict[str, type] = {"can": CanLinkParams}
+LINK_PARAMS: dict[str, type] = {"can": CanLinkParams, "mavlink": MavlinkLinkParams}
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,6 +67,9 @@ class SimulatorParams:
     )
     plant: PlantParams = param(default_factory=PlantParams, description="the simulated rover")
     can: CanNodeParams = param(default_factory=CanNodeParams, description="its CAN node")
+    mavlink: MavlinkVehicleParams = param(
+        default_factory=MavlinkVehicleParams, description="it as a MAVLink vehicle"
+    )
 
     def start_pose(self) -> Pose2D:
         return Pose2D(0.0, self.initial_x_m, self.initial_y_m, self.initial_theta_rad)

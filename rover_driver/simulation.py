@@ -101,11 +101,17 @@ class LockStepVehicle(Protocol):
 
 
 def simulate_over_link(
-    setup: SimulationSetup, link: LinkBase, vehicle: LockStepVehicle, timeout_s: float = 2.0
+    setup: SimulationSetup,
+    link: LinkBase,
+    vehicle: LockStepVehicle | None,
+    timeout_s: float = 2.0,
 ) -> TrackingTrace:
     """The closed loop of :func:`simulate`, but through a real link and a simulated vehicle
     on a bus, in lock-step: each period the vehicle publishes its pose, the driver waits for
     it on the link, computes, sends the setpoint, the vehicle waits for that and advances.
+    With ``vehicle = None`` the vehicle is elsewhere (another process) and steps by itself
+    on every setpoint (``sim-bridge mavlink --lockstep DT``): the loop only waits for each
+    new pose.
 
     The controller's ``dt`` is the difference of the poses' measurement times, and the
     trajectory is sampled at the pose's measurement time since the first pose: what the
@@ -120,7 +126,8 @@ def simulate_over_link(
     start_t: float | None = None
     previous_t = -math.inf
     for k in range(steps + 1):
-        vehicle.publish_pose()
+        if vehicle is not None:
+            vehicle.publish_pose()
         pose = link.wait_for_pose(previous_t, timeout_s).pose
         step_dt = dt if start_t is None else pose.t - previous_t
         start_t = pose.t if start_t is None else start_t
@@ -129,8 +136,9 @@ def simulate_over_link(
         output = controller.step(pose, reference, step_dt)
         command = limiter.limit(output.twist, step_dt)
         link.send(command.wheels if link.command_type is WheelSpeeds else command.twist)
-        if not vehicle.wait_for_setpoints(k + 1, timeout_s):
+        if vehicle is not None and not vehicle.wait_for_setpoints(k + 1, timeout_s):
             raise LinkError(f"the simulated vehicle got no setpoint {k + 1} within {timeout_s} s")
         trace.add(pose.t - start_t, pose, reference, output, command.twist)
-        vehicle.advance(dt)
+        if vehicle is not None:
+            vehicle.advance(dt)
     return trace.build()

@@ -5,6 +5,9 @@
   ``[simulator]`` of the driver's own config file, so both ends agree. python-can's
   ``virtual`` bus only reaches buses of the same process: for a separate process use
   ``--interface socketcan --channel vcan0`` on a Linux host.
+* ``sim-bridge mavlink --connect STRING``: the rover as an ArduPilot-Rover-like MAVLink
+  vehicle (GUIDED, arming, stream intervals, guided timeout), in real time or, with
+  ``--lockstep DT``, one step per accepted setpoint for a fast deterministic closed loop.
 * ``sim-bridge open-loop``: drive the plant with a constant (v, ω) and print its path as
   CSV (t, x, y, θ), a quick way to check the plant model and a vehicle's geometry.
 """
@@ -18,6 +21,7 @@ import logging
 import math
 import signal
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
@@ -29,6 +33,7 @@ from rover_driver.types import Twist
 
 from sim_bridge import plant
 from sim_bridge.can_node import CanSimNode
+from sim_bridge.mavlink_node import MavlinkSimVehicle
 from sim_bridge.runner import RealTimeRunner
 
 log = logging.getLogger("sim_bridge")
@@ -54,6 +59,29 @@ def build_parser() -> argparse.ArgumentParser:
         "--step", type=float, default=0.001, metavar="S", help="plant step (default 0.001 s)"
     )
 
+    mav_cmd = commands.add_parser(
+        "mavlink", help="run the simulated rover as an ArduPilot-Rover-like MAVLink vehicle"
+    )
+    mav_cmd.add_argument(
+        "--connect",
+        required=True,
+        help="pymavlink connection string, e.g. udpout:127.0.0.1:14550 or tcpin:127.0.0.1:5760",
+    )
+    mav_cmd.add_argument("--config", type=Path, help="driver config: [simulator] is used")
+    mav_cmd.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key"
+    )
+    mav_cmd.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    mav_cmd.add_argument(
+        "--step", type=float, default=0.001, metavar="S", help="plant step in real time"
+    )
+    mav_cmd.add_argument(
+        "--lockstep",
+        type=float,
+        metavar="DT",
+        help="lock-step: advance DT seconds per accepted setpoint instead of real time",
+    )
+
     open_loop = commands.add_parser(
         "open-loop", help="drive the plant with a constant (v, ω) and print t,x,y,theta as CSV"
     )
@@ -73,7 +101,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     logging.getLogger("sim_bridge").setLevel(logging.DEBUG if args.debug else logging.INFO)
     try:
-        return run_can(args) if args.command == "can" else run_open_loop(args)
+        runners = {"can": run_can, "mavlink": run_mavlink, "open-loop": run_open_loop}
+        return runners[args.command](args)
     except RoverError as exc:
         if args.debug:
             raise
@@ -89,16 +118,81 @@ def run_can(args: argparse.Namespace) -> int:
     if args.bitrate is not None:
         overrides.append(f"link.can.bitrate={args.bitrate}")
     config = load_config(args.config, overrides)
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        raise RoverError(f"--duration must be > 0, got {args.duration}")
-    if not (math.isfinite(args.step) and 1e-4 <= args.step <= 0.1):
-        raise RoverError(f"--step must be within 0.0001..0.1 s, got {args.step}")
+    _check_timing(args)
     bus_params = config.link.params
     assert isinstance(bus_params, CanLinkParams)
     sim = config.simulator
     rover = plant.SimulatedRover(sim.plant, sim.start_pose())
     node = CanSimNode(rover, bus_params, sim.can)
-    runner = RealTimeRunner(node, step_s=args.step)
+    with node:
+        log.info(
+            "simulated rover on %s %s, ids %s, plant %s",
+            bus_params.interface or "(python-can config)",
+            bus_params.channel or "",
+            node.codec.frame_ids(),
+            dataclasses.asdict(sim.plant),
+        )
+        _run_until_stopped(RealTimeRunner(node, step_s=args.step), args.duration)
+    print(
+        f"simulated {rover.state.t:.3f} s: {node.setpoints_received} setpoints, "
+        f"rejected {dict(node.rejected) or 'none'}, watchdog "
+        f"{'tripped' if node.watchdog_tripped else 'ok'}"
+    )
+    return 0
+
+
+def run_mavlink(args: argparse.Namespace) -> int:
+    config = load_config(args.config, args.set)
+    _check_timing(args)
+    if args.lockstep is not None and not (
+        math.isfinite(args.lockstep) and 1e-4 <= args.lockstep <= 1.0
+    ):
+        raise RoverError(f"--lockstep must be within 0.0001..1 s, got {args.lockstep}")
+    sim = config.simulator
+    rover = plant.SimulatedRover(sim.plant, sim.start_pose())
+    vehicle = MavlinkSimVehicle(rover, args.connect, sim.mavlink, lockstep_dt_s=args.lockstep)
+    with vehicle:
+        log.info(
+            "simulated ArduPilot-like rover on %s (system %d, %s)",
+            args.connect,
+            sim.mavlink.system_id,
+            f"lock-step {args.lockstep} s" if args.lockstep else "real time",
+        )
+        if args.lockstep is None:
+            _run_until_stopped(RealTimeRunner(vehicle, step_s=args.step), args.duration)
+        else:
+            _run_until_stopped(_Idle(), args.duration)  # the receive thread does the work
+    print(
+        f"simulated {rover.state.t:.3f} s: {vehicle.setpoints_received} setpoints "
+        f"({vehicle.setpoints_refused} refused), mode {vehicle.mode}, "
+        f"{'armed' if vehicle.armed else 'disarmed'}"
+    )
+    return 0
+
+
+class _Idle:
+    """A runner that only waits (lock-step vehicles step on their receive thread)."""
+
+    def __init__(self) -> None:
+        self._stop = threading.Event()
+
+    def run_for(self, duration_s: float) -> None:
+        self._stop.wait(None if math.isinf(duration_s) else duration_s)
+
+    def stop(self, timeout_s: float = 0.0) -> None:
+        del timeout_s
+        self._stop.set()
+
+
+def _check_timing(args: argparse.Namespace) -> None:
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise RoverError(f"--duration must be > 0, got {args.duration}")
+    if not (math.isfinite(args.step) and 1e-4 <= args.step <= 0.1):
+        raise RoverError(f"--step must be within 0.0001..0.1 s, got {args.step}")
+
+
+def _run_until_stopped(runner: RealTimeRunner | _Idle, duration_s: float | None) -> None:
+    """Run until the duration is over, SIGINT or SIGTERM."""
 
     def stop(signum: int, frame: FrameType | None) -> None:
         del signum, frame
@@ -106,24 +200,10 @@ def run_can(args: argparse.Namespace) -> int:
 
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        with node:
-            log.info(
-                "simulated rover on %s %s, ids %s, plant %s",
-                bus_params.interface or "(python-can config)",
-                bus_params.channel or "",
-                node.codec.frame_ids(),
-                dataclasses.asdict(sim.plant),
-            )
-            runner.run_for(math.inf if args.duration is None else args.duration)
+        runner.run_for(math.inf if duration_s is None else duration_s)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    print(
-        f"simulated {rover.state.t:.3f} s: {node.setpoints_received} setpoints, "
-        f"rejected {dict(node.rejected) or 'none'}, watchdog "
-        f"{'tripped' if node.watchdog_tripped else 'ok'}"
-    )
-    return 0
 
 
 def run_open_loop(args: argparse.Namespace) -> int:

@@ -13,13 +13,14 @@ from collections.abc import Callable, Sequence
 from types import ModuleType
 
 from rover_driver import __version__
-from rover_driver.cli import demo, simulate
+from rover_driver.cli import demo, link_check, simulate
 from rover_driver.errors import RoverError
 
 #: the literal registry of subcommands: name → module with HELP, add_arguments, run
 SUBCOMMANDS: dict[str, ModuleType] = {
     "simulate": simulate,
     "demo": demo,
+    "link-check": link_check,
 }
 
 

@@ -91,7 +91,9 @@ class Line:
 
 @dataclass(frozen=True, slots=True)
 class Circle:
-    """A circle at constant speed. The defaults start at the origin heading +x, turning left."""
+    """A circle at constant speed. The defaults start at the origin heading +x and turn from
+    +x towards +y (counter-clockwise as x–y is usually plotted; on a NED vehicle, where
+    x = north and y = east, that is a right turn)."""
 
     center_x_m: float = coordinate(0.0, description="centre, world x")
     center_y_m: float = coordinate(2.0, description="centre, world y")
@@ -104,7 +106,7 @@ class Circle:
         le=math.pi,
         description="polar angle of the start point about the centre",
     )
-    clockwise: bool = param(False, description="turn right (clockwise) instead of left")
+    clockwise: bool = param(False, description="turn from +y towards +x instead")
     end_time_s: ClassVar[float] = math.inf
 
     def sample(self, t: float) -> Reference:

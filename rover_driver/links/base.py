@@ -36,6 +36,7 @@ Command = Twist | WheelSpeeds
 #: kind → "module:Class", imported only when that kind is opened
 LINK_KINDS: dict[str, str] = {
     "can": "rover_driver.links.can:CanLink",
+    "mavlink": "rover_driver.links.mavlink:MavlinkLink",
 }
 
 
@@ -146,12 +147,14 @@ class LinkBase:
 
     def health(self) -> LinkHealth:
         now = self._clock()
+        condition = self._condition(now)
         with self._lock:
             latest = self._latest
+            failure = self._failure or condition
             return LinkHealth(
                 kind=self.kind,
                 is_open=self._is_open,
-                healthy=self._is_open and not self._failure,
+                healthy=self._is_open and not failure,
                 frames_received=self._frames_received,
                 frames_sent=self._frames_sent,
                 rejected=dict(self._rejected),
@@ -163,7 +166,7 @@ class LinkBase:
                 vehicle_status_age_s=None
                 if self._vehicle_state_s is None
                 else now - self._vehicle_state_s,
-                detail=self._failure,
+                detail=failure,
             )
 
     def close(self) -> None:
@@ -220,6 +223,11 @@ class LinkBase:
             self._vehicle_state_s = now
 
     # --- to implement -------------------------------------------------------------------
+
+    def _condition(self, now: float) -> str:
+        """A backend's own reason to be unhealthy right now (e.g. heartbeat lost); ""."""
+        del now
+        return ""
 
     def _open(self) -> None:
         raise NotImplementedError

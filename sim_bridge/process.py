@@ -1,0 +1,52 @@
+"""Run ``sim-bridge mavlink`` in its own process, for tests, benchmarks and demos.
+
+The vehicle sends to ``udpout:127.0.0.1:PORT`` (loopback only) and the driver listens on
+``udpin:127.0.0.1:PORT``. Every process started here ends by itself after
+``lifetime_s`` whatever happens to its parent, and is stopped when the context exits.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+
+def free_udp_port() -> int:
+    """A UDP port of 127.0.0.1 that is free now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+@contextlib.contextmanager
+def mavlink_sim(log_path: Path | None, *args: str, lifetime_s: float = 60.0) -> Iterator[int]:
+    """Start the simulated vehicle with extra ``sim-bridge mavlink`` arguments; yields the
+    port the driver should listen on. Its output goes to ``log_path`` (or nowhere)."""
+    port = free_udp_port()
+    command = [
+        sys.executable,
+        "-m",
+        "sim_bridge",
+        "mavlink",
+        "--connect",
+        f"udpout:127.0.0.1:{port}",
+        "--duration",
+        str(lifetime_s),
+        *args,
+    ]
+    with contextlib.ExitStack() as stack:
+        log = stack.enter_context(log_path.open("w")) if log_path else subprocess.DEVNULL
+        process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            yield port
+        finally:
+            process.terminate()
+            try:
+                process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait(timeout=10)

@@ -1,0 +1,184 @@
+"""The MAVLink link against the simulated ArduPilot-like rover in another process, over
+UDP on 127.0.0.1 only. Every simulator process is bounded (``--duration``) and stopped by
+the test."""
+
+import math
+import os
+import time
+from pathlib import Path
+
+import pytest
+from rover_driver.errors import LinkError
+from rover_driver.links.mavlink import MavlinkLink, MavlinkLinkParams, open_connection
+from rover_driver.types import Twist, WheelSpeeds
+from sim_bridge.process import free_udp_port, mavlink_sim
+
+os.environ.setdefault("MAVLINK20", "1")
+TIMEOUT_S = 5.0
+START = [
+    "--set",
+    "simulator.initial_x_m=1.5",
+    "--set",
+    "simulator.initial_y_m=-2.0",
+    "--set",
+    "simulator.initial_theta_rad=0.5",
+]
+
+
+def _params(port: int, **overrides) -> MavlinkLinkParams:
+    defaults = {"connect": f"udpin:127.0.0.1:{port}", "connect_timeout_s": TIMEOUT_S}
+    return MavlinkLinkParams(**{**defaults, **overrides})
+
+
+def _wait(condition, timeout_s: float = TIMEOUT_S) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.005)
+    return bool(condition())
+
+
+def test_handshake_sets_guided_and_arms_with_acks(tmp_path: Path) -> None:
+    with (
+        mavlink_sim(tmp_path / "sim.log") as port,
+        MavlinkLink(_params(port, set_guided=True, arm=True)) as link,
+    ):
+        assert link.vehicle_mode() == ("GUIDED", True)
+        health = link.health()
+        assert health.healthy and health.vehicle_state == "GUIDED armed"
+        assert health.vehicle_status_age_s is not None and health.vehicle_status_age_s < 2.0
+        link.set_armed(False)
+        assert link.vehicle_mode() == ("GUIDED", False)
+        link.set_mode("HOLD")
+        assert link.vehicle_mode() == ("HOLD", False)
+
+
+def test_stream_rates_fall_back_to_what_the_vehicle_grants(tmp_path: Path) -> None:
+    sim = ["--set", "simulator.mavlink.max_stream_rate_hz=30"]
+    with (
+        mavlink_sim(tmp_path / "sim.log", *sim) as port,
+        MavlinkLink(_params(port, pose_rate_hz=100)) as link,
+    ):
+        # 100 Hz refused, 50 Hz refused, 25 Hz granted
+        assert link.stream_rates() == {"LOCAL_POSITION_NED": 25.0, "ATTITUDE": 25.0}
+        assert any("faster than 30 Hz refused" in text for text in link.statustexts())
+
+
+def test_a_rate_the_vehicle_allows_is_granted_as_asked(tmp_path: Path) -> None:
+    with (
+        mavlink_sim(tmp_path / "sim.log") as port,
+        MavlinkLink(_params(port, pose_rate_hz=20)) as link,
+    ):
+        assert link.stream_rates() == {"LOCAL_POSITION_NED": 20.0, "ATTITUDE": 20.0}
+
+
+def test_a_refused_arming_is_a_clear_error(tmp_path: Path) -> None:
+    sim = ["--set", 'simulator.mavlink.arming_refused_reason="EKF origin not set"']
+    with (
+        mavlink_sim(tmp_path / "sim.log", *sim) as port,
+        pytest.raises(
+            LinkError, match=r"refused arming: MAV_RESULT_FAILED \(PreArm: EKF origin not set\)"
+        ),
+    ):
+        MavlinkLink(_params(port, set_guided=True, arm=True)).open()
+
+
+def test_poses_carry_the_vehicles_values_and_its_time(tmp_path: Path) -> None:
+    with (
+        mavlink_sim(tmp_path / "sim.log", *START) as port,
+        MavlinkLink(_params(port, pose_rate_hz=50)) as link,
+    ):
+        first = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
+        second = link.wait_for_pose(first.t, TIMEOUT_S).pose
+        third = link.wait_for_pose(second.t, TIMEOUT_S).pose
+        assert (first.x, first.y, first.theta) == pytest.approx((1.5, -2.0, 0.5), abs=1e-6)
+        assert third.t - second.t == pytest.approx(0.02, abs=1e-6)  # 50 Hz of vehicle time
+        assert link.health().frames_rejected == 0
+
+
+def test_odometry_is_a_pose_source_too(tmp_path: Path) -> None:
+    with (
+        mavlink_sim(tmp_path / "sim.log", *START) as port,
+        MavlinkLink(_params(port, pose_source="odometry")) as link,
+    ):
+        pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
+        assert (pose.x, pose.y, pose.theta) == pytest.approx((1.5, -2.0, 0.5), abs=1e-6)
+        assert link.stream_rates() == {"ODOMETRY": 50.0}
+
+
+def test_setpoints_move_the_plant_as_turn_rate_and_speed(tmp_path: Path) -> None:
+    # lock-step: each setpoint is 0.01 s of driving. 100 × (1 m/s, 0.5 rad/s) from the origin
+    # heading north is an arc of radius 2 m: x = 2 sin 0.5, y = 2 (1 − cos 0.5), θ = 0.5
+    with (
+        mavlink_sim(tmp_path / "sim.log", "--lockstep", "0.01") as port,
+        MavlinkLink(_params(port, set_guided=True, arm=True)) as link,
+    ):
+        pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
+        for _ in range(100):
+            link.send(Twist(1.0, 0.5))
+            pose = link.wait_for_pose(pose.t, TIMEOUT_S).pose
+        assert pose.t == pytest.approx(1.0, abs=1e-3)
+        assert (pose.x, pose.y, pose.theta) == pytest.approx(
+            (2 * math.sin(0.5), 2 * (1 - math.cos(0.5)), 0.5), abs=1e-4
+        )
+
+
+def test_the_guided_timeout_stops_the_rover(tmp_path: Path) -> None:
+    sim = ["--set", "simulator.mavlink.guided_timeout_s=0.3"]
+    with (
+        mavlink_sim(tmp_path / "sim.log", *sim) as port,
+        MavlinkLink(_params(port, set_guided=True, arm=True)) as link,
+    ):
+        start = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
+        link.send(Twist(1.0, 0.0))
+        assert _wait(lambda: any("no setpoint, stopping" in t for t in link.statustexts()))
+        time.sleep(0.1)  # let the poses published before the stop arrive
+        stopped = link.latest_pose().pose
+        time.sleep(0.3)
+        later = link.wait_for_pose(stopped.t, TIMEOUT_S).pose
+        assert 0.25 < stopped.x - start.x < 0.45  # ≈ 1 m/s × 0.3 s, then nothing more
+        assert later.x == pytest.approx(stopped.x, abs=1e-6)
+
+
+def test_setpoints_outside_guided_are_refused_with_a_statustext(tmp_path: Path) -> None:
+    with (
+        mavlink_sim(tmp_path / "sim.log") as port,
+        MavlinkLink(_params(port)) as link,
+    ):  # HOLD, disarmed
+        link.send(Twist(1.0, 0.0))
+        assert _wait(lambda: "setpoint ignored: not in GUIDED" in link.statustexts())
+
+
+def test_messages_from_a_foreign_system_are_ignored_and_counted(tmp_path: Path) -> None:
+    with (
+        mavlink_sim(tmp_path / "sim.log", *START) as port,
+        MavlinkLink(_params(port, pose_rate_hz=10)) as link,
+    ):
+        intruder = open_connection(f"udpout:127.0.0.1:{port}", 115200, 77, 1)
+        try:
+            for _ in range(3):
+                intruder.mav.heartbeat_send(10, 3, 129, 15, 4)
+                intruder.mav.local_position_ned_send(1, 999.0, 999.0, 0.0, 0.0, 0.0, 0.0)
+                intruder.mav.attitude_send(1, 0.0, 0.0, 3.0, 0.0, 0.0, 0.0)
+            assert _wait(lambda: link.health().rejected.get("foreign_sender", 0) >= 9)
+        finally:
+            intruder.close()
+        pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
+        assert pose.x == pytest.approx(1.5, abs=1e-6)
+        assert link.vehicle_mode() == ("HOLD", False)  # the intruder's "armed GUIDED" is ignored
+
+
+def test_no_vehicle_is_a_clear_error_after_the_timeout() -> None:
+    port = free_udp_port()
+    with pytest.raises(LinkError, match="no HEARTBEAT from system 1 component 1"):
+        MavlinkLink(_params(port, connect_timeout_s=0.3)).open()
+
+
+def test_the_link_sends_twists_only(tmp_path: Path) -> None:
+    with (
+        mavlink_sim(tmp_path / "sim.log") as port,
+        MavlinkLink(_params(port)) as link,
+        pytest.raises(LinkError, match="sends Twist, not WheelSpeeds"),
+    ):
+        link.send(WheelSpeeds(1.0, 1.0))
