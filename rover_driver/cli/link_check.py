@@ -56,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
             )
             print(f"stream rates granted: {link.stream_rates()}")
         start = time.monotonic()
+        poses_before = link.health().poses_received
         time.sleep(args.duration)
         health = link.health()
         elapsed = time.monotonic() - start
@@ -63,8 +64,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"vehicle state: {health.vehicle_state}")
     print(f"frames/messages received: {health.frames_received}, sent: {health.frames_sent}")
     print(f"rejected: {dict(health.rejected) or 'none'}")
-    rate_hz = health.poses_received / elapsed
-    print(f"poses: {health.poses_received} in {elapsed:.1f} s ({rate_hz:.1f} Hz)")
+    poses = health.poses_received - poses_before
+    print(f"poses: {poses} in {elapsed:.1f} s ({poses / elapsed:.1f} Hz)")
     if sample is None:
         print("error: no pose arrived", flush=True)
         return 1
