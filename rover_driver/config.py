@@ -42,6 +42,7 @@ from rover_driver.errors import ConfigError
 from rover_driver.links.can import CanLinkParams
 from rover_driver.links.mavlink import MavlinkLinkParams
 from rover_driver.params import coordinate, describe_bounds, param
+from rover_driver.service import ServiceParams
 from rover_driver.trajectory_catalog import TRAJECTORY_KINDS
 from rover_driver.types import Pose2D
 
@@ -52,11 +53,6 @@ LINK_PARAMS: dict[str, type] = {"can": CanLinkParams, "mavlink": MavlinkLinkPara
 
 
 @dataclass(frozen=True, slots=True)
-class ServiceParams:
-    rate_hz: float = param(100.0, unit="Hz", ge=10.0, le=1000.0, description="control loop rate")
-
-
-@dataclass(frozen=True, slots=True)
 class SimulatorParams:
     """``[simulator]``: the simulated rover (in-process or ``sim-bridge``)."""
 
@@ -64,6 +60,9 @@ class SimulatorParams:
     initial_y_m: float = coordinate(0.0, description="start pose of the simulated rover, y")
     initial_theta_rad: float = param(
         0.0, unit="rad", ge=-math.pi, le=math.pi, description="start heading of the simulated rover"
+    )
+    in_process: bool = param(
+        False, description="rover-driver run starts the simulated rover on its own virtual CAN bus"
     )
     plant: PlantParams = param(default_factory=PlantParams, description="the simulated rover")
     can: CanNodeParams = param(default_factory=CanNodeParams, description="its CAN node")
@@ -89,6 +88,11 @@ class TrajectoryOptions:
         le=1e6,
         description="run length; 0: the trajectory's own end (its last waypoint), or 20 s",
     )
+    anchor: str = param(
+        "absolute",
+        choices=("absolute", "start_pose"),
+        description="absolute: world frame; start_pose: moved onto the rover's pose at start",
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -105,6 +109,7 @@ class TrajectoryConfig:
     name: str = "paper_aperiodic"
     duration_s: float = 0.0  # 0: the trajectory's own end, or 20 s for endless shapes
     params: object = field(default_factory=PaperAperiodic)
+    anchor: str = "absolute"
 
 
 @dataclass(frozen=True)
@@ -203,13 +208,53 @@ def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Confi
         selector="kind",
         kinds=LINK_PARAMS,
     )
-    return Config(
-        trajectory=TrajectoryConfig(trajectory.name, trajectory.duration_s, trajectory_params),
+    config = Config(
+        trajectory=TrajectoryConfig(
+            trajectory.name, trajectory.duration_s, trajectory_params, trajectory.anchor
+        ),
         link=LinkConfig(link.kind, link_params),
         source=source,
         base_dir=base_dir,
         **sections,
     )
+    check_combination(config)
+    return config
+
+
+def check_combination(config: Config) -> None:
+    """Rules that span sections; each error names the keys involved."""
+    where = config.source
+    service, sim, link = config.service, config.simulator, config.link
+    if service.clock == "lockstep" and not sim.in_process:
+        raise ConfigError(
+            f"{where}: [service] clock = 'lockstep' needs [simulator] in_process = true "
+            "(simulated time only exists with the simulated rover in the same process)"
+        )
+    if sim.in_process:
+        params = link.params
+        if not (isinstance(params, CanLinkParams) and params.interface == "virtual"):
+            raise ConfigError(
+                f"{where}: [simulator] in_process = true needs [link] kind = 'can' with "
+                "[link.can] interface = 'virtual'; for MAVLink run `sim-bridge mavlink` instead"
+            )
+        pose_rate_hz = sim.can.pose_rate_hz
+    elif isinstance(link.params, MavlinkLinkParams):
+        pose_rate_hz = link.params.pose_rate_hz
+    else:
+        pose_rate_hz = None
+    if isinstance(link.params, CanLinkParams) and config.vehicle.max_wheel_speed_radps > 300.0:
+        raise ConfigError(
+            f"{where}: [vehicle] max_wheel_speed_radps = {config.vehicle.max_wheel_speed_radps:g}:"
+            " must be <= 300 (rad/s) on CAN, the most the protocol carries"
+        )
+    if pose_rate_hz is not None and service.clock == "realtime":
+        shortest_s = 2.0 / pose_rate_hz
+        if service.pose_timeout_s < shortest_s:
+            raise ConfigError(
+                f"{where}: [service] pose_timeout_s = {service.pose_timeout_s:g}: must be >= "
+                f"{shortest_s:g} (s), two pose periods at {pose_rate_hz:g} Hz, or every "
+                "late pose is a failsafe"
+            )
 
 
 def _parse_kinds(

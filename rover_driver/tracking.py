@@ -97,3 +97,56 @@ def format_summary(summary: TrackingSummary) -> str:
     lines = [f"{name:<{width}}  {value:>12.6g} {unit}" for name, value, unit in rows]
     lines.append(f"{'samples':<{width}}  {summary.samples:>12d}")
     return "\n".join(lines)
+
+
+class TrackingStats:
+    """The :class:`TrackingSummary` figures accumulated one sample at a time, in O(1)
+    memory, for runs too long to keep a trace of (the service)."""
+
+    def __init__(self) -> None:
+        self.samples = 0
+        self._sum_sq = 0.0
+        self._max_error = 0.0
+        self._final_error = math.nan
+        self._final_heading_error = math.nan
+        self._max_theta_d = 0.0
+        self._max_v = 0.0
+        self._max_omega = 0.0
+        self._first_t = math.nan
+        self._last_t = math.nan
+
+    def add(
+        self,
+        t: float,
+        error_m: float,
+        heading_error_rad: float,
+        theta_d: float,
+        v: float,
+        omega: float,
+    ) -> None:
+        if self.samples == 0:
+            self._first_t = t
+        self.samples += 1
+        self._last_t = t
+        self._sum_sq += error_m * error_m
+        self._max_error = max(self._max_error, error_m)
+        self._final_error = error_m
+        self._final_heading_error = heading_error_rad
+        self._max_theta_d = max(self._max_theta_d, abs(math.remainder(theta_d, 2.0 * math.pi)))
+        self._max_v = max(self._max_v, abs(v))
+        self._max_omega = max(self._max_omega, abs(omega))
+
+    def summary(self) -> TrackingSummary:
+        if self.samples == 0:
+            raise ValueError("no tracking samples yet")
+        return TrackingSummary(
+            rms_error_m=math.sqrt(self._sum_sq / self.samples),
+            max_error_m=self._max_error,
+            final_error_m=self._final_error,
+            final_heading_error_rad=self._final_heading_error,
+            max_abs_theta_d_rad=self._max_theta_d,
+            max_abs_v_mps=self._max_v,
+            max_abs_omega_radps=self._max_omega,
+            duration_s=self._last_t - self._first_t,
+            samples=self.samples,
+        )

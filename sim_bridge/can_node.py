@@ -12,6 +12,7 @@ Time is the simulation's (``rover.state.t``): the node is driven by a runner
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections import Counter
@@ -79,6 +80,8 @@ class CanSimNode:
         self.last_setpoint: WheelSpeeds | None = None
         self.driver_state: DriverState | None = None
         self.watchdog_tripped = False
+        #: fault injection: no pose is published in [start, end) of simulation time
+        self.pose_dropout: tuple[float, float] = (math.inf, math.inf)
         self._last_setpoint_t: float | None = None
         self._next_due = {"pose": 0.0, "feedback": 0.0, "status": 0.0}
         self._bus: Any = None
@@ -120,11 +123,12 @@ class CanSimNode:
                 self.rover.stop()
                 log.warning("sim CAN node: no setpoint for %.3f s, wheels stopped", silence_s)
 
-    def publish_due(self) -> None:
-        """Send whatever is due at the current simulation time (real-time runs)."""
+    def publish_due(self, poses: bool = True) -> None:
+        """Send whatever is due at the current simulation time (``poses=False``: all but
+        the pose, which a lock-step run publishes itself once a period)."""
         t = self.rover.state.t
         schedule = (
-            ("pose", self.params.pose_rate_hz, self.publish_pose),
+            ("pose", self.params.pose_rate_hz, self.publish_pose if poses else _nothing),
             ("feedback", self.params.feedback_rate_hz, self.publish_feedback),
             ("status", self.params.status_rate_hz, self.publish_status),
         )
@@ -133,8 +137,12 @@ class CanSimNode:
                 self._next_due[what] = max(self._next_due[what] + 1.0 / rate_hz, t)
                 publish()
 
-    def publish_pose(self) -> None:
+    def publish_pose(self) -> bool:
+        """Send the pose now; False (nothing sent) while poses are dropped on purpose."""
         with self._lock:
+            start, end = self.pose_dropout
+            if start <= self.rover.state.t < end:
+                return False
             pose = self.rover.measure()
         counter = self._counters_out.next(FrameKind.POSE_POSITION)
         self._counters_out.next(FrameKind.POSE_HEADING)
@@ -145,6 +153,7 @@ class CanSimNode:
                 FrameKind.POSE_HEADING, {"Heading": pose.theta, "MeasTime": meas_us}, counter
             )
         )
+        return True
 
     def publish_feedback(self) -> None:
         with self._lock:
@@ -213,6 +222,10 @@ class CanSimNode:
                     self.driver_state = DriverState(int(decoded.signals["State"]))
                 except ValueError:
                     self.rejected[Rejection.OUT_OF_RANGE.value] += 1
+
+
+def _nothing() -> None:
+    pass
 
 
 def _clip(value: float, limit: float) -> float:

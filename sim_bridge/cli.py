@@ -162,10 +162,13 @@ def run_mavlink(args: argparse.Namespace) -> int:
             _run_until_stopped(RealTimeRunner(vehicle, step_s=args.step), args.duration)
         else:
             _run_until_stopped(_Idle(), args.duration)  # the receive thread does the work
+    last = vehicle.last_command
     print(
         f"simulated {rover.state.t:.3f} s: {vehicle.setpoints_received} setpoints "
         f"({vehicle.setpoints_refused} refused), mode {vehicle.mode}, "
-        f"{'armed' if vehicle.armed else 'disarmed'}"
+        f"{'armed' if vehicle.armed else 'disarmed'}, last setpoint "
+        f"v = {last.v:.3f} m/s, ω = {last.omega:.3f} rad/s",
+        flush=True,
     )
     return 0
 

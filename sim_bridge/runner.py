@@ -3,9 +3,9 @@
 * :class:`RealTimeRunner` advances a node's plant every ``step_s`` of wall-clock time on
   absolute deadlines (no drift) and lets it publish what is due; used by ``sim-bridge can``
   and by real-time tests.
-* :class:`LockStepClock` is simulated time that jumps when asked to sleep: the plant
-  advances one step per control period as fast as the CPU allows, for fast deterministic
-  tests. :func:`rover_driver.simulation.simulate_over_link` runs a closed loop this way.
+* :class:`~rover_driver.clock.LockStepClock` (re-exported here) is simulated time that
+  jumps when asked to sleep: the plant advances one step per control period as fast as the
+  CPU allows, for fast deterministic tests and the demo.
 """
 
 from __future__ import annotations
@@ -15,25 +15,16 @@ import threading
 import time
 from typing import Protocol
 
+from rover_driver.clock import LockStepClock
+
+__all__ = ["LockStepClock", "RealTimeRunner", "SimNode"]
+
 log = logging.getLogger(__name__)
 
 
 class SimNode(Protocol):
     def advance(self, dt: float) -> None: ...
     def publish_due(self) -> None: ...
-
-
-class LockStepClock:
-    """Simulated time in seconds; ``sleep_until`` returns at once with the time moved on."""
-
-    def __init__(self, start_s: float = 0.0) -> None:
-        self._now_s = start_s
-
-    def now(self) -> float:
-        return self._now_s
-
-    def sleep_until(self, deadline_s: float) -> None:
-        self._now_s = max(self._now_s, deadline_s)
 
 
 class RealTimeRunner:

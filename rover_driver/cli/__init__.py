@@ -13,13 +13,15 @@ from collections.abc import Callable, Sequence
 from types import ModuleType
 
 from rover_driver import __version__
-from rover_driver.cli import demo, link_check, simulate
+from rover_driver.cli import check_config, demo, link_check, run, simulate
 from rover_driver.errors import RoverError
 
 #: the literal registry of subcommands: name → module with HELP, add_arguments, run
 SUBCOMMANDS: dict[str, ModuleType] = {
-    "simulate": simulate,
+    "run": run,
+    "check-config": check_config,
     "demo": demo,
+    "simulate": simulate,
     "link-check": link_check,
 }
 

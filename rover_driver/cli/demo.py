@@ -1,9 +1,10 @@
-"""``rover-driver demo``: the paper's aperiodic case (section 5.1), summary and figure.
+"""``rover-driver demo``: the whole stack on the paper's aperiodic trajectory.
 
-The paper's trajectory (x_d = t, y_d = sin(0.5 x_d) + 0.5 x_d + 1), gains
-(k1 = k2 = 0.30, k3 = 3.0, η3 = 0.50, φ = 0.10, R = 100), start pose [0 0 0] and heading
-law (``paper`` mode), simulated offline for 20 s at 1 kHz; the four-panel figure is written
-to ``logs/``.
+The service drives the simulated rover on an in-process virtual CAN bus through the CAN
+link, in lock-step (``--realtime``: at wall-clock speed), for 20 s at 100 Hz with the
+paper's gains; prints the tracking summary and the loop figures and writes the four-panel
+figure to ``logs/``. The config is ``configs/sim-can.toml`` built in, so the demo works
+from any directory.
 """
 
 from __future__ import annotations
@@ -12,41 +13,68 @@ import argparse
 from datetime import UTC, datetime
 from pathlib import Path
 
-from rover_driver.cli.simulate import describe, print_summary, setup_from_config
+from rover_driver.cli.output import ProgressBar, StatusPrinter, print_run_result
 from rover_driver.config import load_config
 from rover_driver.plotting import plot_tracking
-from rover_driver.simulation import simulate
-from rover_driver.tracking import summarize
+from rover_driver.stack import build_stack
 
-HELP = "reproduce the paper's aperiodic example: print the summary and write the figure to logs/"
+HELP = "the whole stack on the paper's trajectory: simulated rover on virtual CAN, summary, figure"
 
+#: the demo's config: configs/sim-can.toml, in lock-step
 DEMO_OVERRIDES = (
+    "link.kind=can",
+    'link.can.interface="virtual"',
+    'link.can.channel="rover-driver-demo"',
+    "simulator.in_process=true",
+    "service.clock=lockstep",
+    "service.rate_hz=100.0",
     "trajectory.name=paper_aperiodic",
     "trajectory.duration_s=20.0",
-    "controller.mode=paper",
-    "service.rate_hz=1000.0",
+    "vehicle.max_speed_mps=2.0",
+    "vehicle.max_yaw_rate_radps=3.0",
+    "vehicle.max_wheel_speed_radps=30.0",
+    "vehicle.max_accel_mps2=2.0",
+    "vehicle.max_decel_mps2=3.0",
+    "vehicle.max_yaw_accel_radps2=10.0",
 )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--realtime", action="store_true", help="run at wall-clock speed instead of lock-step"
+    )
     parser.add_argument(
         "--output-dir",
         type=Path,
         default=Path("logs"),
         help="where the figure goes (default: logs)",
     )
-    parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
 def run(args: argparse.Namespace) -> int:
-    config = load_config(None, DEMO_OVERRIDES)
-    setup = setup_from_config(config, vehicle_limits=False)
-    trace = simulate(setup)
-    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-    plot_path = args.output_dir / f"demo-{stamp}.png"
-    heading = "rover-driver demo: the paper's aperiodic case, " + describe(config, setup)
-    print_summary(summarize(trace), as_json=args.json, heading=heading)
-    plot_tracking(trace, plot_path, title=heading)
-    if not args.json:
-        print(f"figure written to {plot_path}")
-    return 0
+    overrides = list(DEMO_OVERRIDES)
+    if args.realtime:
+        overrides.append("service.clock=realtime")
+    config = load_config(None, overrides)
+    progress = StatusPrinter() if args.realtime else ProgressBar()
+    with build_stack(config, on_status=progress, keep_trace=True) as stack:
+        stack.service.status_interval_s = 1.0 if args.realtime else 0.25
+        result = stack.service.run()
+    if isinstance(progress, ProgressBar):
+        progress.finish()
+    mode = "real time" if args.realtime else "lock-step"
+    heading = (
+        "rover-driver demo: the paper's aperiodic trajectory, simulated rover on virtual CAN, "
+        f"{stack.duration_s:g} s at {config.service.rate_hz:g} Hz in {mode}, "
+        f"{config.controller.mode} mode"
+    )
+    print_run_result(result, as_json=args.json, heading=heading)
+    if result.trace is not None:
+        stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+        plot_path = plot_tracking(
+            result.trace, args.output_dir / f"demo-{stamp}.png", title=heading
+        )
+        if not args.json:
+            print(f"figure written to {plot_path}")
+    return int(result.reason)

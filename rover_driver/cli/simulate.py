@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
+from rover_driver.cli.output import print_summary
 from rover_driver.config import Config, load_config
 from rover_driver.control.double_loop import HeadingMode
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.plotting import plot_tracking
 from rover_driver.simulation import SimulationSetup, simulate
-from rover_driver.tracking import TrackingSummary, format_summary, summarize
+from rover_driver.tracking import summarize
 from rover_driver.trajectory_catalog import (
     TRAJECTORY_KINDS,
     build_trajectory,
@@ -86,14 +86,6 @@ def describe(config: Config, setup: SimulationSetup) -> str:
         f"trajectory {config.trajectory.name}, mode {config.controller.mode}, "
         f"{setup.duration_s:g} s at {setup.rate_hz:g} Hz"
     )
-
-
-def print_summary(summary: TrackingSummary, *, as_json: bool, heading: str) -> None:
-    if as_json:
-        print(json.dumps(summary.as_dict(), sort_keys=True))
-    else:
-        print(heading)
-        print(format_summary(summary))
 
 
 def run(args: argparse.Namespace) -> int:

@@ -275,3 +275,34 @@ def _eval(seg: _CubicSegments, i: int, tau: float) -> tuple[float, float, float]
         b + tau * (2.0 * c + 3.0 * d * tau),
         2.0 * c + 6.0 * d * tau,
     )
+
+
+@dataclass(frozen=True, slots=True)
+class Anchored:
+    """A trajectory moved onto a start pose: its origin at (x0, y0), its +x along θ0.
+
+    ``anchor = "start_pose"`` wraps the configured trajectory in this when tracking starts,
+    so a shape defined from the origin heading +x runs from wherever the rover stands.
+    """
+
+    inner: Trajectory
+    x0: float
+    y0: float
+    theta0: float
+
+    @property
+    def end_time_s(self) -> float:
+        return self.inner.end_time_s
+
+    def sample(self, t: float) -> Reference:
+        r = self.inner.sample(t)
+        c, s = math.cos(self.theta0), math.sin(self.theta0)
+        return Reference(
+            t=r.t,
+            x=self.x0 + c * r.x - s * r.y,
+            y=self.y0 + s * r.x + c * r.y,
+            vx=c * r.vx - s * r.vy,
+            vy=s * r.vx + c * r.vy,
+            ax=c * r.ax - s * r.ay,
+            ay=s * r.ax + c * r.ay,
+        )

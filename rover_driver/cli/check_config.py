@@ -1,0 +1,31 @@
+"""``rover-driver check-config FILE``: validate a config without touching the vehicle."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from rover_driver.config import load_config
+from rover_driver.trajectory_catalog import build_trajectory, resolve_duration_s
+
+HELP = "validate a config file (every section, key, value and cross-check); sends nothing"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", type=Path, help="TOML config file")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    config = load_config(args.file, args.set)
+    trajectory = build_trajectory(config.trajectory.params, config.base_dir)
+    duration = resolve_duration_s(config.trajectory.duration_s, trajectory)
+    simulator = " with the in-process simulated rover" if config.simulator.in_process else ""
+    print(
+        f"{config.source}: OK — link {config.link.kind}{simulator}, trajectory "
+        f"{config.trajectory.name} ({duration:g} s, {config.trajectory.anchor}), controller "
+        f"{config.controller.mode}, {config.service.rate_hz:g} Hz {config.service.clock}"
+    )
+    return 0

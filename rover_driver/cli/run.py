@@ -1,0 +1,69 @@
+"""``rover-driver run``: the service — connect, track the trajectory, stop safely.
+
+Exit codes: 0 the trajectory finished (or SIGINT/SIGTERM stopped the run); 1 a bad config
+or another error, before anything was sent; 2 a command-line usage error; 3 the link could
+not be opened or no pose arrived; 4 stopped in failsafe and not allowed to resume.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+from types import FrameType
+
+from rover_driver.cli.output import StatusPrinter, print_run_result
+from rover_driver.config import Config, load_config
+from rover_driver.stack import build_stack
+from rover_driver.trajectory_catalog import TRAJECTORY_KINDS
+
+HELP = "run the service: connect to the vehicle, track the trajectory, stop safely"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", type=Path, required=True, help="TOML config file")
+    parser.add_argument("--trajectory", choices=tuple(TRAJECTORY_KINDS), help="[trajectory] name")
+    parser.add_argument("--duration", type=float, metavar="S", help="[trajectory] duration_s")
+    parser.add_argument("--rate", type=float, metavar="HZ", help="[service] rate_hz")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key"
+    )
+    parser.add_argument("--quiet", action="store_true", help="no status line on stderr")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+
+
+def config_from_args(args: argparse.Namespace) -> Config:
+    overrides = list(args.set)
+    if args.trajectory is not None:
+        overrides.append(f"trajectory.name={args.trajectory}")
+    if args.duration is not None:
+        overrides.append(f"trajectory.duration_s={args.duration!r}")
+    if args.rate is not None:
+        overrides.append(f"service.rate_hz={args.rate!r}")
+    return load_config(args.config, overrides)
+
+
+def run(args: argparse.Namespace) -> int:
+    config = config_from_args(args)
+    on_status = None if args.quiet else StatusPrinter()
+    with build_stack(config, on_status=on_status) as stack:
+        service = stack.service
+
+        def stop(signum: int, frame: FrameType | None) -> None:
+            del frame
+            print(f"{signal.Signals(signum).name}: stopping", file=sys.stderr, flush=True)
+            service.request_stop()
+
+        previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            result = service.run()
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+    heading = (
+        f"rover-driver run: {config.source}, trajectory {config.trajectory.name} "
+        f"({stack.duration_s:g} s), link {config.link.kind}, {config.service.rate_hz:g} Hz"
+    )
+    print_run_result(result, as_json=args.json, heading=heading)
+    return int(result.reason)

@@ -1,0 +1,499 @@
+"""The rover service: the fixed-rate control loop, its states and the failsafe.
+
+Each period (absolute deadlines ``t0 + k·T``, so no drift; a missed deadline counts as an
+overrun and the loop skips to the next one instead of bursting):
+
+1. take the latest pose from the link (never blocks) and the link's health;
+2. decide the state (below) and, while tracking, evaluate the reference at the pose's
+   trajectory time and step the controller with the elapsed measurement time;
+3. pass the desired (v, ω) through the vehicle limits with the elapsed loop time and send
+   it: wheel speeds on CAN, (v, ω) on MAVLink;
+4. hand the period to the recorder.
+
+States (:class:`~rover_driver.types.DriverState`): WAITING_FOR_LINK (opening the link,
+retried every second for ``link_timeout_s``) → WAITING_FOR_POSE (zero setpoints until a
+fresh valid pose, for at most ``pose_wait_timeout_s``) → TRACKING → FINISHED (the
+trajectory's duration is over: brake to zero, hold ``finish_hold_s``, exit). FAILSAFE is
+entered from TRACKING when the pose is older than ``pose_timeout_s``, the controller
+rejects it, or the link reports itself unhealthy (bus error, vehicle heartbeat lost): the
+command goes to zero at once, within the deceleration limits. With
+``resume_after_failsafe`` the run resumes when fresh poses return, the trajectory's clock
+having been paused meanwhile (the rover picks up where it stopped instead of racing to
+catch up); without, it stays stopped until the run's time is up. Every transition is
+logged with its reason. A stop request (SIGINT/SIGTERM) brakes within the limits, sends
+zero setpoints and returns.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import NamedTuple, Protocol
+
+from rover_driver.clock import Clock
+from rover_driver.control.angles import wrap_to_pi
+from rover_driver.control.double_loop import ControllerParams, ControlOutput, DoubleLoopController
+from rover_driver.control.kinematics import CommandLimiter, LimitedCommand, VehicleParams
+from rover_driver.control.trajectories import Anchored, Trajectory
+from rover_driver.errors import LinkError
+from rover_driver.links.base import LinkBase
+from rover_driver.params import param
+from rover_driver.tracking import TrackingStats, TrackingTrace
+from rover_driver.types import DriverState, Pose2D, Reference, Twist, WheelSpeeds
+
+log = logging.getLogger(__name__)
+
+_ZERO = Twist(0.0, 0.0)
+#: how often the driver's state goes to the vehicle (CAN heartbeat; MAVLink sends 1 Hz)
+_STATUS_PERIOD_S = 0.1
+#: periods of zero setpoints sent after braking, before the link is closed
+_FINAL_ZERO_PERIODS = 3
+
+
+@dataclass(frozen=True, slots=True)
+class ServiceParams:
+    """``[service]``: loop rate, timeouts and the failsafe policy."""
+
+    rate_hz: float = param(100.0, unit="Hz", ge=10.0, le=1000.0, description="control loop rate")
+    clock: str = param(
+        "realtime",
+        choices=("realtime", "lockstep"),
+        description="lockstep: simulated time, only with the in-process simulator",
+    )
+    pose_timeout_s: float = param(
+        0.2, unit="s", gt=0.0, le=10.0, description="a pose older than this: failsafe"
+    )
+    resume_after_failsafe: bool = param(
+        True, description="resume when fresh poses return; false: stay stopped"
+    )
+    link_timeout_s: float = param(
+        30.0, unit="s", ge=0.0, le=3600.0, description="keep trying to open the link this long"
+    )
+    pose_wait_timeout_s: float = param(
+        30.0, unit="s", gt=0.0, le=3600.0, description="wait this long for the first pose"
+    )
+    finish_hold_s: float = param(
+        0.5, unit="s", ge=0.0, le=60.0, description="hold still this long after the end"
+    )
+
+
+class ExitReason(IntEnum):
+    """How a run ended; the values are ``rover-driver run``'s exit codes."""
+
+    FINISHED = 0  # the trajectory is done (or a stop was requested)
+    LINK_FAILED = 3  # the link could not be opened, or no pose ever came
+    FAILSAFE_STOP = 4  # stopped in failsafe and not allowed to resume
+
+
+class Seen(NamedTuple):
+    """What a period saw and computed (None where it did not get that far)."""
+
+    pose: Pose2D | None
+    pose_age_s: float | None
+    trajectory_t: float | None
+    reference: Reference | None
+    output: ControlOutput | None
+
+
+@dataclass(frozen=True)
+class Period:
+    """One control period, as handed to the recorder."""
+
+    now_s: float
+    state: DriverState
+    pose: Pose2D | None
+    pose_age_s: float | None
+    trajectory_t: float | None
+    reference: Reference | None
+    output: ControlOutput | None
+    command: LimitedCommand
+
+
+class Recorder(Protocol):
+    def record(self, period: Period) -> None: ...
+    def event(self, now_s: float, text: str) -> None: ...
+    def close(self) -> None: ...
+
+
+class NullRecorder:
+    def record(self, period: Period) -> None:
+        del period
+
+    def event(self, now_s: float, text: str) -> None:
+        del now_s, text
+
+    def close(self) -> None:
+        pass
+
+
+class PeriodHooks(Protocol):
+    """Lets a lock-step simulator take its turn around each period."""
+
+    def before_period(self, now_s: float) -> None: ...
+    def after_period(self, now_s: float, dt_s: float) -> None: ...
+
+
+@dataclass
+class LoopStats:
+    periods: int = 0
+    overruns: int = 0
+    failsafes: int = 0
+    max_pose_age_s: float = 0.0
+    started_s: float = math.nan  # service clock
+    ended_s: float = math.nan
+    wall_s: float = math.nan  # wall-clock time the run took
+
+    @property
+    def loop_rate_hz(self) -> float:
+        """Periods per second of the service's clock (simulated time in lock-step)."""
+        elapsed = self.ended_s - self.started_s
+        return self.periods / elapsed if elapsed > 0 else math.nan
+
+    @property
+    def speed_vs_wall_clock(self) -> float:
+        """Service-clock seconds per wall-clock second: 1 in real time, more in lock-step."""
+        return (self.ended_s - self.started_s) / self.wall_s if self.wall_s > 0 else math.nan
+
+
+@dataclass
+class RunResult:
+    reason: ExitReason
+    stats: LoopStats
+    tracking: TrackingStats
+    trace: TrackingTrace | None = None
+    transitions: list[tuple[float, DriverState, str]] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class Status:
+    """The one-line status the command line prints at most once a second."""
+
+    state: DriverState
+    trajectory_t: float | None
+    duration_s: float
+    position_error_m: float | None
+    pose_age_s: float | None
+    loop_rate_hz: float
+    overruns: int
+
+    def line(self) -> str:
+        t = "-" if self.trajectory_t is None else f"{self.trajectory_t:7.2f}"
+        err = "-" if self.position_error_m is None else f"{self.position_error_m:.3f} m"
+        age = "-" if self.pose_age_s is None else f"{self.pose_age_s * 1000:.0f} ms"
+        return (
+            f"{self.state.name:<16} t {t}/{self.duration_s:g} s  error {err}  pose age {age}  "
+            f"loop {self.loop_rate_hz:.1f} Hz  overruns {self.overruns}"
+        )
+
+
+class Service:
+    """Runs one trajectory over one link. Build it, call :meth:`run`, read the result."""
+
+    def __init__(
+        self,
+        link: LinkBase,
+        trajectory: Trajectory,
+        duration_s: float,
+        *,
+        controller: ControllerParams,
+        vehicle: VehicleParams,
+        params: ServiceParams,
+        clock: Clock,
+        anchor: str = "absolute",
+        hooks: PeriodHooks | None = None,
+        recorder: Recorder | None = None,
+        on_status: Callable[[Status], None] | None = None,
+        status_interval_s: float = 1.0,
+        keep_trace: bool = False,
+    ) -> None:
+        if not (math.isfinite(duration_s) and duration_s > 0.0):
+            raise ValueError(f"duration_s must be finite and > 0, got {duration_s!r}")
+        self.link = link
+        self.trajectory = trajectory
+        self.duration_s = duration_s
+        self.params = params
+        self.clock = clock
+        self.anchor = anchor
+        self.hooks = hooks
+        self.recorder = recorder or NullRecorder()
+        self.on_status = on_status
+        self.status_interval_s = status_interval_s
+        self.keep_trace = keep_trace
+        self._controller = DoubleLoopController(controller)
+        self._limiter = CommandLimiter(vehicle)
+        self._period_s = 1.0 / params.rate_hz
+        self._stop_requested = False
+        self._state = DriverState.WAITING_FOR_LINK
+        self._result = RunResult(ExitReason.FINISHED, LoopStats(), TrackingStats())
+        self._rows: list[tuple[float, ...]] = []
+        # tracking bookkeeping
+        self._active: Trajectory = trajectory
+        self._t0_pose: float | None = None  # pose time at trajectory time 0
+        self._paused_at: float | None = None  # trajectory time when the failsafe began
+        self._last_pose_t: float | None = None
+        self._state_since = 0.0
+
+    # --- control ------------------------------------------------------------------------
+
+    def request_stop(self) -> None:
+        """Ask the loop to brake and return (safe to call from a signal handler)."""
+        self._stop_requested = True
+        self.clock.interrupt()
+
+    @property
+    def state(self) -> DriverState:
+        return self._state
+
+    def run(self) -> RunResult:
+        stats = self._result.stats
+        stats.started_s = self.clock.now()
+        wall_start = time.monotonic()
+        try:
+            if not self._open_link():
+                self._result.reason = ExitReason.LINK_FAILED
+                return self._result
+            self._enter(DriverState.WAITING_FOR_POSE, "link open")
+            self._loop()
+        finally:
+            stats.ended_s = self.clock.now()
+            stats.wall_s = time.monotonic() - wall_start
+            self.link.close()
+            self.recorder.close()
+        if self.keep_trace and self._rows:
+            import numpy as np  # noqa: PLC0415 - only runs that keep a trace need it
+
+            columns = np.asarray(self._rows, dtype=np.float64).T
+            self._result.trace = TrackingTrace(*columns)
+        return self._result
+
+    # --- the loop -----------------------------------------------------------------------
+
+    def _open_link(self) -> bool:
+        deadline = self.clock.now() + self.params.link_timeout_s
+        while not self._stop_requested:
+            try:
+                self.link.open()
+                return True
+            except LinkError as exc:
+                if self.clock.now() >= deadline:
+                    log.error("giving up on the link: %s", exc)
+                    self.recorder.event(self.clock.now(), f"link failed: {exc}")
+                    return False
+                log.warning("link not ready (%s); retrying in 1 s", exc)
+                self.clock.sleep_until(self.clock.now() + 1.0)
+        return False
+
+    def _loop(self) -> None:
+        stats = self._result.stats
+        start = self.clock.now()
+        stats.started_s = start  # the loop's rate counts from here, not from opening the link
+        k = 0
+        last_send_s = start - self._period_s
+        last_status_s = -math.inf
+        last_status_sent_s = -math.inf
+        zero_periods_left = _FINAL_ZERO_PERIODS
+        while True:
+            now = self.clock.now()
+            if self.hooks is not None:
+                self.hooks.before_period(now)
+            desired, period = self._step(now)
+            command = self._limiter.limit(desired, now - last_send_s)
+            last_send_s = now
+            self._send(command)
+            if period.output is not None:
+                self._track(period, command.twist)
+            if now - last_status_sent_s >= _STATUS_PERIOD_S:
+                self.link.send_status(self._state)
+                last_status_sent_s = now
+            self.recorder.record(Period(now, self._state, *period, command=command))
+            stats.periods += 1
+            if self.hooks is not None:
+                self.hooks.after_period(now, self._period_s)
+            if self.on_status is not None and now - last_status_s >= self.status_interval_s:
+                last_status_s = now
+                self.on_status(self._status(now, period))
+            if self._done(command):
+                zero_periods_left -= 1
+                if zero_periods_left <= 0:
+                    return
+            # absolute deadlines: the next one after now, counting those we missed
+            k += 1
+            deadline = start + k * self._period_s
+            after = self.clock.now()
+            if after > deadline:
+                missed = math.floor((after - start) / self._period_s) + 1 - k
+                stats.overruns += 1
+                k += missed
+                deadline = start + k * self._period_s
+            self.clock.sleep_until(deadline)
+
+    def _step(self, now: float) -> tuple[Twist, Seen]:
+        """Decide the state and the desired twist for this period."""
+        sample = self.link.latest_pose()
+        pose = None if sample is None else sample.pose
+        age = None if sample is None else now - sample.received_s
+        stats = self._result.stats
+        if age is not None:
+            stats.max_pose_age_s = max(stats.max_pose_age_s, age)
+        seen = Seen(pose, age, None, None, None)
+        usable = (
+            pose is not None
+            and age is not None
+            and age <= self.params.pose_timeout_s
+            and pose.is_finite()
+        )
+        healthy = self.link.health().healthy
+        if self._stop_requested:
+            self._enter(DriverState.FINISHED, "stop requested")
+        if self._state is DriverState.WAITING_FOR_POSE:
+            self._await_first_pose(now, pose if usable and healthy else None)
+        elif self._state is DriverState.FAILSAFE:
+            self._consider_resuming(now, pose if usable and healthy else None)
+        if self._state is not DriverState.TRACKING:
+            return _ZERO, seen
+        if pose is None or not usable:
+            why = "no pose" if pose is None else "invalid pose"
+            if age is not None and age > self.params.pose_timeout_s:
+                why = f"pose {age:.3f} s old (limit {self.params.pose_timeout_s:g} s)"
+            self._failsafe(why)
+            return _ZERO, seen
+        if not healthy:
+            self._failsafe(f"link unhealthy: {self.link.health().detail}")
+            return _ZERO, seen
+        return self._track_step(pose, seen)
+
+    def _track_step(self, pose: Pose2D, seen: Seen) -> tuple[Twist, Seen]:
+        assert self._t0_pose is not None
+        trajectory_t = pose.t - self._t0_pose
+        if trajectory_t >= self.duration_s:
+            self._enter(DriverState.FINISHED, f"trajectory done at t = {trajectory_t:.3f} s")
+            return _ZERO, seen
+        reference = self._active.sample(trajectory_t)
+        dt = self._period_s if self._last_pose_t is None else pose.t - self._last_pose_t
+        self._last_pose_t = pose.t
+        output = self._controller.step(pose, reference, dt)
+        if not output.valid:
+            self._failsafe("the controller rejected the pose or reference")
+            return _ZERO, seen
+        return output.twist, seen._replace(
+            trajectory_t=trajectory_t, reference=reference, output=output
+        )
+
+    def _await_first_pose(self, now: float, pose: Pose2D | None) -> None:
+        if pose is not None:
+            self._start_tracking(pose)
+        elif now - self._state_since > self.params.pose_wait_timeout_s:
+            self._result.reason = ExitReason.LINK_FAILED
+            self._enter(
+                DriverState.FINISHED, f"no pose within {self.params.pose_wait_timeout_s:g} s"
+            )
+
+    def _consider_resuming(self, now: float, pose: Pose2D | None) -> None:
+        if pose is not None and self.params.resume_after_failsafe:
+            self._resume(pose)
+        elif now - self._result.stats.started_s > self._run_time_budget_s():
+            self._result.reason = ExitReason.FAILSAFE_STOP
+            self._enter(DriverState.FINISHED, "run time is up while stopped in failsafe")
+
+    # --- states -------------------------------------------------------------------------
+
+    def _enter(self, state: DriverState, reason: str) -> None:
+        if state is self._state:
+            return
+        now = self.clock.now()
+        log.info("%s → %s: %s", self._state.name, state.name, reason)
+        self._result.transitions.append((now, state, reason))
+        self.recorder.event(now, f"{self._state.name} -> {state.name}: {reason}")
+        self._state = state
+        self._state_since = now
+
+    def _start_tracking(self, pose: Pose2D) -> None:
+        if self.anchor == "start_pose":
+            self._active = Anchored(self.trajectory, pose.x, pose.y, pose.theta)
+        self._t0_pose = pose.t
+        self._last_pose_t = None
+        self._controller.reset()
+        self._enter(DriverState.TRACKING, f"first pose at ({pose.x:.3f}, {pose.y:.3f})")
+
+    def _failsafe(self, reason: str) -> None:
+        self._result.stats.failsafes += 1
+        pose_t = self._last_pose_t
+        self._paused_at = (
+            None if pose_t is None or self._t0_pose is None else pose_t - self._t0_pose
+        )
+        self._enter(DriverState.FAILSAFE, reason)
+
+    def _resume(self, pose: Pose2D) -> None:
+        paused_at = self._paused_at or 0.0
+        self._t0_pose = pose.t - paused_at  # the trajectory's clock was paused
+        self._last_pose_t = None
+        self._controller.reset()
+        self._enter(DriverState.TRACKING, f"fresh poses again; resuming at t = {paused_at:.3f} s")
+
+    def _done(self, command: LimitedCommand) -> bool:
+        if self._state is not DriverState.FINISHED:
+            return False
+        stopped = command.twist.v == 0.0 and command.twist.omega == 0.0
+        held = self.clock.now() - self._state_since >= (
+            0.0 if self._stop_requested else self.params.finish_hold_s
+        )
+        return stopped and held
+
+    def _run_time_budget_s(self) -> float:
+        """How long a run may last in all before a failsafe stop ends it."""
+        return self.duration_s + self.params.pose_wait_timeout_s
+
+    # --- output -------------------------------------------------------------------------
+
+    def _send(self, command: LimitedCommand) -> None:
+        try:
+            if self.link.command_type is WheelSpeeds:
+                self.link.send(command.wheels)
+            else:
+                self.link.send(command.twist)
+        except LinkError as exc:
+            log.warning("setpoint not sent: %s", exc)
+
+    def _track(self, seen: Seen, command: Twist) -> None:
+        """Accumulate the tracking figures of a tracked period (and its trace row)."""
+        pose, reference, output, t = seen.pose, seen.reference, seen.output, seen.trajectory_t
+        assert pose is not None and reference is not None and output is not None and t is not None
+        error = math.hypot(pose.x - reference.x, pose.y - reference.y)
+        heading_error = wrap_to_pi(pose.theta - output.theta_d)
+        self._result.tracking.add(t, error, heading_error, output.theta_d, command.v, command.omega)
+        if self.keep_trace:
+            self._rows.append(
+                (
+                    t,
+                    pose.x,
+                    pose.y,
+                    pose.theta,
+                    reference.x,
+                    reference.y,
+                    output.theta_d,
+                    output.theta_d_dot,
+                    output.theta_e,
+                    command.v,
+                    command.omega,
+                )
+            )
+
+    def _status(self, now: float, seen: Seen) -> Status:
+        error = None
+        if seen.pose is not None and seen.reference is not None:
+            error = math.hypot(seen.pose.x - seen.reference.x, seen.pose.y - seen.reference.y)
+        stats = self._result.stats
+        elapsed = now - stats.started_s
+        return Status(
+            state=self._state,
+            trajectory_t=seen.trajectory_t,
+            duration_s=self.duration_s,
+            position_error_m=error,
+            pose_age_s=seen.pose_age_s,
+            loop_rate_hz=stats.periods / elapsed if elapsed > 0 else math.nan,
+            overruns=stats.overruns,
+        )

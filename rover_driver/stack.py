@@ -1,0 +1,121 @@
+"""Assembling a run from a :class:`~rover_driver.config.Config`: clock, link, trajectory,
+the optional in-process simulated rover, and the :class:`~rover_driver.service.Service`.
+
+This is the one place that knows how the pieces fit; ``rover-driver run`` and ``demo`` use
+it, and so do the tests.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import Any
+
+from sim_bridge.can_node import CanSimNode
+from sim_bridge.plant import SimulatedRover
+from sim_bridge.runner import RealTimeRunner
+
+from rover_driver.clock import Clock, LockStepClock, MonotonicClock
+from rover_driver.config import Config
+from rover_driver.errors import LinkError
+from rover_driver.links.base import LinkBase, make_link
+from rover_driver.links.can import CanLinkParams
+from rover_driver.service import Recorder, Service, Status
+from rover_driver.trajectory_catalog import build_trajectory, resolve_duration_s
+
+#: how long a lock-step period waits for the simulated rover's frames to cross the bus
+LOCKSTEP_TIMEOUT_S = 2.0
+
+
+class LockStepCanHooks:
+    """Gives the in-process CAN rover its turn around each service period: it publishes
+    its pose (and whatever else is due) before the period, waits for the period's setpoint
+    after it, and advances one period."""
+
+    def __init__(self, node: CanSimNode, link: LinkBase) -> None:
+        self.node = node
+        self.link = link
+        self._setpoints = 0
+        self._last_pose_t = -math.inf
+
+    def before_period(self, now_s: float) -> None:
+        del now_s
+        self.node.publish_due(poses=False)
+        if self.node.publish_pose():
+            self._last_pose_t = self.link.wait_for_pose(
+                self._last_pose_t, LOCKSTEP_TIMEOUT_S
+            ).pose.t
+
+    def after_period(self, now_s: float, dt_s: float) -> None:
+        del now_s
+        self._setpoints += 1
+        if not self.node.wait_for_setpoints(self._setpoints, LOCKSTEP_TIMEOUT_S):
+            raise LinkError(f"the simulated rover got no setpoint {self._setpoints}")
+        self.node.advance(dt_s)
+
+
+@dataclass
+class Stack:
+    """A ready-to-run service and the simulated rover beside it, if any."""
+
+    service: Service
+    clock: Clock
+    duration_s: float
+    node: CanSimNode | None = None
+    runner: RealTimeRunner | None = None
+
+
+@contextlib.contextmanager
+def build_stack(
+    config: Config,
+    *,
+    recorder: Recorder | None = None,
+    on_status: Callable[[Status], None] | None = None,
+    keep_trace: bool = False,
+) -> Iterator[Stack]:
+    """The service for ``config``; the in-process simulated rover, if configured, runs
+    for as long as the context does (real time on its own thread, or in lock-step)."""
+    lockstep = config.service.clock == "lockstep"
+    clock: Clock = LockStepClock() if lockstep else MonotonicClock()
+    kwargs: dict[str, Any] = {"clock": clock.now}
+    if isinstance(config.link.params, CanLinkParams):
+        kwargs["max_wheel_speed_radps"] = config.vehicle.max_wheel_speed_radps
+    link = make_link(config.link.kind, config.link.params, **kwargs)
+    trajectory = build_trajectory(config.trajectory.params, config.base_dir)
+    duration_s = resolve_duration_s(config.trajectory.duration_s, trajectory)
+    node = runner = hooks = None
+    sim = config.simulator
+    if sim.in_process:
+        assert isinstance(config.link.params, CanLinkParams)
+        node = CanSimNode(SimulatedRover(sim.plant, sim.start_pose()), config.link.params, sim.can)
+        node.open()
+        if lockstep:
+            hooks = LockStepCanHooks(node, link)
+        else:
+            runner = RealTimeRunner(node)
+    service = Service(
+        link,
+        trajectory,
+        duration_s,
+        controller=config.controller,
+        vehicle=config.vehicle,
+        params=config.service,
+        clock=clock,
+        anchor=config.trajectory.anchor,
+        hooks=hooks,
+        recorder=recorder,
+        on_status=on_status,
+        keep_trace=keep_trace,
+    )
+    try:
+        if runner is not None:
+            runner.start()
+        yield Stack(service, clock, duration_s, node, runner)
+    finally:
+        if runner is not None:
+            runner.stop()
+        if node is not None:
+            node.close()
+        link.close()

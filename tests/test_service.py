@@ -1,0 +1,308 @@
+"""The service's loop and state machine, against a scripted link on a simulated clock.
+
+No threads, no bus: ``ScriptedLink`` delivers whatever pose the test says at each period,
+so every transition, timeout and command can be checked exactly.
+"""
+
+import itertools
+import math
+from collections.abc import Callable
+
+import pytest
+from rover_driver.clock import LockStepClock
+from rover_driver.control.double_loop import ControllerParams
+from rover_driver.control.kinematics import VehicleParams
+from rover_driver.control.trajectories import Circle, Line
+from rover_driver.errors import LinkError
+from rover_driver.links.base import LinkBase
+from rover_driver.service import ExitReason, Period, Service, ServiceParams
+from rover_driver.types import DriverState, Pose2D, Twist, WheelSpeeds
+
+RATE_HZ = 10.0
+FAST_VEHICLE = VehicleParams(
+    max_speed_mps=10,
+    max_yaw_rate_radps=10,
+    max_wheel_speed_radps=1000,
+    max_accel_mps2=100,
+    max_decel_mps2=100,
+    max_yaw_accel_radps2=1000,
+)
+
+
+class ScriptedLink(LinkBase):
+    """A link whose poses come from ``pose_at(now)`` (None: no new pose this period)."""
+
+    kind = "scripted"
+    command_type = Twist
+
+    def __init__(self, clock: LockStepClock, pose_at: Callable[[float], Pose2D | None]) -> None:
+        super().__init__(clock.now)
+        self.pose_at = pose_at
+        self.sent: list[tuple[float, Twist]] = []
+        self.statuses: list[DriverState] = []
+        self.unhealthy_between = (math.inf, math.inf)
+        self.open_failures = 0
+        self._clock_obj = clock
+
+    def _open(self) -> None:
+        if self.open_failures > 0:
+            self.open_failures -= 1
+            raise LinkError("vehicle not there yet")
+
+    def _close(self) -> None:
+        pass
+
+    def _send_command(self, command) -> None:
+        self.sent.append((self._clock_obj.now(), command))
+
+    def _send_status(self, state: DriverState) -> None:
+        self.statuses.append(state)
+
+    def _condition(self, now: float) -> str:
+        start, end = self.unhealthy_between
+        return "vehicle heartbeat lost" if start <= now < end else ""
+
+    def deliver(self, now: float) -> None:
+        pose = self.pose_at(now)
+        if pose is not None:
+            self._deliver_pose(pose)
+
+
+class Hooks:
+    def __init__(self, link: ScriptedLink) -> None:
+        self.link = link
+
+    def before_period(self, now_s: float) -> None:
+        self.link.deliver(now_s)
+
+    def after_period(self, now_s: float, dt_s: float) -> None:
+        del now_s, dt_s
+
+
+class Recorder:
+    def __init__(self) -> None:
+        self.periods: list[Period] = []
+        self.events: list[str] = []
+        self.closed = False
+
+    def record(self, period: Period) -> None:
+        self.periods.append(period)
+
+    def event(self, now_s: float, text: str) -> None:
+        self.events.append(text)
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def _service(
+    pose_at,
+    *,
+    duration_s=3.0,
+    params=None,
+    vehicle=FAST_VEHICLE,
+    anchor="absolute",
+    trajectory=None,
+):
+    clock = LockStepClock()
+    link = ScriptedLink(clock, pose_at)
+    recorder = Recorder()
+    service = Service(
+        link,
+        trajectory or Line(speed_mps=1.0),
+        duration_s,
+        controller=ControllerParams(),
+        vehicle=vehicle,
+        params=params or ServiceParams(rate_hz=RATE_HZ, pose_timeout_s=0.25),
+        clock=clock,
+        anchor=anchor,
+        hooks=Hooks(link),
+        recorder=recorder,
+    )
+    return service, link, recorder
+
+
+def on_the_line(now: float) -> Pose2D:
+    """A rover exactly on Line(speed 1) at the vehicle's time = service time."""
+    return Pose2D(now, now, 0.0, 0.0)
+
+
+def _states(recorder: Recorder) -> list[DriverState]:
+    return [p.state for p in recorder.periods]
+
+
+def test_a_run_goes_waiting_tracking_finished_and_stops_at_zero() -> None:
+    service, link, recorder = _service(on_the_line)
+    result = service.run()
+    assert result.reason is ExitReason.FINISHED
+    assert [t[1] for t in result.transitions] == [
+        DriverState.WAITING_FOR_POSE,
+        DriverState.TRACKING,
+        DriverState.FINISHED,
+    ]
+    assert link.sent[-1][1] == Twist(0.0, 0.0) and not link.health().is_open
+    assert result.tracking.summary().max_error_m == pytest.approx(0.0, abs=1e-9)
+    assert result.tracking.samples == 30  # 3 s at 10 Hz
+    assert recorder.closed and any("TRACKING -> FINISHED" in e for e in recorder.events)
+
+
+def test_the_loop_runs_on_absolute_deadlines() -> None:
+    service, _, recorder = _service(on_the_line)
+    service.run()
+    times = [p.now_s for p in recorder.periods]
+    assert times == pytest.approx([k / RATE_HZ for k in range(len(times))], abs=1e-12)
+    assert service._result.stats.overruns == 0
+
+
+def test_an_overrun_is_counted_and_the_loop_skips_ahead_without_drift() -> None:
+    service, _, recorder = _service(on_the_line)
+    clock = service.clock
+
+    class SlowHooks(Hooks):
+        def after_period(self, now_s: float, dt_s: float) -> None:
+            if abs(now_s - 1.0) < 1e-9:
+                clock.sleep_until(now_s + 0.25)  # this period's work took 2.5 periods
+
+    service.hooks = SlowHooks(service.link)
+    result = service.run()
+    times = [round(p.now_s, 9) for p in recorder.periods]
+    assert result.stats.overruns == 1
+    assert 1.1 not in times and 1.2 not in times and 1.3 in times  # back on the grid
+
+
+def test_the_state_goes_to_the_vehicle_about_ten_times_a_second() -> None:
+    service, link, _ = _service(on_the_line)
+    service.run()
+    assert DriverState.TRACKING in link.statuses
+    assert 25 <= len(link.statuses) <= 35  # 3 s of periods at 10 Hz, status every 0.1 s
+
+
+def test_stale_poses_cause_failsafe_and_the_next_setpoint_is_zero() -> None:
+    service, link, recorder = _service(
+        lambda now: on_the_line(now) if not 1.0 <= now < 1.6 else None,
+        params=ServiceParams(
+            rate_hz=RATE_HZ,
+            pose_timeout_s=0.25,
+            resume_after_failsafe=False,
+            pose_wait_timeout_s=1.0,
+        ),
+    )
+    result = service.run()
+    first_failsafe = next(p for p in recorder.periods if p.state is DriverState.FAILSAFE)
+    assert first_failsafe.now_s == pytest.approx(1.2)  # last pose at 0.9 s: 0.3 s > 0.25 s
+    assert first_failsafe.command.twist == Twist(0.0, 0.0)
+    failsafe_sends = [cmd for t, cmd in link.sent if t >= first_failsafe.now_s]
+    assert all(cmd == Twist(0.0, 0.0) for cmd in failsafe_sends)
+    assert result.reason is ExitReason.FAILSAFE_STOP  # stayed stopped though poses came back
+    assert any("pose 0.300 s old" in reason for _, _, reason in result.transitions)
+
+
+def test_failsafe_brakes_within_the_deceleration_limit() -> None:
+    vehicle = VehicleParams(
+        max_speed_mps=2.0, max_decel_mps2=2.0, max_accel_mps2=100.0, max_yaw_accel_radps2=1000.0
+    )
+    service, link, _recorder = _service(
+        lambda now: on_the_line(now) if now < 1.0 else None, vehicle=vehicle
+    )
+    service.run()
+    speeds = [cmd.v for t, cmd in link.sent if t >= 1.0]
+    assert speeds[0] == pytest.approx(1.0, abs=1e-6)  # still tracking until the pose is stale
+    steps = [a - b for a, b in itertools.pairwise(speeds)]
+    assert max(steps) <= 2.0 / RATE_HZ + 1e-9  # 2 m/s² at 10 Hz: 0.2 m/s per period
+    assert speeds[-1] == 0.0
+
+
+def test_failsafe_resumes_when_poses_return_with_the_trajectory_paused() -> None:
+    def pose_at(now: float) -> Pose2D | None:
+        # poses stop after the one at 0.9 s; the rover waits at x = 0.9 m until they return at
+        # 2.0 s, and then drives on along the line
+        if 1.0 <= now < 2.0:
+            return None
+        return Pose2D(now, now if now < 1.0 else 0.9 + (now - 2.0), 0.0, 0.0)
+
+    service, _, recorder = _service(pose_at, duration_s=3.0)
+    result = service.run()
+    states = [t[1] for t in result.transitions]
+    assert states == [
+        DriverState.WAITING_FOR_POSE,
+        DriverState.TRACKING,
+        DriverState.FAILSAFE,
+        DriverState.TRACKING,
+        DriverState.FINISHED,
+    ]
+    resumed = [p for p in recorder.periods if p.state is DriverState.TRACKING and p.now_s >= 2.0]
+    # the reference picked up where it stopped (t ≈ 0.9 s), so the rover is still on it
+    assert resumed[0].trajectory_t == pytest.approx(0.9, abs=1e-9)
+    assert max(p.output.x_e for p in resumed if p.output) == pytest.approx(0.0, abs=1e-9)
+    assert result.stats.failsafes == 1
+
+
+def test_an_unhealthy_link_causes_failsafe() -> None:
+    service, link, _ = _service(on_the_line)
+    link.unhealthy_between = (1.5, 1.8)
+    result = service.run()
+    reasons = [reason for _, state, reason in result.transitions if state is DriverState.FAILSAFE]
+    assert reasons == ["link unhealthy: vehicle heartbeat lost"]
+    assert result.reason is ExitReason.FINISHED  # resumed once the heartbeat came back
+
+
+def test_no_pose_at_all_ends_the_run_with_the_link_failed_code() -> None:
+    service, link, _ = _service(
+        lambda now: None, params=ServiceParams(rate_hz=RATE_HZ, pose_wait_timeout_s=0.5)
+    )
+    result = service.run()
+    assert result.reason is ExitReason.LINK_FAILED
+    assert {cmd for _, cmd in link.sent} == {Twist(0.0, 0.0)}
+
+
+def test_the_link_is_retried_every_second_until_it_opens() -> None:
+    service, link, _ = _service(on_the_line)
+    link.open_failures = 2
+    result = service.run()
+    assert result.reason is ExitReason.FINISHED
+    assert result.transitions[0][0] == pytest.approx(2.0)  # opened on the third try
+
+
+def test_a_link_that_never_opens_gives_up_after_link_timeout() -> None:
+    service, link, _ = _service(
+        on_the_line, params=ServiceParams(rate_hz=RATE_HZ, link_timeout_s=2.5)
+    )
+    link.open_failures = 100
+    result = service.run()
+    assert result.reason is ExitReason.LINK_FAILED and link.sent == []
+
+
+def test_a_stop_request_brakes_and_returns() -> None:
+    service, link, _ = _service(on_the_line, duration_s=60.0)
+
+    class StopAt(Hooks):
+        def after_period(self, now_s: float, dt_s: float) -> None:
+            if now_s >= 1.0:
+                service.request_stop()
+
+    service.hooks = StopAt(link)
+    result = service.run()
+    assert result.reason is ExitReason.FINISHED
+    assert result.transitions[-1][2] == "stop requested"
+    assert link.sent[-1][1] == Twist(0.0, 0.0)
+    assert link.sent[-1][0] < 2.0
+
+
+def test_an_anchored_trajectory_starts_at_the_rovers_pose() -> None:
+    start = Pose2D(0.0, 5.0, 3.0, math.pi / 2)
+
+    def pose_at(now: float) -> Pose2D:
+        return Pose2D(now, start.x, start.y, start.theta)
+
+    service, _, recorder = _service(pose_at, anchor="start_pose", trajectory=Circle())
+    service.run()
+    first = next(p for p in recorder.periods if p.reference is not None)
+    assert (first.reference.x, first.reference.y) == pytest.approx((5.0, 3.0), abs=1e-12)
+    assert math.atan2(first.reference.vy, first.reference.vx) == pytest.approx(math.pi / 2)
+
+
+def test_wheel_speed_links_get_wheel_speeds() -> None:
+    service, link, _ = _service(on_the_line)
+    link.command_type = WheelSpeeds
+    service.run()
+    assert all(isinstance(cmd, WheelSpeeds) for _, cmd in link.sent)
