@@ -30,8 +30,8 @@ SIM_ARGS = (
 
 def run() -> list[Row]:
     setup = SimulationSetup(PaperAperiodic(), DURATION_S, RATE_HZ, ControllerParams(mode="full"))
-    with mavlink_sim(None, *SIM_ARGS) as port:
-        params = MavlinkLinkParams(connect=f"udpin:127.0.0.1:{port}", set_guided=True, arm=True)
+    with mavlink_sim(None, *SIM_ARGS) as sim:
+        params = MavlinkLinkParams(connect=f"udpin:127.0.0.1:{sim.port}", set_guided=True, arm=True)
         with MavlinkLink(params) as link:
             start = time.perf_counter()
             over = summarize(simulate_over_link(setup, link, None, timeout_s=5.0))

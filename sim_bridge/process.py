@@ -12,6 +12,7 @@ import socket
 import subprocess
 import sys
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 
@@ -22,10 +23,25 @@ def free_udp_port() -> int:
         return int(sock.getsockname()[1])
 
 
+@dataclass
+class SimProcess:
+    """A running simulated vehicle: the port to listen on, and its process."""
+
+    port: int
+    process: subprocess.Popen[bytes]
+
+    @property
+    def connect(self) -> str:
+        """The driver's connection string for it."""
+        return f"udpin:127.0.0.1:{self.port}"
+
+
 @contextlib.contextmanager
-def mavlink_sim(log_path: Path | None, *args: str, lifetime_s: float = 60.0) -> Iterator[int]:
-    """Start the simulated vehicle with extra ``sim-bridge mavlink`` arguments; yields the
-    port the driver should listen on. Its output goes to ``log_path`` (or nowhere)."""
+def mavlink_sim(
+    log_path: Path | None, *args: str, lifetime_s: float = 60.0
+) -> Iterator[SimProcess]:
+    """Start the simulated vehicle with extra ``sim-bridge mavlink`` arguments. Its output
+    goes to ``log_path`` (or nowhere)."""
     port = free_udp_port()
     command = [
         sys.executable,
@@ -42,7 +58,7 @@ def mavlink_sim(log_path: Path | None, *args: str, lifetime_s: float = 60.0) -> 
         log = stack.enter_context(log_path.open("w")) if log_path else subprocess.DEVNULL
         process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
         try:
-            yield port
+            yield SimProcess(port, process)
         finally:
             process.terminate()
             try:

@@ -7,7 +7,7 @@ from sim_bridge.process import mavlink_sim
 
 
 def test_link_check_reports_a_mavlink_vehicle(capsys, tmp_path: Path) -> None:
-    with mavlink_sim(tmp_path / "sim.log", "--set", "simulator.initial_x_m=4.0") as port:
+    with mavlink_sim(tmp_path / "sim.log", "--set", "simulator.initial_x_m=4.0") as sim:
         argv = [
             "link-check",
             "--duration",
@@ -15,7 +15,7 @@ def test_link_check_reports_a_mavlink_vehicle(capsys, tmp_path: Path) -> None:
             "--set",
             "link.kind=mavlink",
             "--set",
-            f'link.mavlink.connect="udpin:127.0.0.1:{port}"',
+            f'link.mavlink.connect="udpin:127.0.0.1:{sim.port}"',
             "--set",
             "link.mavlink.pose_rate_hz=20",
         ]

@@ -116,7 +116,8 @@ def test_an_unwritable_plot_path_is_a_clean_error(capsys, tmp_path: Path) -> Non
 def test_demo_prints_the_summary_and_writes_the_figure(capsys, tmp_path: Path) -> None:
     assert main(["demo", "--output-dir", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "the paper's aperiodic case" in out and "final position error" in out
+    assert "the paper's aperiodic trajectory, simulated rover on virtual CAN" in out
+    assert "final position error" in out and "0 overruns, 0 failsafes" in out
     figures = list(tmp_path.glob("demo-*.png"))
     assert len(figures) == 1 and figures[0].read_bytes().startswith(PNG_MAGIC)
 
@@ -137,7 +138,7 @@ def test_the_installed_command_runs_from_any_directory(tmp_path: Path) -> None:
 
 
 def test_every_subcommand_has_help(capsys) -> None:
-    for command in ("simulate", "demo"):
+    for command in ("run", "check-config", "demo", "simulate", "link-check"):
         with pytest.raises(SystemExit) as info:
             main([command, "--help"])
         assert info.value.code == 0

@@ -23,9 +23,9 @@ SIM_ARGS = (
 
 def test_closed_loop_over_mavlink_tracks_like_the_offline_simulation(tmp_path: Path) -> None:
     setup = SimulationSetup(PaperAperiodic(), 20.0, 100.0, ControllerParams(mode="full"))
-    with mavlink_sim(tmp_path / "sim.log", *SIM_ARGS) as port:
+    with mavlink_sim(tmp_path / "sim.log", *SIM_ARGS) as sim:
         params = MavlinkLinkParams(
-            connect=f"udpin:127.0.0.1:{port}", set_guided=True, arm=True, connect_timeout_s=10
+            connect=f"udpin:127.0.0.1:{sim.port}", set_guided=True, arm=True, connect_timeout_s=10
         )
         with MavlinkLink(params) as link:
             summary = summarize(simulate_over_link(setup, link, None, timeout_s=5.0))

@@ -41,8 +41,8 @@ def _wait(condition, timeout_s: float = TIMEOUT_S) -> bool:
 
 def test_handshake_sets_guided_and_arms_with_acks(tmp_path: Path) -> None:
     with (
-        mavlink_sim(tmp_path / "sim.log") as port,
-        MavlinkLink(_params(port, set_guided=True, arm=True)) as link,
+        mavlink_sim(tmp_path / "sim.log") as sim,
+        MavlinkLink(_params(sim.port, set_guided=True, arm=True)) as link,
     ):
         assert link.vehicle_mode() == ("GUIDED", True)
         health = link.health()
@@ -57,8 +57,8 @@ def test_handshake_sets_guided_and_arms_with_acks(tmp_path: Path) -> None:
 def test_stream_rates_fall_back_to_what_the_vehicle_grants(tmp_path: Path) -> None:
     sim = ["--set", "simulator.mavlink.max_stream_rate_hz=30"]
     with (
-        mavlink_sim(tmp_path / "sim.log", *sim) as port,
-        MavlinkLink(_params(port, pose_rate_hz=100)) as link,
+        mavlink_sim(tmp_path / "sim.log", *sim) as sim,
+        MavlinkLink(_params(sim.port, pose_rate_hz=100)) as link,
     ):
         # 100 Hz refused, 50 Hz refused, 25 Hz granted
         assert link.stream_rates() == {"LOCAL_POSITION_NED": 25.0, "ATTITUDE": 25.0}
@@ -67,8 +67,8 @@ def test_stream_rates_fall_back_to_what_the_vehicle_grants(tmp_path: Path) -> No
 
 def test_a_rate_the_vehicle_allows_is_granted_as_asked(tmp_path: Path) -> None:
     with (
-        mavlink_sim(tmp_path / "sim.log") as port,
-        MavlinkLink(_params(port, pose_rate_hz=20)) as link,
+        mavlink_sim(tmp_path / "sim.log") as sim,
+        MavlinkLink(_params(sim.port, pose_rate_hz=20)) as link,
     ):
         assert link.stream_rates() == {"LOCAL_POSITION_NED": 20.0, "ATTITUDE": 20.0}
 
@@ -76,18 +76,18 @@ def test_a_rate_the_vehicle_allows_is_granted_as_asked(tmp_path: Path) -> None:
 def test_a_refused_arming_is_a_clear_error(tmp_path: Path) -> None:
     sim = ["--set", 'simulator.mavlink.arming_refused_reason="EKF origin not set"']
     with (
-        mavlink_sim(tmp_path / "sim.log", *sim) as port,
+        mavlink_sim(tmp_path / "sim.log", *sim) as sim,
         pytest.raises(
             LinkError, match=r"refused arming: MAV_RESULT_FAILED \(PreArm: EKF origin not set\)"
         ),
     ):
-        MavlinkLink(_params(port, set_guided=True, arm=True)).open()
+        MavlinkLink(_params(sim.port, set_guided=True, arm=True)).open()
 
 
 def test_poses_carry_the_vehicles_values_and_its_time(tmp_path: Path) -> None:
     with (
-        mavlink_sim(tmp_path / "sim.log", *START) as port,
-        MavlinkLink(_params(port, pose_rate_hz=50)) as link,
+        mavlink_sim(tmp_path / "sim.log", *START) as sim,
+        MavlinkLink(_params(sim.port, pose_rate_hz=50)) as link,
     ):
         first = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
         second = link.wait_for_pose(first.t, TIMEOUT_S).pose
@@ -99,8 +99,8 @@ def test_poses_carry_the_vehicles_values_and_its_time(tmp_path: Path) -> None:
 
 def test_odometry_is_a_pose_source_too(tmp_path: Path) -> None:
     with (
-        mavlink_sim(tmp_path / "sim.log", *START) as port,
-        MavlinkLink(_params(port, pose_source="odometry")) as link,
+        mavlink_sim(tmp_path / "sim.log", *START) as sim,
+        MavlinkLink(_params(sim.port, pose_source="odometry")) as link,
     ):
         pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
         assert (pose.x, pose.y, pose.theta) == pytest.approx((1.5, -2.0, 0.5), abs=1e-6)
@@ -111,8 +111,8 @@ def test_setpoints_move_the_plant_as_turn_rate_and_speed(tmp_path: Path) -> None
     # lock-step: each setpoint is 0.01 s of driving. 100 × (1 m/s, 0.5 rad/s) from the origin
     # heading north is an arc of radius 2 m: x = 2 sin 0.5, y = 2 (1 − cos 0.5), θ = 0.5
     with (
-        mavlink_sim(tmp_path / "sim.log", "--lockstep", "0.01") as port,
-        MavlinkLink(_params(port, set_guided=True, arm=True)) as link,
+        mavlink_sim(tmp_path / "sim.log", "--lockstep", "0.01") as sim,
+        MavlinkLink(_params(sim.port, set_guided=True, arm=True)) as link,
     ):
         pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
         for _ in range(100):
@@ -127,8 +127,8 @@ def test_setpoints_move_the_plant_as_turn_rate_and_speed(tmp_path: Path) -> None
 def test_the_guided_timeout_stops_the_rover(tmp_path: Path) -> None:
     sim = ["--set", "simulator.mavlink.guided_timeout_s=0.3"]
     with (
-        mavlink_sim(tmp_path / "sim.log", *sim) as port,
-        MavlinkLink(_params(port, set_guided=True, arm=True)) as link,
+        mavlink_sim(tmp_path / "sim.log", *sim) as sim,
+        MavlinkLink(_params(sim.port, set_guided=True, arm=True)) as link,
     ):
         start = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
         link.send(Twist(1.0, 0.0))
@@ -143,8 +143,8 @@ def test_the_guided_timeout_stops_the_rover(tmp_path: Path) -> None:
 
 def test_setpoints_outside_guided_are_refused_with_a_statustext(tmp_path: Path) -> None:
     with (
-        mavlink_sim(tmp_path / "sim.log") as port,
-        MavlinkLink(_params(port)) as link,
+        mavlink_sim(tmp_path / "sim.log") as sim,
+        MavlinkLink(_params(sim.port)) as link,
     ):  # HOLD, disarmed
         link.send(Twist(1.0, 0.0))
         assert _wait(lambda: "setpoint ignored: not in GUIDED" in link.statustexts())
@@ -152,10 +152,10 @@ def test_setpoints_outside_guided_are_refused_with_a_statustext(tmp_path: Path) 
 
 def test_messages_from_a_foreign_system_are_ignored_and_counted(tmp_path: Path) -> None:
     with (
-        mavlink_sim(tmp_path / "sim.log", *START) as port,
-        MavlinkLink(_params(port, pose_rate_hz=10)) as link,
+        mavlink_sim(tmp_path / "sim.log", *START) as sim,
+        MavlinkLink(_params(sim.port, pose_rate_hz=10)) as link,
     ):
-        intruder = open_connection(f"udpout:127.0.0.1:{port}", 115200, 77, 1)
+        intruder = open_connection(f"udpout:127.0.0.1:{sim.port}", 115200, 77, 1)
         try:
             for _ in range(3):
                 intruder.mav.heartbeat_send(10, 3, 129, 15, 4)
@@ -177,8 +177,8 @@ def test_no_vehicle_is_a_clear_error_after_the_timeout() -> None:
 
 def test_the_link_sends_twists_only(tmp_path: Path) -> None:
     with (
-        mavlink_sim(tmp_path / "sim.log") as port,
-        MavlinkLink(_params(port)) as link,
+        mavlink_sim(tmp_path / "sim.log") as sim,
+        MavlinkLink(_params(sim.port)) as link,
         pytest.raises(LinkError, match="sends Twist, not WheelSpeeds"),
     ):
         link.send(WheelSpeeds(1.0, 1.0))
