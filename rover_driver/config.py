@@ -15,6 +15,7 @@ A config file has one table per component; every key has a default, a unit and a
     [simulator.plant]       PlantParams        (wheels, disturbances, noise, delay)
     [simulator.can]         CanNodeParams      (its CAN node: rates, watchdog)
     [simulator.mavlink]     MavlinkVehicleParams (it as an ArduPilot-Rover-like vehicle)
+    [recording]             RecordingParams    (the MCAP log of each run)
 
 Anything wrong fails at start-up with a :class:`ConfigError` naming the file, the key, the
 value and what is allowed. Components receive only their own section.
@@ -42,6 +43,7 @@ from rover_driver.errors import ConfigError
 from rover_driver.links.can import CanLinkParams
 from rover_driver.links.mavlink import MavlinkLinkParams
 from rover_driver.params import coordinate, describe_bounds, param
+from rover_driver.recording.recorder import RecordingParams
 from rover_driver.service import ServiceParams
 from rover_driver.trajectory_catalog import TRAJECTORY_KINDS
 from rover_driver.types import Pose2D
@@ -127,6 +129,7 @@ class Config:
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     service: ServiceParams = field(default_factory=ServiceParams)
     simulator: SimulatorParams = field(default_factory=SimulatorParams)
+    recording: RecordingParams = field(default_factory=RecordingParams)
     link: LinkConfig = field(default_factory=LinkConfig)
     source: str = "<defaults>"
     base_dir: Path = field(default_factory=Path.cwd)
@@ -137,6 +140,7 @@ SECTIONS: dict[str, type] = {
     "vehicle": VehicleParams,
     "service": ServiceParams,
     "simulator": SimulatorParams,
+    "recording": RecordingParams,
 }
 
 
@@ -356,3 +360,12 @@ def _table(
 
 def _deep_copy(table: Mapping[str, Any]) -> dict[str, Any]:
     return {k: _deep_copy(v) if isinstance(v, Mapping) else v for k, v in table.items()}
+
+
+def config_as_dict(config: Config) -> dict[str, Any]:
+    """The config as plain data (for the log's metadata and for replay)."""
+    data = dataclasses.asdict(config)
+    data["base_dir"] = str(config.base_dir)
+    data["trajectory"]["params_type"] = type(config.trajectory.params).__name__
+    data["link"]["params_type"] = type(config.link.params).__name__
+    return data

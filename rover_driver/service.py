@@ -40,7 +40,7 @@ from rover_driver.control.double_loop import ControllerParams, ControlOutput, Do
 from rover_driver.control.kinematics import CommandLimiter, LimitedCommand, VehicleParams
 from rover_driver.control.trajectories import Anchored, Trajectory
 from rover_driver.errors import LinkError
-from rover_driver.links.base import LinkBase
+from rover_driver.links.base import LinkBase, LinkHealth
 from rover_driver.params import param
 from rover_driver.tracking import TrackingStats, TrackingTrace
 from rover_driver.types import DriverState, Pose2D, Reference, Twist, WheelSpeeds
@@ -114,8 +114,12 @@ class Period:
 
 
 class Recorder(Protocol):
+    """Where the service hands what it does (the MCAP recorder implements it)."""
+
     def record(self, period: Period) -> None: ...
-    def event(self, now_s: float, text: str) -> None: ...
+    def event(self, now_s: float, text: str, level: str = "info") -> None: ...
+    def plan(self, now_s: float, start: Pose2D, points: list[tuple[float, float]]) -> None: ...
+    def health(self, now_s: float, health: LinkHealth) -> None: ...
     def close(self) -> None: ...
 
 
@@ -123,8 +127,14 @@ class NullRecorder:
     def record(self, period: Period) -> None:
         del period
 
-    def event(self, now_s: float, text: str) -> None:
-        del now_s, text
+    def event(self, now_s: float, text: str, level: str = "info") -> None:
+        del now_s, text, level
+
+    def plan(self, now_s: float, start: Pose2D, points: list[tuple[float, float]]) -> None:
+        del now_s, start, points
+
+    def health(self, now_s: float, health: LinkHealth) -> None:
+        del now_s, health
 
     def close(self) -> None:
         pass
@@ -313,9 +323,11 @@ class Service:
             stats.periods += 1
             if self.hooks is not None:
                 self.hooks.after_period(now, self._period_s)
-            if self.on_status is not None and now - last_status_s >= self.status_interval_s:
+            if now - last_status_s >= self.status_interval_s:
                 last_status_s = now
-                self.on_status(self._status(now, period))
+                self.recorder.health(now, self.link.health())
+                if self.on_status is not None:
+                    self.on_status(self._status(now, period))
             if self._done(command):
                 zero_periods_left -= 1
                 if zero_periods_left <= 0:
@@ -407,7 +419,8 @@ class Service:
         now = self.clock.now()
         log.info("%s → %s: %s", self._state.name, state.name, reason)
         self._result.transitions.append((now, state, reason))
-        self.recorder.event(now, f"{self._state.name} -> {state.name}: {reason}")
+        level = "warning" if state is DriverState.FAILSAFE else "info"
+        self.recorder.event(now, f"{self._state.name} -> {state.name}: {reason}", level)
         self._state = state
         self._state_since = now
 
@@ -418,6 +431,9 @@ class Service:
         self._last_pose_t = None
         self._controller.reset()
         self._enter(DriverState.TRACKING, f"first pose at ({pose.x:.3f}, {pose.y:.3f})")
+        count = 500
+        path = [self._active.sample(self.duration_s * k / count) for k in range(count + 1)]
+        self.recorder.plan(self.clock.now(), pose, [(r.x, r.y) for r in path])
 
     def _failsafe(self, reason: str) -> None:
         self._result.stats.failsafes += 1
@@ -457,6 +473,7 @@ class Service:
                 self.link.send(command.twist)
         except LinkError as exc:
             log.warning("setpoint not sent: %s", exc)
+            self.recorder.event(self.clock.now(), f"setpoint not sent: {exc}", "warning")
 
     def _track(self, seen: Seen, command: Twist) -> None:
         """Accumulate the tracking figures of a tracked period (and its trace row)."""

@@ -11,6 +11,8 @@ import contextlib
 import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
 from typing import Any
 
 from sim_bridge.can_node import CanSimNode
@@ -18,10 +20,12 @@ from sim_bridge.plant import SimulatedRover
 from sim_bridge.runner import RealTimeRunner
 
 from rover_driver.clock import Clock, LockStepClock, MonotonicClock
-from rover_driver.config import Config
+from rover_driver.config import Config, config_as_dict
 from rover_driver.errors import LinkError
 from rover_driver.links.base import LinkBase, make_link
 from rover_driver.links.can import CanLinkParams
+from rover_driver.recording import topics
+from rover_driver.recording.recorder import McapRecorder, log_file_name
 from rover_driver.service import Recorder, Service, Status
 from rover_driver.trajectory_catalog import build_trajectory, resolve_duration_s
 
@@ -65,6 +69,29 @@ class Stack:
     duration_s: float
     node: CanSimNode | None = None
     runner: RealTimeRunner | None = None
+    log_path: Path | None = None
+
+
+WIRE_TOPICS = {
+    "can": {"rx": topics.CAN_RX, "tx": topics.CAN_TX},
+    "mavlink": {"rx": topics.MAVLINK_RX, "tx": topics.MAVLINK_TX},
+}
+
+
+def open_recorder(config: Config, clock: Clock, link: LinkBase) -> McapRecorder | None:
+    """The run's MCAP recorder per ``[recording]`` (None when disabled), tapped into the
+    link's wire traffic."""
+    params = config.recording
+    if not params.enabled:
+        return None
+    path = Path(params.directory) / log_file_name(datetime.now(UTC))
+    recorder = McapRecorder(
+        path, params, clock=clock.now, config=config_as_dict(config), source=config.source
+    )
+    wire = WIRE_TOPICS.get(link.kind)
+    if wire is not None:
+        link.wire_tap = lambda direction, record: recorder.wire(wire[direction], record)
+    return recorder
 
 
 @contextlib.contextmanager
@@ -76,7 +103,9 @@ def build_stack(
     keep_trace: bool = False,
 ) -> Iterator[Stack]:
     """The service for ``config``; the in-process simulated rover, if configured, runs
-    for as long as the context does (real time on its own thread, or in lock-step)."""
+    for as long as the context does (real time on its own thread, or in lock-step). Without
+    an explicit ``recorder`` the ``[recording]`` section decides (an MCAP log in ``logs/``
+    by default); ``stack.log_path`` says where."""
     lockstep = config.service.clock == "lockstep"
     clock: Clock = LockStepClock() if lockstep else MonotonicClock()
     kwargs: dict[str, Any] = {"clock": clock.now}
@@ -85,6 +114,10 @@ def build_stack(
     link = make_link(config.link.kind, config.link.params, **kwargs)
     trajectory = build_trajectory(config.trajectory.params, config.base_dir)
     duration_s = resolve_duration_s(config.trajectory.duration_s, trajectory)
+    log_path = None
+    if recorder is None:
+        mcap = open_recorder(config, clock, link)
+        recorder, log_path = mcap, (None if mcap is None else mcap.path)
     node = runner = hooks = None
     sim = config.simulator
     if sim.in_process:
@@ -112,7 +145,7 @@ def build_stack(
     try:
         if runner is not None:
             runner.start()
-        yield Stack(service, clock, duration_s, node, runner)
+        yield Stack(service, clock, duration_s, node, runner, log_path)
     finally:
         if runner is not None:
             runner.stop()

@@ -37,6 +37,12 @@ THREAD_GRACE_S = 2.0
 
 
 @pytest.fixture(autouse=True)
+def in_a_scratch_directory(tmp_path, monkeypatch):
+    """Every test runs in its own empty directory, so runs' default logs/ land there."""
+    monkeypatch.chdir(tmp_path)
+
+
+@pytest.fixture(autouse=True)
 def no_leaked_buses_or_threads():
     """Fails a test that leaves a python-can bus open or a thread running behind it."""
     threads_before = set(threading.enumerate())

@@ -83,13 +83,21 @@ class Recorder:
     def __init__(self) -> None:
         self.periods: list[Period] = []
         self.events: list[str] = []
+        self.plans: list = []
+        self.healths: list = []
         self.closed = False
 
     def record(self, period: Period) -> None:
         self.periods.append(period)
 
-    def event(self, now_s: float, text: str) -> None:
+    def event(self, now_s: float, text: str, level: str = "info") -> None:
         self.events.append(text)
+
+    def plan(self, now_s, start, points) -> None:
+        self.plans.append((start, points))
+
+    def health(self, now_s, health) -> None:
+        self.healths.append(health)
 
     def close(self) -> None:
         self.closed = True

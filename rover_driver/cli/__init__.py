@@ -10,19 +10,35 @@ import argparse
 import logging
 import sys
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from types import ModuleType
 
 from rover_driver import __version__
-from rover_driver.cli import check_config, demo, link_check, run, simulate
+from rover_driver.cli import check_config, demo, link_check, logs, run, simulate
 from rover_driver.errors import RoverError
 
-#: the literal registry of subcommands: name → module with HELP, add_arguments, run
-SUBCOMMANDS: dict[str, ModuleType] = {
-    "run": run,
-    "check-config": check_config,
-    "demo": demo,
-    "simulate": simulate,
-    "link-check": link_check,
+
+@dataclass(frozen=True)
+class Subcommand:
+    help: str
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], int]
+
+
+def _module(module: ModuleType) -> Subcommand:
+    return Subcommand(module.HELP, module.add_arguments, module.run)
+
+
+#: the literal registry of subcommands
+SUBCOMMANDS: dict[str, Subcommand] = {
+    "run": _module(run),
+    "check-config": _module(check_config),
+    "demo": _module(demo),
+    "simulate": _module(simulate),
+    "link-check": _module(link_check),
+    "info": Subcommand(logs.INFO_HELP, logs.add_info_arguments, logs.run_info),
+    "plot": Subcommand(logs.PLOT_HELP, logs.add_plot_arguments, logs.run_plot),
+    "replay": Subcommand(logs.REPLAY_HELP, logs.add_replay_arguments, logs.run_replay),
 }
 
 
@@ -34,10 +50,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name, module in SUBCOMMANDS.items():
-        sub = commands.add_parser(name, help=module.HELP, description=module.HELP)
-        module.add_arguments(sub)
-        sub.set_defaults(run=module.run)
+    for name, command in SUBCOMMANDS.items():
+        sub = commands.add_parser(name, help=command.help, description=command.help)
+        command.add_arguments(sub)
+        sub.set_defaults(run=command.run)
     return parser
 
 

@@ -3,13 +3,14 @@
 The service drives the simulated rover on an in-process virtual CAN bus through the CAN
 link, in lock-step (``--realtime``: at wall-clock speed), for 20 s at 100 Hz with the
 paper's gains; prints the tracking summary and the loop figures and writes the four-panel
-figure to ``logs/``. The config is ``configs/sim-can.toml`` built in, so the demo works
-from any directory.
+figure and the run's MCAP log to ``logs/``. The config is ``configs/sim-can.toml`` built
+in, so the demo works from any directory.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -53,7 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    overrides = list(DEMO_OVERRIDES)
+    overrides = [*DEMO_OVERRIDES, f"recording.directory={json.dumps(str(args.output_dir))}"]
     if args.realtime:
         overrides.append("service.clock=realtime")
     config = load_config(None, overrides)
@@ -77,4 +78,6 @@ def run(args: argparse.Namespace) -> int:
         )
         if not args.json:
             print(f"figure written to {plot_path}")
+    if stack.log_path is not None and not args.json:
+        print(f"MCAP log written to {stack.log_path} (open it in Foxglove: see the README)")
     return int(result.reason)

@@ -104,6 +104,8 @@ class LinkBase:
         self._vehicle_state = "unknown"
         self._vehicle_state_s: float | None = None
         self._is_open = False
+        #: called with (direction "rx"/"tx", record) for every frame or message on the wire
+        self.wire_tap: Callable[[str, dict[str, Any]], None] | None = None
 
     # --- the public, non-blocking surface ----------------------------------------------
 

@@ -133,6 +133,18 @@ def frame_from_message(msg: can.Message) -> CanFrame:
     )
 
 
+def frame_record(frame: CanFrame) -> dict[str, Any]:
+    """A frame as the recorder logs it."""
+    return {
+        "id": frame.arbitration_id,
+        "extended": frame.is_extended_id,
+        "error_frame": frame.is_error_frame,
+        "remote_frame": frame.is_remote_frame,
+        "dlc": len(frame.data),
+        "data": frame.data.hex(),
+    }
+
+
 def message_from_frame(frame: CanFrame) -> can.Message:
     return can.Message(
         arbitration_id=frame.arbitration_id,
@@ -236,6 +248,8 @@ class CanLink(LinkBase):
             raise LinkError("CAN link is not open")
         with self._send_lock:
             frame = self.codec.encode(kind, signals, self._counters_out.next(kind))
+            if self.wire_tap is not None:
+                self.wire_tap("tx", frame_record(frame))
             try:
                 bus.send(message_from_frame(frame), timeout=_SEND_TIMEOUT_S)
             except (can.CanError, OSError) as exc:
@@ -251,7 +265,10 @@ class CanLink(LinkBase):
 
     def _on_message(self, msg: can.Message) -> None:
         self._count_received()
-        decoded = self.codec.decode(frame_from_message(msg), accept=VEHICLE_FRAMES)
+        frame = frame_from_message(msg)
+        if self.wire_tap is not None:
+            self.wire_tap("rx", frame_record(frame))
+        decoded = self.codec.decode(frame, accept=VEHICLE_FRAMES)
         if isinstance(decoded, Rejection):
             self._reject(decoded.value)
             return

@@ -128,6 +128,21 @@ def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+def message_record(msg: Any) -> dict[str, Any]:
+    """A MAVLink message as the recorder logs it."""
+    try:
+        raw = bytes(msg.get_msgbuf())
+    except (TypeError, ValueError):  # BAD_DATA and the like
+        raw = b""
+    return {
+        "msgid": int(msg.get_msgId()),
+        "type": str(msg.get_type()),
+        "sysid": int(msg.get_srcSystem()),
+        "compid": int(msg.get_srcComponent()),
+        "bytes": raw.hex(),
+    }
+
+
 def yaw_from_quaternion(w: float, x: float, y: float, z: float) -> float:
     """Yaw (rotation about down) of a NED attitude quaternion."""
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
@@ -161,6 +176,7 @@ class MavlinkLink(LinkBase):
     def _open(self) -> None:
         p = self.params
         self._conn = open_connection(p.connect, p.baud, p.system_id, p.component_id)
+        self._conn.mav.set_send_callback(self._on_sent)
         self._stop.clear()
         self._started_s = time.monotonic()
         for target, name in ((self._receive_loop, "rx"), (self._heartbeat_loop, "heartbeat")):
@@ -355,6 +371,10 @@ class MavlinkLink(LinkBase):
             return
         self._count_sent(ok=True)
 
+    def _on_sent(self, msg: Any) -> None:
+        if self.wire_tap is not None:
+            self.wire_tap("tx", message_record(msg))
+
     def _heartbeat_loop(self) -> None:
         while not self._stop.is_set():
             state = _DRIVER_TO_MAV_STATE[self._driver_state]
@@ -385,6 +405,8 @@ class MavlinkLink(LinkBase):
     def _on_message(self, msg: Any) -> None:
         self._count_received()
         kind = msg.get_type()
+        if self.wire_tap is not None:
+            self.wire_tap("rx", message_record(msg))
         if kind == "BAD_DATA" or kind.startswith("UNKNOWN"):
             self._reject("bad_data" if kind == "BAD_DATA" else "unknown_message")
             return

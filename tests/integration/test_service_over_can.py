@@ -5,7 +5,7 @@ import math
 
 import pytest
 from rover_driver.config import load_config
-from rover_driver.service import ExitReason
+from rover_driver.service import ExitReason, NullRecorder
 from rover_driver.simulation import SimulationSetup, simulate
 from rover_driver.stack import build_stack
 from rover_driver.tracking import summarize
@@ -81,16 +81,10 @@ def test_an_anchored_run_starts_where_the_rover_stands() -> None:
     assert result.tracking.summary().max_error_m < 0.15
 
 
-class FirstReference:
+class FirstReference(NullRecorder):
     def __init__(self) -> None:
         self.first = None
 
     def record(self, period) -> None:
         if self.first is None and period.reference is not None:
             self.first = period.reference
-
-    def event(self, now_s, text) -> None:
-        del now_s, text
-
-    def close(self) -> None:
-        pass

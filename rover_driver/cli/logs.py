@@ -1,0 +1,152 @@
+"""Log tools: ``rover-driver info LOG``, ``plot LOG -o FILE.png`` and ``replay LOG``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from rover_driver.cli.output import print_summary
+from rover_driver.config import apply_overrides, load_config, parse_section
+from rover_driver.control.double_loop import ControllerParams
+from rover_driver.control.kinematics import VehicleParams
+from rover_driver.errors import RecordingError
+from rover_driver.plotting import plot_tracking
+from rover_driver.recording import topics
+from rover_driver.recording.reader import LogContents, read_log
+from rover_driver.recording.replay import replay_rows
+from rover_driver.tracking import format_summary, summarize
+
+
+def _not_clean(contents: LogContents) -> str:
+    if contents.closed_cleanly:
+        return "closed cleanly"
+    why = f": {contents.problem}" if contents.problem else ""
+    return f"NOT closed cleanly (the recorder was killed?){why}; read up to the last chunk"
+
+
+# --- info -------------------------------------------------------------------------------
+
+INFO_HELP = "what a log holds: duration, topics and counts, tracking summary, failsafes"
+
+
+def add_info_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("log", type=Path, help="an MCAP log of a run")
+    parser.add_argument("--json", action="store_true", help="print it as one JSON object")
+
+
+def run_info(args: argparse.Namespace) -> int:
+    contents = read_log(args.log)
+    failsafes = [text for _, _, text in contents.logs if "-> FAILSAFE" in text]
+    try:
+        summary = summarize(contents.tracking_trace())
+    except RecordingError:
+        summary = None
+    meta = contents.metadata.get(topics.METADATA_RUN, {})
+    if args.json:
+        payload: dict[str, Any] = {
+            "closed_cleanly": contents.closed_cleanly,
+            "duration_s": contents.duration_s,
+            "topics": dict(contents.counts),
+            "schemas": contents.schemas,
+            "failsafes": failsafes,
+            "version": meta.get("version"),
+            "tracking": None if summary is None else summary.as_dict(),
+        }
+        print(json.dumps(payload, sort_keys=True))
+        return 0
+    print(f"{args.log}: {_not_clean(contents)}")
+    print(f"recorded by rover-driver {meta.get('version', '?')} from {meta.get('source', '?')}")
+    print(f"duration {contents.duration_s:.3f} s")
+    width = max((len(t) for t in contents.counts), default=0)
+    for topic in sorted(contents.counts):
+        print(f"  {topic:<{width}}  {contents.counts[topic]:>8}  {contents.schemas.get(topic, '')}")
+    if summary is not None:
+        print("tracking:")
+        print(format_summary(summary))
+    print(f"failsafes: {len(failsafes)}" + "".join(f"\n  {text}" for text in failsafes))
+    return 0
+
+
+# --- plot -------------------------------------------------------------------------------
+
+PLOT_HELP = "the paper's four panels (path, heading, errors, v and ω) from a log"
+
+
+def add_plot_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("log", type=Path, help="an MCAP log of a run")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="PNG file to write")
+
+
+def run_plot(args: argparse.Namespace) -> int:
+    contents = read_log(args.log)
+    plot_tracking(contents.tracking_trace(), args.output, title=str(args.log.name))
+    print(f"plot written to {args.output}")
+    return 0
+
+
+# --- replay -----------------------------------------------------------------------------
+
+REPLAY_HELP = "re-run the recorded poses through the controller and compare the commands"
+
+
+def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("log", type=Path, help="an MCAP log of a run")
+    parser.add_argument(
+        "--config", type=Path, help="take [controller] and [vehicle] from this file instead"
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a controller or vehicle key, e.g. --set controller.k3=5",
+    )
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    contents = read_log(args.log)
+    if not contents.control:
+        raise RecordingError(f"{args.log}: the log has no {topics.CONTROL} messages")
+    if args.config is not None:
+        config = load_config(args.config, args.set)
+        controller, vehicle, rate_hz = config.controller, config.vehicle, config.service.rate_hz
+    else:
+        recorded = contents.config()
+        table = apply_overrides(
+            {"controller": recorded.get("controller", {}), "vehicle": recorded.get("vehicle", {})},
+            args.set,
+            str(args.log),
+        )
+        controller = parse_section(
+            ControllerParams, table["controller"], str(args.log), "controller"
+        )
+        vehicle = parse_section(VehicleParams, table["vehicle"], str(args.log), "vehicle")
+        rate_hz = float(recorded.get("service", {}).get("rate_hz", 100.0))
+    result = replay_rows(contents.control, controller, vehicle, rate_hz)
+    if args.json:
+        payload = {
+            "identical": result.identical,
+            "periods": result.periods,
+            "tracked": result.tracked,
+            "differing_periods": result.differing_periods,
+            "max_abs_dv_mps": result.max_abs_dv_mps,
+            "max_abs_domega_radps": result.max_abs_domega_radps,
+            "tracking": None if result.summary is None else result.summary.as_dict(),
+        }
+        print(json.dumps(payload, sort_keys=True))
+        return 0
+    print(f"{args.log}: {_not_clean(contents)}; {result.periods} periods, {result.tracked} tracked")
+    if result.identical:
+        print(f"commands: identical to the recorded ones (within {result.tolerance:g})")
+    else:
+        dv, domega = result.max_abs_dv_mps, result.max_abs_domega_radps
+        print(
+            f"commands: {result.differing_periods} of {result.periods} periods differ; "
+            f"max |Δv| {dv:.6g} m/s, max |Δω| {domega:.6g} rad/s"
+        )
+    if result.summary is not None:
+        print_summary(result.summary, as_json=False, heading="tracking of the replayed run:")
+    return 0

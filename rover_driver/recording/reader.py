@@ -1,0 +1,128 @@
+"""Reading a run's MCAP log back, also one that was never closed (a killed process).
+
+The whole file is read once, front to back, with mcap's stream reader (the non-seeking
+path: it needs no summary section, so a file cut off by SIGKILL reads up to its last
+complete chunk). ``closed_cleanly`` says whether the footer was reached.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from mcap.exceptions import McapError
+from mcap.records import Channel, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+from rover_driver.errors import RecordingError
+from rover_driver.recording import topics
+from rover_driver.tracking import TrackingTrace
+
+_LEVELS = {Log.Level.INFO: "info", Log.Level.WARNING: "warning", Log.Level.ERROR: "error"}
+
+
+@dataclass
+class LogContents:
+    path: Path
+    closed_cleanly: bool = False
+    problem: str = ""  # why the file ended early, if it did
+    counts: Counter[str] = field(default_factory=Counter)
+    schemas: dict[str, str] = field(default_factory=dict)  # topic → schema name
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    control: list[dict[str, Any]] = field(default_factory=list)
+    control_ns: list[int] = field(default_factory=list)
+    logs: list[tuple[int, str, str]] = field(default_factory=list)  # (log_time_ns, level, text)
+    wire: list[tuple[int, str, dict[str, Any]]] = field(default_factory=list)
+    first_ns: int | None = None
+    last_ns: int | None = None
+
+    @property
+    def duration_s(self) -> float:
+        if self.first_ns is None or self.last_ns is None:
+            return 0.0
+        return (self.last_ns - self.first_ns) * 1e-9
+
+    def config(self) -> dict[str, Any]:
+        """The run's config as recorded (plain data, see ``config_as_dict``)."""
+        text = self.metadata.get(topics.METADATA_RUN, {}).get("config", "{}")
+        data: dict[str, Any] = json.loads(text)
+        return data
+
+    def tracking_trace(self) -> TrackingTrace:
+        """The TRACKING periods as a trace (for plots and summaries)."""
+        import numpy as np  # noqa: PLC0415
+
+        names = (
+            "trajectory_t",
+            "x",
+            "y",
+            "theta",
+            "x_ref",
+            "y_ref",
+            "theta_d",
+            "theta_d_dot",
+            "theta_e",
+            "v",
+            "omega",
+        )
+        rows = [
+            [float(row[n]) for n in names]
+            for row in self.control
+            if row.get("state") == "TRACKING" and row.get("x_ref") is not None
+        ]
+        if not rows:
+            raise RecordingError(f"{self.path}: the log has no tracked periods")
+        return TrackingTrace(*np.asarray(rows, dtype=np.float64).T)
+
+
+def read_log(path: Path, *, wire: bool = False) -> LogContents:
+    """Everything the tools need from a log; ``wire`` also collects the raw traffic."""
+    contents = LogContents(path)
+    channels: dict[int, Channel] = {}
+    schemas: dict[int, Schema] = {}
+    try:
+        stream = path.open("rb")
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot open the log: {exc}") from exc
+    with stream:
+        try:
+            for record in StreamReader(stream, skip_magic=False).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                    schema = schemas.get(record.schema_id)
+                    contents.schemas[record.topic] = schema.name if schema else ""
+                elif isinstance(record, Message):
+                    _take_message(contents, channels[record.channel_id], record, wire)
+                elif isinstance(record, Metadata):
+                    contents.metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, Footer):
+                    contents.closed_cleanly = True
+        except (McapError, struct.error, KeyError, ValueError, EOFError) as exc:
+            contents.problem = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+    if not contents.counts and not contents.metadata:
+        raise RecordingError(f"{path}: not a readable MCAP log ({contents.problem or 'empty'})")
+    return contents
+
+
+def _take_message(contents: LogContents, channel: Channel, message: Message, wire: bool) -> None:
+    topic = channel.topic
+    contents.counts[topic] += 1
+    ns = message.log_time
+    contents.first_ns = ns if contents.first_ns is None else min(contents.first_ns, ns)
+    contents.last_ns = ns if contents.last_ns is None else max(contents.last_ns, ns)
+    if topic == topics.CONTROL:
+        contents.control.append(json.loads(message.data))
+        contents.control_ns.append(ns)
+    elif topic == topics.LOG:
+        entry = Log()
+        entry.ParseFromString(message.data)
+        contents.logs.append((ns, _LEVELS.get(entry.level, "info"), entry.message))
+    elif wire and topic in (topics.CAN_RX, topics.CAN_TX, topics.MAVLINK_RX, topics.MAVLINK_TX):
+        contents.wire.append((ns, topic, json.loads(message.data)))
