@@ -7,13 +7,15 @@ import json
 from pathlib import Path
 from typing import Any
 
-from rover_driver.cli.output import print_summary
+from rover_driver.cli.output import ProgressBar, print_summary
 from rover_driver.config import apply_overrides, load_config, parse_section
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.errors import RecordingError
+from rover_driver.links.can import CanLinkParams
 from rover_driver.plotting import plot_tracking
 from rover_driver.recording import topics
+from rover_driver.recording.player import play_can, play_mavlink
 from rover_driver.recording.reader import LogContents, read_log
 from rover_driver.recording.replay import replay_rows
 from rover_driver.tracking import format_summary, summarize
@@ -104,10 +106,43 @@ def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
         help="override a controller or vehicle key, e.g. --set controller.k3=5",
     )
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    parser.add_argument(
+        "--to-bus",
+        action="store_true",
+        help="instead: play the received CAN frames / MAVLink messages with their timing",
+    )
+    parser.add_argument("--interface", help="--to-bus on CAN: python-can interface")
+    parser.add_argument("--channel", help="--to-bus on CAN: channel (default: the recorded one)")
+    parser.add_argument("--connect", help="--to-bus on MAVLink: where to send, e.g. udpout:...")
+    parser.add_argument("--speed", type=float, default=1.0, help="--to-bus: time factor")
+
+
+def run_to_bus(args: argparse.Namespace, contents: LogContents) -> int:
+    recorded = contents.config().get("link", {})
+    bar = ProgressBar()
+    progress = None if not bar.enabled else (lambda f: bar.fraction(f, "playing"))
+    if recorded.get("kind", "can") == "mavlink" or args.connect:
+        connect = args.connect or recorded.get("params", {}).get("connect", "")
+        if not connect:
+            raise RecordingError("--to-bus on MAVLink needs --connect")
+        sent = play_mavlink(contents, connect, speed=args.speed, progress=progress)
+        target = connect
+    else:
+        can_params = recorded.get("params", {})
+        interface = args.interface or can_params.get("interface", "virtual")
+        channel = args.channel or can_params.get("channel", "rover")
+        params = CanLinkParams(interface=interface, channel=channel)
+        sent = play_can(contents, params, speed=args.speed, progress=progress)
+        target = f"{interface} {channel}"
+    bar.finish()
+    print(f"played {sent} messages from {args.log} to {target} at {args.speed:g}×")
+    return 0
 
 
 def run_replay(args: argparse.Namespace) -> int:
-    contents = read_log(args.log)
+    contents = read_log(args.log, wire=args.to_bus)
+    if args.to_bus:
+        return run_to_bus(args, contents)
     if not contents.control:
         raise RecordingError(f"{args.log}: the log has no {topics.CONTROL} messages")
     if args.config is not None:

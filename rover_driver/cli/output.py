@@ -81,6 +81,16 @@ class ProgressBar:
         self.stream.flush()
         self._drawn = True
 
+    def fraction(self, fraction: float, label: str) -> None:
+        """Draw a plain fraction done (for work that is not a run)."""
+        if not self.enabled:
+            return
+        filled = round(min(max(fraction, 0.0), 1.0) * self.WIDTH)
+        bar = "#" * filled + "." * (self.WIDTH - filled)
+        self.stream.write(f"\r[{bar}] {fraction * 100:3.0f} %  {label}")
+        self.stream.flush()
+        self._drawn = True
+
     def finish(self) -> None:
         if self._drawn:
             self.stream.write("\n")

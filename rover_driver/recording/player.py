@@ -1,0 +1,94 @@
+"""Playing a log's received wire traffic back onto a bus or a MAVLink connection.
+
+Like python-can's ``can.player``: every frame the driver received (``/can/rx``, or
+``/mavlink/rx`` packets) is sent again with its original spacing (``speed`` > 1 plays
+faster), so a service listening on that bus is driven from the recording exactly as the
+vehicle drove the original run.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+from rover_driver.errors import LinkError
+from rover_driver.links.can import CanLinkParams, message_from_frame, open_bus
+from rover_driver.links.can_codec import CanFrame
+from rover_driver.links.mavlink import open_connection
+from rover_driver.recording import topics
+from rover_driver.recording.reader import LogContents
+
+
+def play_can(
+    contents: LogContents,
+    params: CanLinkParams,
+    *,
+    speed: float = 1.0,
+    should_stop: Callable[[], bool] = lambda: False,
+    progress: Callable[[float], None] | None = None,
+) -> int:
+    """Send the log's received CAN frames on the bus of ``params``; returns how many."""
+    frames = [(ns, record) for ns, topic, record in contents.wire if topic == topics.CAN_RX]
+    if not frames:
+        raise LinkError(f"{contents.path}: no {topics.CAN_RX} frames to play")
+    bus = open_bus(params)
+    try:
+        return _play(
+            frames, lambda r: bus.send(message_from_frame(_frame(r))), speed, should_stop, progress
+        )
+    finally:
+        bus.shutdown()
+
+
+def play_mavlink(
+    contents: LogContents,
+    connect: str,
+    *,
+    speed: float = 1.0,
+    should_stop: Callable[[], bool] = lambda: False,
+    progress: Callable[[float], None] | None = None,
+) -> int:
+    """Send the log's received MAVLink packets to ``connect``; returns how many."""
+    packets = [
+        (ns, r) for ns, topic, r in contents.wire if topic == topics.MAVLINK_RX and r["bytes"]
+    ]
+    if not packets:
+        raise LinkError(f"{contents.path}: no {topics.MAVLINK_RX} messages to play")
+    conn = open_connection(connect, 115200, 1, 1)
+    try:
+        return _play(
+            packets, lambda r: conn.write(bytes.fromhex(r["bytes"])), speed, should_stop, progress
+        )
+    finally:
+        conn.close()
+
+
+def _frame(record: dict[str, Any]) -> CanFrame:
+    return CanFrame(int(record["id"]), bytes.fromhex(record["data"]), bool(record["extended"]))
+
+
+def _play(
+    items: list[tuple[int, dict[str, Any]]],
+    send: Callable[[dict[str, Any]], None],
+    speed: float,
+    should_stop: Callable[[], bool],
+    progress: Callable[[float], None] | None,
+) -> int:
+    if not speed > 0.0:
+        raise ValueError(f"speed must be > 0, got {speed!r}")
+    first_ns = items[0][0]
+    start = time.monotonic()
+    sent = 0
+    for ns, record in items:
+        due = start + (ns - first_ns) * 1e-9 / speed
+        delay = due - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        if should_stop():
+            break
+        send(record)
+        sent += 1
+        if progress is not None and sent % 200 == 0:
+            progress(sent / len(items))
+    return sent

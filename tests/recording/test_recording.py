@@ -1,0 +1,237 @@
+"""MCAP logs of runs: what is recorded, read back, replayed, plotted and summarised."""
+
+import itertools
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from rover_driver.cli import main
+from rover_driver.config import load_config
+from rover_driver.links.can import CanLinkParams
+from rover_driver.recording import topics
+from rover_driver.recording.player import play_can
+from rover_driver.recording.reader import read_log
+from rover_driver.stack import build_stack
+
+_channels = itertools.count()
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _record_run(tmp_path: Path, *extra: str, keep_trace: bool = True):
+    config = load_config(
+        None,
+        [
+            "simulator.in_process=true",
+            "service.clock=lockstep",
+            "service.rate_hz=50",
+            "trajectory.duration_s=4",
+            f'link.can.channel="recording-{next(_channels)}"',
+            f'recording.directory="{tmp_path}"',
+            *extra,
+        ],
+    )
+    with build_stack(config, keep_trace=keep_trace) as stack:
+        result = stack.service.run()
+    assert stack.log_path is not None
+    return stack.log_path, result
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    path, result = _record_run(tmp_path_factory.mktemp("run"))
+    return path, result, read_log(path, wire=True)
+
+
+def test_every_topic_is_recorded_with_the_schema_foxglove_expects(recorded) -> None:
+    path, result, contents = recorded
+    assert path.name.startswith("rover-") and path.suffix == ".mcap"
+    assert contents.closed_cleanly and not contents.problem
+    assert contents.schemas == {
+        topics.POSE: "foxglove.PoseInFrame",
+        topics.REFERENCE: "foxglove.PoseInFrame",
+        topics.TF: "foxglove.FrameTransform",
+        topics.PATH: "foxglove.SceneUpdate",
+        topics.LOG: "foxglove.Log",
+        topics.CONTROL: "rover_driver.Control",
+        topics.HEALTH: "rover_driver.LinkHealth",
+        topics.CAN_RX: "rover_driver.CanFrame",
+        topics.CAN_TX: "rover_driver.CanFrame",
+    }
+    periods = result.stats.periods
+    counts = contents.counts
+    assert counts[topics.CONTROL] == counts[topics.POSE] == counts[topics.TF] == periods
+    assert counts[topics.REFERENCE] == result.tracking.samples == 200  # 4 s at 50 Hz
+    assert counts[topics.PATH] == 1
+    assert counts[topics.HEALTH] >= 4  # once a second
+    # every pose frame pair and setpoint crossed the wire and is in the log
+    assert counts[topics.CAN_RX] >= 2 * periods and counts[topics.CAN_TX] >= periods
+
+
+def test_the_recorded_values_are_what_the_service_computed(recorded) -> None:
+    _, result, contents = recorded
+    trace = result.trace
+    tracked = [row for row in contents.control if row["state"] == "TRACKING"]
+    assert len(tracked) == len(trace.t)
+    for row, k in zip(tracked, range(len(trace.t)), strict=True):
+        assert row["x"] == trace.x[k] and row["y"] == trace.y[k]
+        assert row["theta_d"] == trace.theta_d[k] and row["v"] == trace.v[k]
+        assert row["omega"] == trace.omega[k]
+    states = {row["state"] for row in contents.control}
+    assert "TRACKING" in states and states <= {"WAITING_FOR_POSE", "TRACKING", "FINISHED"}
+    texts = [text for _, _, text in contents.logs]
+    assert "WAITING_FOR_POSE -> TRACKING: first pose at (0.000, 0.000)" in texts
+    assert any(text.startswith("TRACKING -> FINISHED") for text in texts)
+
+
+def test_the_metadata_holds_the_version_the_config_and_the_start_pose(recorded) -> None:
+    _, _, contents = recorded
+    run = contents.metadata[topics.METADATA_RUN]
+    assert run["version"] and run["source"] == "<defaults>"
+    config = json.loads(run["config"])
+    assert config["service"]["rate_hz"] == 50.0 and config["controller"]["k3"] == 3.0
+    start = contents.metadata[topics.METADATA_START]
+    assert (float(start["x"]), float(start["y"]), float(start["theta"])) == (0.0, 0.0, 0.0)
+
+
+def test_replay_with_the_recorded_config_reproduces_the_commands(recorded, capsys) -> None:
+    path, _, _ = recorded
+    assert main(["replay", str(path), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["identical"] and result["differing_periods"] == 0
+    assert result["max_abs_dv_mps"] <= 1e-9 and result["max_abs_domega_radps"] <= 1e-9
+    assert result["tracked"] == 200
+
+
+def test_replay_with_changed_gains_differs_and_says_so(recorded, capsys) -> None:
+    path, _, _ = recorded
+    assert main(["replay", str(path), "--set", "controller.k3=6"]) == 0
+    out = capsys.readouterr().out
+    assert "periods differ; max |Δv|" in out and "identical" not in out
+
+
+def test_info_and_plot_of_a_recorded_run(recorded, capsys, tmp_path: Path) -> None:
+    path, result, _ = recorded
+    assert main(["info", str(path), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["closed_cleanly"] and info["failsafes"] == []
+    assert info["topics"][topics.CONTROL] == result.stats.periods
+    assert info["tracking"]["samples"] == 200
+    assert info["tracking"]["rms_error_m"] == pytest.approx(
+        result.tracking.summary().rms_error_m, rel=1e-12
+    )
+    assert main(["info", str(path)]) == 0
+    assert "closed cleanly" in capsys.readouterr().out
+    plot = tmp_path / "run.png"
+    assert main(["plot", str(path), "-o", str(plot)]) == 0
+    assert plot.read_bytes().startswith(PNG_MAGIC)
+
+
+def test_failsafes_are_in_the_log_and_in_info(tmp_path: Path, capsys) -> None:
+    config = load_config(
+        None,
+        [
+            "simulator.in_process=true",
+            "service.clock=lockstep",
+            "service.rate_hz=50",
+            "trajectory.duration_s=4",
+            f'link.can.channel="recording-{next(_channels)}"',
+            f'recording.directory="{tmp_path}"',
+        ],
+    )
+    with build_stack(config) as stack:
+        stack.node.pose_dropout = (1.0, 1.5)
+        stack.service.run()
+    assert main(["info", str(stack.log_path), "--json"]) == 0
+    failsafes = json.loads(capsys.readouterr().out)["failsafes"]
+    assert len(failsafes) == 1 and failsafes[0].startswith("TRACKING -> FAILSAFE: pose")
+
+
+RUN_FOREVER = """
+import sys
+from rover_driver.config import load_config
+from rover_driver.stack import build_stack
+config = load_config(None, ["simulator.in_process=true", "trajectory.duration_s=600",
+    'link.can.channel="killed"', 'recording.directory="{directory}"'])
+with build_stack(config) as stack:
+    print(stack.log_path, flush=True)
+    stack.service.run()
+"""
+
+
+def test_a_killed_recorder_leaves_a_readable_file_missing_at_most_a_second(tmp_path: Path) -> None:
+    script = RUN_FOREVER.replace("{directory}", str(tmp_path))
+    process = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        log_path = Path(process.stdout.readline().strip())
+        time.sleep(3.5)  # about 350 periods at 100 Hz
+        killed_at = time.time_ns()
+        process.send_signal(signal.SIGKILL)
+        process.wait(timeout=10)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    contents = read_log(log_path)
+    assert not contents.closed_cleanly
+    assert contents.counts[topics.CONTROL] > 100
+    last_control_ns = contents.control_ns[-1]
+    assert (killed_at - last_control_ns) * 1e-9 < 1.0 + 0.3  # flushed once a second
+    assert main(["info", str(log_path)]) == 0
+    assert main(["replay", str(log_path)]) == 0
+
+
+def test_replaying_the_recorded_can_traffic_drives_a_fresh_service_the_same_way(
+    tmp_path: Path,
+) -> None:
+    # record a 3 s lock-step run, then play its received frames in real time onto a fresh
+    # bus where a new service, with no simulated rover, listens
+    original_path, _ = _record_run(tmp_path / "original", "trajectory.duration_s=3")
+    original = read_log(original_path, wire=True)
+    channel = f"to-bus-{next(_channels)}"
+    config = load_config(
+        None,
+        [
+            f'link.can.channel="{channel}"',
+            "service.rate_hz=50",
+            "trajectory.duration_s=2.5",
+            "service.pose_timeout_s=0.5",
+            f'recording.directory="{tmp_path / "fresh"}"',
+        ],
+    )
+    errors: list[BaseException] = []
+
+    def play() -> None:
+        try:
+            play_can(original, CanLinkParams(interface="virtual", channel=channel))
+        except BaseException as exc:  # surfaced below
+            errors.append(exc)
+
+    with build_stack(config) as stack:
+        player = threading.Thread(target=play)
+        player.start()
+        result = stack.service.run()
+        player.join(timeout=30)
+    assert not errors and result.tracking.samples > 50
+    fresh = read_log(stack.log_path)
+    by_pose_time = {row["pose_t"]: row for row in original.control if row["state"] == "TRACKING"}
+    matched = [
+        (row, by_pose_time[row["pose_t"]])
+        for row in fresh.control
+        if row["state"] == "TRACKING" and row["pose_t"] in by_pose_time
+    ]
+    assert len(matched) > 0.8 * result.tracking.samples
+    for new, old in matched:  # same pose, same reference: the controller says the same
+        assert new["x_ref"] == old["x_ref"] and new["y_ref"] == old["y_ref"]
+        assert new["v_desired"] == pytest.approx(old["v_desired"], abs=1e-3)
+        assert new["omega_desired"] == pytest.approx(old["omega_desired"], abs=0.05)
+
+
+def test_to_bus_from_the_command_line(recorded, capsys) -> None:
+    path, _, _ = recorded
+    argv = ["replay", str(path), "--to-bus", "--channel", "cli-to-bus", "--speed", "20"]
+    assert main(argv) == 0
+    assert "messages from" in capsys.readouterr().out
