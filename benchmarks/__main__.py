@@ -4,11 +4,18 @@ from __future__ import annotations
 
 import time
 
-from benchmarks import can_loop, controller_step, mavlink_loop, paper_cases, tracking_vs_rate
+from benchmarks import (
+    can_loop,
+    controller_step,
+    mavlink_loop,
+    paper_cases,
+    recording,
+    tracking_vs_rate,
+)
 from benchmarks.common import Row, report
 
 #: the literal list of benchmarks, in the order they print
-BENCHMARKS = (controller_step, tracking_vs_rate, paper_cases, can_loop, mavlink_loop)
+BENCHMARKS = (controller_step, tracking_vs_rate, paper_cases, can_loop, mavlink_loop, recording)
 
 
 def main() -> None:
