@@ -21,6 +21,14 @@ from rover_driver.recording.replay import replay_rows
 from rover_driver.tracking import format_summary, summarize
 
 
+def _read(path: Path, *, wire: bool = False) -> LogContents:
+    """Read a log with a progress bar on a terminal (long logs take seconds)."""
+    bar = ProgressBar()
+    contents = read_log(path, wire=wire, progress=lambda f: bar.fraction(f, f"reading {path.name}"))
+    bar.finish()
+    return contents
+
+
 def _not_clean(contents: LogContents) -> str:
     if contents.closed_cleanly:
         return "closed cleanly"
@@ -39,7 +47,7 @@ def add_info_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_info(args: argparse.Namespace) -> int:
-    contents = read_log(args.log)
+    contents = _read(args.log)
     failsafes = [text for _, _, text in contents.logs if "-> FAILSAFE" in text]
     try:
         summary = summarize(contents.tracking_trace())
@@ -82,7 +90,7 @@ def add_plot_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_plot(args: argparse.Namespace) -> int:
-    contents = read_log(args.log)
+    contents = _read(args.log)
     plot_tracking(contents.tracking_trace(), args.output, title=str(args.log.name))
     print(f"plot written to {args.output}")
     return 0
@@ -140,7 +148,7 @@ def run_to_bus(args: argparse.Namespace, contents: LogContents) -> int:
 
 
 def run_replay(args: argparse.Namespace) -> int:
-    contents = read_log(args.log, wire=args.to_bus)
+    contents = _read(args.log, wire=args.to_bus)
     if args.to_bus:
         return run_to_bus(args, contents)
     if not contents.control:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import struct
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -80,8 +81,11 @@ class LogContents:
         return TrackingTrace(*np.asarray(rows, dtype=np.float64).T)
 
 
-def read_log(path: Path, *, wire: bool = False) -> LogContents:
-    """Everything the tools need from a log; ``wire`` also collects the raw traffic."""
+def read_log(
+    path: Path, *, wire: bool = False, progress: Callable[[float], None] | None = None
+) -> LogContents:
+    """Everything the tools need from a log; ``wire`` also collects the raw traffic;
+    ``progress`` is told the fraction of the file read now and then."""
     contents = LogContents(path)
     channels: dict[int, Channel] = {}
     schemas: dict[int, Schema] = {}
@@ -90,8 +94,11 @@ def read_log(path: Path, *, wire: bool = False) -> LogContents:
     except OSError as exc:
         raise RecordingError(f"{path}: cannot open the log: {exc}") from exc
     with stream:
+        size = max(path.stat().st_size, 1)
         try:
-            for record in StreamReader(stream, skip_magic=False).records:
+            for count, record in enumerate(StreamReader(stream, skip_magic=False).records):
+                if progress is not None and count % 5000 == 0:
+                    progress(min(stream.tell() / size, 1.0))
                 if isinstance(record, Schema):
                     schemas[record.id] = record
                 elif isinstance(record, Channel):

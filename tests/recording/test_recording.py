@@ -211,6 +211,7 @@ def test_replaying_the_recorded_can_traffic_drives_a_fresh_service_the_same_way(
             errors.append(exc)
 
     with build_stack(config) as stack:
+        stack.service.link.open()  # listening before the first frame is played
         player = threading.Thread(target=play)
         player.start()
         result = stack.service.run()
