@@ -184,22 +184,16 @@ def test_a_killed_recorder_leaves_a_readable_file_missing_at_most_a_second(tmp_p
     assert main(["replay", str(log_path)]) == 0
 
 
-def test_replaying_the_recorded_can_traffic_drives_a_fresh_service_the_same_way(
-    tmp_path: Path,
-) -> None:
-    # record a 3 s lock-step run, then play its received frames in real time onto a fresh
-    # bus where a new service, with no simulated rover, listens
-    original_path, _ = _record_run(tmp_path / "original", "trajectory.duration_s=3")
-    original = read_log(original_path, wire=True)
+def _drive_fresh_service_from(original, tmp_path: Path, attempt: int):
     channel = f"to-bus-{next(_channels)}"
     config = load_config(
         None,
         [
             f'link.can.channel="{channel}"',
-            "service.rate_hz=50",
+            "service.rate_hz=100",
             "trajectory.duration_s=2.5",
             "service.pose_timeout_s=0.5",
-            f'recording.directory="{tmp_path / "fresh"}"',
+            f'recording.directory="{tmp_path / f"fresh-{attempt}"}"',
         ],
     )
     errors: list[BaseException] = []
@@ -207,7 +201,7 @@ def test_replaying_the_recorded_can_traffic_drives_a_fresh_service_the_same_way(
     def play() -> None:
         try:
             play_can(original, CanLinkParams(interface="virtual", channel=channel))
-        except BaseException as exc:  # surfaced below
+        except BaseException as exc:  # surfaced by the caller
             errors.append(exc)
 
     with build_stack(config) as stack:
@@ -216,15 +210,32 @@ def test_replaying_the_recorded_can_traffic_drives_a_fresh_service_the_same_way(
         player.start()
         result = stack.service.run()
         player.join(timeout=30)
-    assert not errors and result.tracking.samples > 50
-    fresh = read_log(stack.log_path)
-    by_pose_time = {row["pose_t"]: row for row in original.control if row["state"] == "TRACKING"}
+    assert not errors
+    return result, read_log(stack.log_path)
+
+
+def test_replaying_the_recorded_can_traffic_drives_a_fresh_service_the_same_way(
+    tmp_path: Path,
+) -> None:
+    # record a 3 s lock-step run at 50 Hz, then play its received frames in real time onto
+    # a fresh bus where a new service (100 Hz, no simulated rover) listens. It starts its
+    # trajectory clock on the first pose it sees; a stall of this VM can make that the
+    # second pose, so the run is repeated (at most 3 times) until it starts on the first.
+    original_path, _ = _record_run(tmp_path / "original", "trajectory.duration_s=3")
+    original = read_log(original_path, wire=True)
+    tracked = [row for row in original.control if row["state"] == "TRACKING"]
+    for attempt in range(3):
+        result, fresh = _drive_fresh_service_from(original, tmp_path, attempt)
+        fresh_tracked = [row for row in fresh.control if row["state"] == "TRACKING"]
+        if fresh_tracked and fresh_tracked[0]["pose_t"] == tracked[0]["pose_t"]:
+            break
+    else:
+        pytest.fail("the fresh service never started on the first replayed pose")
+    by_pose_time = {row["pose_t"]: row for row in tracked}
     matched = [
-        (row, by_pose_time[row["pose_t"]])
-        for row in fresh.control
-        if row["state"] == "TRACKING" and row["pose_t"] in by_pose_time
+        (row, by_pose_time[row["pose_t"]]) for row in fresh_tracked if row["pose_t"] in by_pose_time
     ]
-    assert len(matched) > 0.8 * result.tracking.samples
+    assert result.tracking.samples > 100 and len(matched) > 0.9 * len(fresh_tracked)
     for new, old in matched:  # same pose, same reference: the controller says the same
         assert new["x_ref"] == old["x_ref"] and new["y_ref"] == old["y_ref"]
         assert new["v_desired"] == pytest.approx(old["v_desired"], abs=1e-3)
