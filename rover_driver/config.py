@@ -102,6 +102,27 @@ class LinkOptions:
     """The scalar keys of ``[link]``."""
 
     kind: str = param("can", choices=tuple(LINK_PARAMS), description="which transport")
+    max_pose_speed_mps: float = param(
+        20.0,
+        unit="m/s",
+        gt=0.0,
+        le=1000.0,
+        description="a pose implying a faster move is rejected (teleport)",
+    )
+    max_pose_yaw_rate_radps: float = param(
+        30.0,
+        unit="rad/s",
+        gt=0.0,
+        le=1000.0,
+        description="a pose implying a faster turn is rejected (teleport)",
+    )
+    max_pose_time_jump_s: float = param(
+        5.0,
+        unit="s",
+        gt=0.0,
+        le=3600.0,
+        description="a pose time jumping further ahead than the local clock is rejected",
+    )
 
 
 @dataclass(frozen=True)
@@ -120,6 +141,7 @@ class LinkConfig:
 
     kind: str = "can"
     params: object = field(default_factory=CanLinkParams)
+    options: LinkOptions = field(default_factory=LinkOptions)
 
 
 @dataclass(frozen=True)
@@ -216,7 +238,7 @@ def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Confi
         trajectory=TrajectoryConfig(
             trajectory.name, trajectory.duration_s, trajectory_params, trajectory.anchor
         ),
-        link=LinkConfig(link.kind, link_params),
+        link=LinkConfig(link.kind, link_params, link),
         source=source,
         base_dir=base_dir,
         **sections,

@@ -24,6 +24,7 @@ from rover_driver.config import Config, config_as_dict
 from rover_driver.errors import LinkError
 from rover_driver.links.base import LinkBase, make_link
 from rover_driver.links.can import CanLinkParams
+from rover_driver.links.pose_gate import PoseGate
 from rover_driver.recording import topics
 from rover_driver.recording.recorder import McapRecorder, log_file_name
 from rover_driver.service import Recorder, Service, Status
@@ -112,6 +113,10 @@ def build_stack(
     if isinstance(config.link.params, CanLinkParams):
         kwargs["max_wheel_speed_radps"] = config.vehicle.max_wheel_speed_radps
     link = make_link(config.link.kind, config.link.params, **kwargs)
+    options = config.link.options
+    link.pose_gate = PoseGate(
+        options.max_pose_speed_mps, options.max_pose_yaw_rate_radps, options.max_pose_time_jump_s
+    )
     trajectory = build_trajectory(config.trajectory.params, config.base_dir)
     duration_s = resolve_duration_s(config.trajectory.duration_s, trajectory)
     log_path = None

@@ -29,6 +29,7 @@ from types import TracebackType
 from typing import Any, ClassVar, Protocol, Self
 
 from rover_driver.errors import LinkError
+from rover_driver.links.pose_gate import PoseGate
 from rover_driver.types import DriverState, Pose2D, Twist, WheelSpeeds
 
 Command = Twist | WheelSpeeds
@@ -106,6 +107,8 @@ class LinkBase:
         self._is_open = False
         #: called with (direction "rx"/"tx", record) for every frame or message on the wire
         self.wire_tap: Callable[[str, dict[str, Any]], None] | None = None
+        #: plausibility checks on poses before they reach the slot (set by the stack)
+        self.pose_gate: PoseGate | None = None
 
     # --- the public, non-blocking surface ----------------------------------------------
 
@@ -192,8 +195,14 @@ class LinkBase:
     # --- for backends -------------------------------------------------------------------
 
     def _deliver_pose(self, pose: Pose2D) -> None:
+        now = self._clock()
+        if self.pose_gate is not None:
+            reason = self.pose_gate.check(pose, now)
+            if reason is not None:
+                self._reject(reason)
+                return
         with self._pose_arrived:
-            self._latest = PoseSample(pose, self._clock())
+            self._latest = PoseSample(pose, now)
             self._poses_received += 1
             self._pose_arrived.notify_all()
 
