@@ -48,7 +48,7 @@ class LockStepCanHooks:
     def before_period(self, now_s: float) -> None:
         del now_s
         self.node.publish_due(poses=False)
-        if self.node.publish_pose():
+        if self.node.publish_pose():  # False: a fault kept it off the bus or corrupted it
             self._last_pose_t = self.link.wait_for_pose(
                 self._last_pose_t, LOCKSTEP_TIMEOUT_S
             ).pose.t

@@ -11,8 +11,10 @@ Time is the simulation's (``rover.state.t``): the node is driven by a runner
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
+import random
 import threading
 import time
 from collections import Counter
@@ -46,6 +48,26 @@ _US_WRAP = 1 << 32
 
 
 @dataclass(frozen=True, slots=True)
+class FaultParams:
+    """``[simulator.can.faults]``: faults the simulated rover injects (simulation time)."""
+
+    pose_dropout_start_s: float = param(
+        -1.0, unit="s", ge=-1.0, le=1e6, description="stop publishing poses here; -1: never"
+    )
+    pose_dropout_s: float = param(0.0, unit="s", ge=0.0, le=1e6, description="for this long")
+    status_stop_s: float = param(
+        -1.0, unit="s", ge=-1.0, le=1e6, description="stop the status frames here; -1: never"
+    )
+    silent_from_s: float = param(
+        -1.0, unit="s", ge=-1.0, le=1e6, description="the bus goes dead here; -1: never"
+    )
+    corrupt_probability: float = param(
+        0.0, ge=0.0, le=1.0, description="chance that a sent frame has one bit flipped"
+    )
+    seed: int = param(0, ge=0, le=2**32 - 1, description="seed of the corruption")
+
+
+@dataclass(frozen=True, slots=True)
 class CanNodeParams:
     """``[simulator.can]``: what the simulated rover publishes and its watchdog."""
 
@@ -57,6 +79,7 @@ class CanNodeParams:
     setpoint_timeout_s: float = param(
         0.3, unit="s", gt=0.0, le=10.0, description="watchdog: stop the wheels after this silence"
     )
+    faults: FaultParams = param(default_factory=FaultParams, description="injected faults")
 
 
 class CanSimNode:
@@ -80,8 +103,19 @@ class CanSimNode:
         self.last_setpoint: WheelSpeeds | None = None
         self.driver_state: DriverState | None = None
         self.watchdog_tripped = False
-        #: fault injection: no pose is published in [start, end) of simulation time
-        self.pose_dropout: tuple[float, float] = (math.inf, math.inf)
+        faults = self.params.faults
+        #: fault injection (also settable by tests): no pose is published in [start, end)
+        self.pose_dropout: tuple[float, float] = (
+            (faults.pose_dropout_start_s, faults.pose_dropout_start_s + faults.pose_dropout_s)
+            if faults.pose_dropout_start_s >= 0.0
+            else (math.inf, math.inf)
+        )
+        #: no status frame from this time on; nothing at all (a dead bus) from silent_from_s
+        self.status_stop_s = faults.status_stop_s if faults.status_stop_s >= 0.0 else math.inf
+        self.silent_from_s = faults.silent_from_s if faults.silent_from_s >= 0.0 else math.inf
+        self.corrupt_probability = faults.corrupt_probability
+        self._fault_rng = random.Random(faults.seed)
+        self.faults_injected: Counter[str] = Counter()
         self._last_setpoint_t: float | None = None
         self._next_due = {"pose": 0.0, "feedback": 0.0, "status": 0.0}
         self._bus: Any = None
@@ -142,18 +176,21 @@ class CanSimNode:
         with self._lock:
             start, end = self.pose_dropout
             if start <= self.rover.state.t < end:
+                self.faults_injected["pose_dropped"] += 1
                 return False
             pose = self.rover.measure()
         counter = self._counters_out.next(FrameKind.POSE_POSITION)
         self._counters_out.next(FrameKind.POSE_HEADING)
         meas_us = round(pose.t * 1e6) % _US_WRAP
-        self._send(self.codec.encode(FrameKind.POSE_POSITION, {"X": pose.x, "Y": pose.y}, counter))
-        self._send(
+        position = self._send(
+            self.codec.encode(FrameKind.POSE_POSITION, {"X": pose.x, "Y": pose.y}, counter)
+        )
+        heading = self._send(
             self.codec.encode(
                 FrameKind.POSE_HEADING, {"Heading": pose.theta, "MeasTime": meas_us}, counter
             )
         )
-        return True
+        return position and heading
 
     def publish_feedback(self) -> None:
         with self._lock:
@@ -163,6 +200,8 @@ class CanSimNode:
         self._send(self.codec.encode(FrameKind.WHEEL_FEEDBACK, signals, counter))
 
     def publish_status(self) -> None:
+        if self.rover.state.t >= self.status_stop_s:
+            return
         with self._lock:
             if self.watchdog_tripped:
                 state = VehicleState.STOPPED
@@ -188,13 +227,27 @@ class CanSimNode:
 
     # --- bus side ---------------------------------------------------------------------
 
-    def _send(self, frame: Any) -> None:
+    def _send(self, frame: Any) -> bool:
+        """Send a frame; False when a fault kept it from arriving intact."""
         if self._bus is None:
-            return
+            return False
+        intact = True
+        if self.rover.state.t >= self.silent_from_s:
+            self.faults_injected["silent"] += 1
+            return False
+        if self.corrupt_probability and self._fault_rng.random() < self.corrupt_probability:
+            data = bytearray(frame.data)
+            bit = self._fault_rng.randrange(8 * len(data))
+            data[bit // 8] ^= 1 << (bit % 8)
+            frame = dataclasses.replace(frame, data=bytes(data))
+            self.faults_injected["corrupt"] += 1
+            intact = False
         try:
             self._bus.send(message_from_frame(frame), timeout=0.002)
         except (can.CanError, OSError) as exc:
             log.warning("sim CAN node: send failed: %s", exc)
+            return False
+        return intact
 
     def _on_error(self, exc: Exception) -> None:
         log.warning("sim CAN node: bus error %s", exc)

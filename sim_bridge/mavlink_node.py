@@ -85,6 +85,13 @@ class MavlinkVehicleParams:
     arming_refused_reason: str = param(
         "", description="non-empty: refuse to arm with 'PreArm: <this>'"
     )
+    heartbeat_stop_s: float = param(
+        -1.0, unit="s", ge=-1.0, le=1e6, description="fault: no heartbeat from here on; -1: never"
+    )
+    pose_dropout_start_s: float = param(
+        -1.0, unit="s", ge=-1.0, le=1e6, description="fault: stop the pose streams here"
+    )
+    pose_dropout_s: float = param(0.0, unit="s", ge=0.0, le=1e6, description="for this long")
 
 
 class MavlinkSimVehicle:
@@ -198,6 +205,9 @@ class MavlinkSimVehicle:
         return round(self.rover.state.t * 1000.0) & 0xFFFFFFFF
 
     def _send_heartbeat(self) -> None:
+        stop = self.params.heartbeat_stop_s
+        if 0.0 <= stop <= self.rover.state.t:
+            return
         base_mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if self.armed:
             base_mode |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
@@ -221,6 +231,9 @@ class MavlinkSimVehicle:
         self._send("statustext", severity, text.encode()[:50])
 
     def _publish(self, message_ids: list[int]) -> None:
+        start = self.params.pose_dropout_start_s
+        if 0.0 <= start <= self.rover.state.t < start + self.params.pose_dropout_s:
+            return
         with self._lock:
             pose = self.rover.measure()
             wheels = self.rover.wheels

@@ -79,6 +79,13 @@ class CanLinkParams:
     counter_resync_s: float = param(
         0.5, unit="s", gt=0.0, le=60.0, description="after this silence any counter is accepted"
     )
+    status_timeout_s: float = param(
+        1.0,
+        unit="s",
+        gt=0.0,
+        le=60.0,
+        description="vehicle status older than this (once seen): the link is unhealthy",
+    )
     ids: CanIds = param(default_factory=CanIds, description="CAN ids of the frames")
 
 
@@ -233,6 +240,13 @@ class CanLink(LinkBase):
 
     def _send_status(self, state: DriverState) -> None:
         self._transmit(FrameKind.DRIVER_HEARTBEAT, {"State": int(state)})
+
+    def _condition(self, now: float) -> str:
+        with self._lock:
+            status_s = self._vehicle_state_s
+        if status_s is not None and now - status_s > self.params.status_timeout_s:
+            return f"vehicle status lost ({now - status_s:.1f} s old)"
+        return ""
 
     # --- extras -----------------------------------------------------------------------
 
