@@ -189,15 +189,17 @@ class Status:
     pose_age_s: float | None
     loop_rate_hz: float
     overruns: int
+    recording_problem: str = ""
 
     def line(self) -> str:
         t = "-" if self.trajectory_t is None else f"{self.trajectory_t:7.2f}"
         err = "-" if self.position_error_m is None else f"{self.position_error_m:.3f} m"
         age = "-" if self.pose_age_s is None else f"{self.pose_age_s * 1000:.0f} ms"
-        return (
+        line = (
             f"{self.state.name:<16} t {t}/{self.duration_s:g} s  error {err}  pose age {age}  "
             f"loop {self.loop_rate_hz:.1f} Hz  overruns {self.overruns}"
         )
+        return line + (f"  RECORDING: {self.recording_problem}" if self.recording_problem else "")
 
 
 class Service:
@@ -219,6 +221,7 @@ class Service:
         on_status: Callable[[Status], None] | None = None,
         status_interval_s: float = 1.0,
         keep_trace: bool = False,
+        recording_problem: Callable[[], str] | None = None,
     ) -> None:
         if not (math.isfinite(duration_s) and duration_s > 0.0):
             raise ValueError(f"duration_s must be finite and > 0, got {duration_s!r}")
@@ -233,6 +236,7 @@ class Service:
         self.on_status = on_status
         self.status_interval_s = status_interval_s
         self.keep_trace = keep_trace
+        self.recording_problem = recording_problem or (lambda: "")
         self._controller = DoubleLoopController(controller)
         self._limiter = CommandLimiter(vehicle)
         self._period_s = 1.0 / params.rate_hz
@@ -513,4 +517,5 @@ class Service:
             pose_age_s=seen.pose_age_s,
             loop_rate_hz=stats.periods / elapsed if elapsed > 0 else math.nan,
             overruns=stats.overruns,
+            recording_problem=self.recording_problem(),
         )

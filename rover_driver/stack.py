@@ -8,6 +8,7 @@ it, and so do the tests.
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -21,7 +22,7 @@ from sim_bridge.runner import RealTimeRunner
 
 from rover_driver.clock import Clock, LockStepClock, MonotonicClock
 from rover_driver.config import Config, config_as_dict
-from rover_driver.errors import LinkError
+from rover_driver.errors import LinkError, RecordingError
 from rover_driver.links.base import LinkBase, make_link
 from rover_driver.links.can import CanLinkParams
 from rover_driver.links.pose_gate import PoseGate
@@ -29,6 +30,8 @@ from rover_driver.recording import topics
 from rover_driver.recording.recorder import McapRecorder, log_file_name
 from rover_driver.service import Recorder, Service, Status
 from rover_driver.trajectory_catalog import build_trajectory, resolve_duration_s
+
+log = logging.getLogger(__name__)
 
 #: how long a lock-step period waits for the simulated rover's frames to cross the bus
 LOCKSTEP_TIMEOUT_S = 2.0
@@ -88,7 +91,7 @@ def open_recorder(config: Config, clock: Clock, link: LinkBase) -> McapRecorder 
     path = Path(params.directory) / log_file_name(datetime.now(UTC))
     recorder = McapRecorder(
         path, params, clock=clock.now, config=config_as_dict(config), source=config.source
-    )
+    )  # raises RecordingError when the file cannot be created
     wire = WIRE_TOPICS.get(link.kind)
     if wire is not None:
         link.wire_tap = lambda direction, record: recorder.wire(wire[direction], record)
@@ -120,9 +123,19 @@ def build_stack(
     trajectory = build_trajectory(config.trajectory.params, config.base_dir)
     duration_s = resolve_duration_s(config.trajectory.duration_s, trajectory)
     log_path = None
+    recording_problem: Callable[[], str] | None = None
     if recorder is None:
-        mcap = open_recorder(config, clock, link)
-        recorder, log_path = mcap, (None if mcap is None else mcap.path)
+        try:
+            mcap = open_recorder(config, clock, link)
+        except RecordingError as exc:  # drive on without a log, and keep saying so
+            log.error("%s; running without recording", exc)
+            problem = f"off ({exc})"
+            recording_problem, mcap = (lambda: problem), None
+        if mcap is not None:
+            recorder, log_path = mcap, mcap.path
+            recording_problem = lambda: mcap.error  # noqa: E731 - set when the disk fails
+    elif isinstance(recorder, McapRecorder):
+        recording_problem = lambda: recorder.error  # noqa: E731
     node = runner = hooks = None
     sim = config.simulator
     if sim.in_process:
@@ -146,6 +159,7 @@ def build_stack(
         recorder=recorder,
         on_status=on_status,
         keep_trace=keep_trace,
+        recording_problem=recording_problem,
     )
     try:
         if runner is not None:

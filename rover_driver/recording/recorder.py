@@ -151,7 +151,11 @@ class McapRecorder:
         if self._closed:
             return
         self._closed = True
-        self._queue.put(None)  # blocks at most until the writer takes one item
+        if self._thread.is_alive():  # a writer that failed has stopped taking items
+            try:
+                self._queue.put(None, timeout=30.0)
+            except queue.Full:
+                self.error = self.error or f"{self.path}: the writer is stuck; log not closed"
         self._thread.join(timeout=30.0)
         if self.dropped:
             log.warning("recorder dropped %d items (queue full)", self.dropped)

@@ -1,0 +1,66 @@
+"""A recorder that cannot write does not stop the rover: the run goes on and says so."""
+
+import itertools
+import os
+import time
+from pathlib import Path
+
+import pytest
+from rover_driver.config import load_config
+from rover_driver.recording.recorder import McapRecorder, RecordingParams
+from rover_driver.service import ExitReason, Status
+from rover_driver.stack import build_stack
+
+_channels = itertools.count()
+
+
+def _config(*extra: str):
+    return load_config(
+        None,
+        [
+            "simulator.in_process=true",
+            "service.clock=lockstep",
+            "service.rate_hz=50",
+            "trajectory.duration_s=3",
+            f'link.can.channel="recorder-faults-{next(_channels)}"',
+            *extra,
+        ],
+    )
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root can write into a read-only directory")
+def test_an_unwritable_log_directory_runs_without_recording(tmp_path: Path) -> None:
+    locked = tmp_path / "locked"
+    locked.mkdir(mode=0o500)
+    _run_without_log(_config(f'recording.directory="{locked}"'))
+
+
+def test_a_log_directory_that_is_a_file_runs_without_recording(tmp_path: Path) -> None:
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("")
+    _run_without_log(_config(f'recording.directory="{blocker}"'))
+
+
+def _run_without_log(config) -> None:
+    statuses: list[Status] = []
+    with build_stack(config, on_status=statuses.append) as stack:
+        result = stack.service.run()
+    assert stack.log_path is None
+    assert result.reason is ExitReason.FINISHED and result.tracking.samples == 150
+    assert statuses and all("RECORDING: off (" in s.line() for s in statuses)
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full to fill the disk")
+def test_a_full_disk_mid_run_is_reported_and_the_run_goes_on() -> None:
+    config = _config("trajectory.duration_s=4")
+    statuses: list[Status] = []
+    # every write to /dev/full fails with ENOSPC: the first chunk flush (10 ms) hits it
+    recorder = McapRecorder(
+        Path("/dev/full"), RecordingParams(flush_interval_s=0.01), clock=time.monotonic
+    )
+    with build_stack(config, on_status=statuses.append, recorder=recorder) as stack:
+        stack.service.status_interval_s = 0.5
+        result = stack.service.run()
+    assert result.reason is ExitReason.FINISHED and result.tracking.samples == 200
+    assert "No space left on device" in recorder.error
+    assert any("RECORDING:" in s.line() and "No space left" in s.line() for s in statuses)
