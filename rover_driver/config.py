@@ -273,6 +273,8 @@ def check_combination(config: Config) -> None:
             f"{where}: [vehicle] max_wheel_speed_radps = {config.vehicle.max_wheel_speed_radps:g}:"
             " must be <= 300 (rad/s) on CAN, the most the protocol carries"
         )
+    _check_vehicle_can_do_it(config)
+    _check_link_can_carry_it(config)
     if pose_rate_hz is not None and service.clock == "realtime":
         shortest_s = 2.0 / pose_rate_hz
         if service.pose_timeout_s < shortest_s:
@@ -391,3 +393,50 @@ def config_as_dict(config: Config) -> dict[str, Any]:
     data["trajectory"]["params_type"] = type(config.trajectory.params).__name__
     data["link"]["params_type"] = type(config.link.params).__name__
     return data
+
+
+#: bits of a classic CAN frame with 8 data bytes, including stuffing (worst case ≈ 135)
+_CAN_FRAME_BITS = 135
+#: bytes of a MAVLink 2 SET_POSITION_TARGET_LOCAL_NED on the wire (51 payload + 12 framing)
+_MAVLINK_SETPOINT_BYTES = 63
+
+
+def _check_vehicle_can_do_it(config: Config) -> None:
+    """Limits above what the wheels can physically make are refused."""
+    v, where = config.vehicle, config.source
+    top_speed = v.wheel_radius_m * v.max_wheel_speed_radps
+    if v.max_speed_mps > top_speed * (1 + 1e-9):
+        raise ConfigError(
+            f"{where}: [vehicle] max_speed_mps = {v.max_speed_mps:g}: must be <= {top_speed:g}"
+            f" (m/s), what wheels of {v.wheel_radius_m:g} m at {v.max_wheel_speed_radps:g}"
+            " rad/s can make"
+        )
+    top_turn = 2.0 * v.wheel_radius_m * v.max_wheel_speed_radps / v.track_width_m
+    if v.max_yaw_rate_radps > top_turn * (1 + 1e-9):
+        raise ConfigError(
+            f"{where}: [vehicle] max_yaw_rate_radps = {v.max_yaw_rate_radps:g}: must be <= "
+            f"{top_turn:g} (rad/s), spinning on the spot at the wheels' top speed"
+        )
+
+
+def _check_link_can_carry_it(config: Config) -> None:
+    """A loop rate the link's bandwidth cannot carry is refused."""
+    params, rate, where = config.link.params, config.service.rate_hz, config.source
+    if isinstance(params, CanLinkParams) and params.bitrate > 0:
+        capacity = params.bitrate / _CAN_FRAME_BITS
+        # per period: a setpoint from us and, from the vehicle, a pose (two frames); plus
+        # feedback, status and our heartbeat at up to 60 frames/s
+        needed = 3.0 * rate + 60.0
+        if needed > 0.7 * capacity:
+            raise ConfigError(
+                f"{where}: [service] rate_hz = {rate:g}: needs about {needed:.0f} CAN frames/s,"
+                f" more than 70 % of what [link.can] bitrate = {params.bitrate} carries"
+                f" (≈ {capacity:.0f} frames/s)"
+            )
+    if isinstance(params, MavlinkLinkParams) and not params.connect.startswith(("udp", "tcp")):
+        needed_bps = rate * _MAVLINK_SETPOINT_BYTES * 10 + 200  # 8N1; heartbeat and commands
+        if needed_bps > 0.8 * params.baud:
+            raise ConfigError(
+                f"{where}: [service] rate_hz = {rate:g}: setpoints need about "
+                f"{needed_bps:.0f} bit/s, more than 80 % of [link.mavlink] baud = {params.baud}"
+            )

@@ -77,6 +77,23 @@ def test_a_file_sets_each_section(tmp_path: Path) -> None:
         ("[trajectory]\nspeed = 2", r"\[trajectory\] unknown key 'speed'"),
         ("[trajectory.circle]\nradius_m = 0", r"\[trajectory.circle\] radius_m = 0: must be > 0"),
         ("[logging]\nlevel = 'debug'", r"unknown section \[logging\]"),
+        (
+            "[vehicle]\nmax_speed_mps = 5\nmax_wheel_speed_radps = 20",
+            r"max_speed_mps = 5: must be <= 2 \(m/s\), what wheels of 0.1 m at 20 rad/s",
+        ),
+        (
+            "[vehicle]\nmax_yaw_rate_radps = 20\nmax_wheel_speed_radps = 20",
+            r"max_yaw_rate_radps = 20: must be <= 8 \(rad/s\), spinning on the spot",
+        ),
+        (
+            "[service]\nrate_hz = 1000\n[link.can]\nbitrate = 125000",
+            r"rate_hz = 1000: needs about 3060 CAN frames/s, more than 70 % of what",
+        ),
+        (
+            "[service]\nrate_hz = 200\n[link]\nkind = 'mavlink'\n"
+            "[link.mavlink]\nconnect = '/dev/ttyUSB0'\nbaud = 57600",
+            r"setpoints need about 126200 bit/s, more than 80 % of \[link.mavlink\] baud = 57600",
+        ),
         ("[link]\nkind = 'serial'", r"\[link\] kind = 'serial': must be one of 'can'"),
         ("[link.can]\nbitrate = -5", r"\[link.can\] bitrate = -5: must be >= 0"),
         ("[link.can.ids]\nbase_id = 4096", r"\[link.can.ids\] base_id = 4096: must be >= 0"),
