@@ -33,8 +33,9 @@ from rover_driver.trajectory_catalog import build_trajectory, resolve_duration_s
 
 log = logging.getLogger(__name__)
 
-#: how long a lock-step period waits for the simulated rover's frames to cross the bus
-LOCKSTEP_TIMEOUT_S = 2.0
+#: how long a lock-step period waits for the simulated rover's frames to cross the bus (they
+#: take well under a millisecond; a stalled VM, 0.1–0.2 s)
+LOCKSTEP_TIMEOUT_S = 0.5
 
 
 class LockStepCanHooks:
@@ -52,15 +53,20 @@ class LockStepCanHooks:
         del now_s
         self.node.publish_due(poses=False)
         if self.node.publish_pose():  # False: a fault kept it off the bus or corrupted it
-            self._last_pose_t = self.link.wait_for_pose(
-                self._last_pose_t, LOCKSTEP_TIMEOUT_S
-            ).pose.t
+            try:
+                sample = self.link.wait_for_pose(self._last_pose_t, LOCKSTEP_TIMEOUT_S)
+            except LinkError as exc:  # the link rejected it (or a stranger's frame): a lost pose
+                log.debug("lock-step: %s", exc)
+                return
+            self._last_pose_t = sample.pose.t
 
     def after_period(self, now_s: float, dt_s: float) -> None:
         del now_s
         self._setpoints += 1
         if not self.node.wait_for_setpoints(self._setpoints, LOCKSTEP_TIMEOUT_S):
-            raise LinkError(f"the simulated rover got no setpoint {self._setpoints}")
+            # the rover rejected it (a corrupted frame, a stranger's counter): a lost setpoint
+            log.debug("lock-step: the simulated rover got no setpoint %d", self._setpoints)
+            self._setpoints = self.node.setpoints_received
         self.node.advance(dt_s)
 
 

@@ -90,14 +90,21 @@ class CanLinkParams:
 
 
 class _TimeUnwrapper:
-    """Extends the 32-bit microsecond measurement time across its 71.6-minute wrap."""
+    """Extends the 32-bit microsecond measurement time across its 71.6-minute wrap.
+
+    Only a step from the last minute before the wrap into the first minute after it counts
+    as a wrap, so one bogus timestamp cannot shift every later pose by 71.6 minutes.
+    """
+
+    WINDOW_US = 60_000_000
 
     def __init__(self) -> None:
         self._last_raw: int | None = None
         self._offset = 0
 
     def seconds(self, raw_us: int) -> float:
-        if self._last_raw is not None and raw_us < self._last_raw - _US_WRAP // 2:
+        last = self._last_raw
+        if last is not None and last > _US_WRAP - self.WINDOW_US and raw_us < self.WINDOW_US:
             self._offset += _US_WRAP
         self._last_raw = raw_us
         return (raw_us + self._offset) * 1e-6

@@ -114,14 +114,47 @@ class MavlinkLinkParams:
     arm: bool = param(False, description="arm the vehicle on open (after GUIDED)")
 
 
+class _UdpClients(set[Any]):
+    """The peer addresses of a ``udpin`` connection, safe to change while it is iterated
+    (pymavlink's receive thread adds senders while our thread sends to them all), and
+    pinned to the vehicle's address once the link has locked onto it: nothing we send
+    then goes to anybody else."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._guard = threading.Lock()
+        self.pinned: Any = None
+        self.last: Any = None  # the sender of the datagram being parsed now
+
+    def add(self, address: Any) -> None:
+        self.last = address
+        with self._guard:
+            if self.pinned is None or address == self.pinned:
+                super().add(address)
+
+    def pin(self) -> None:
+        with self._guard:
+            if self.last is not None:
+                self.pinned = self.last
+                self.clear()
+                super().add(self.pinned)
+
+    def __iter__(self) -> Any:
+        with self._guard:
+            return iter(list(super().__iter__()))
+
+
 def open_connection(connect: str, baud: int, system_id: int, component_id: int) -> Any:
     """A pymavlink connection (MAVLink 2); errors become LinkError."""
     try:
-        return mavutil.mavlink_connection(
+        conn = mavutil.mavlink_connection(
             connect, baud=baud, source_system=system_id, source_component=component_id
         )
     except (OSError, ValueError) as exc:
         raise LinkError(f"cannot open MAVLink connection {connect!r}: {exc}") from exc
+    if isinstance(conn, mavutil.mavudp) and conn.udp_server:
+        conn.clients = _UdpClients()
+    return conn
 
 
 def _finite(*values: float) -> bool:
@@ -364,7 +397,7 @@ class MavlinkLink(LinkBase):
         try:
             with self._send_lock:
                 send(conn.mav)
-        except (OSError, ValueError, TypeError) as exc:
+        except (OSError, ValueError, TypeError, RuntimeError) as exc:
             self._count_sent(ok=False)
             self._set_failure(f"send failed: {exc}")
             log.warning("MAVLink send failed: %s", exc)
@@ -423,6 +456,9 @@ class MavlinkLink(LinkBase):
     def _on_heartbeat(self, msg: Any) -> None:
         armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         now = self._clock()
+        clients = getattr(self._conn, "clients", None)
+        if self._heartbeat is None and isinstance(clients, _UdpClients):
+            clients.pin()  # from now on we answer the vehicle only
         with self._events:
             self._heartbeat = (now, int(msg.custom_mode), armed)
             self._events.notify_all()

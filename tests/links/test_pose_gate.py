@@ -28,7 +28,15 @@ def test_a_clock_jump_is_rejected_once_then_followed() -> None:
     assert gate.check(Pose2D(1.0, 0.0, 0.0, 0.0), 1.0) is None
     # 0.1 s later locally, the vehicle says 10 s later: its clock jumped (rebooted?)
     assert gate.check(Pose2D(11.0, 0.0, 0.0, 0.0), 1.1) == "time_jump"
-    assert gate.check(Pose2D(11.1, 0.1, 0.0, 0.0), 1.2) is None
+    assert gate.check(Pose2D(11.1, 0.1, 0.0, 0.0), 1.2) is None  # consistent: re-based
+
+
+def test_a_single_far_future_packet_cannot_lock_the_vehicle_out() -> None:
+    gate = _gate()
+    assert gate.check(Pose2D(1.0, 0.0, 0.0, 0.0), 1.0) is None
+    assert gate.check(Pose2D(4308.5, 7.0, 3.0, 0.0), 1.05) == "time_jump"  # a forged sample
+    assert gate.check(Pose2D(1.1, 0.1, 0.0, 0.0), 1.1) is None  # the real vehicle goes on
+    assert gate.check(Pose2D(1.2, 0.2, 0.0, 0.0), 1.2) is None
 
 
 def test_a_long_outage_is_not_a_clock_jump() -> None:
@@ -37,12 +45,18 @@ def test_a_long_outage_is_not_a_clock_jump() -> None:
     assert gate.check(Pose2D(31.0, 1.0, 0.0, 0.0), 31.0) is None  # 30 s of silence, both clocks
 
 
-def test_a_teleport_is_rejected_and_a_single_glitch_costs_two_poses() -> None:
+def test_a_teleport_is_rejected_and_a_single_glitch_costs_one_pose() -> None:
     gate = _gate()
     assert gate.check(Pose2D(0.0, 0.0, 0.0, 0.0), 0.0) is None
     assert gate.check(Pose2D(0.1, 50.0, 0.0, 0.0), 0.1) == "teleport"  # 500 m/s
-    assert gate.check(Pose2D(0.2, 0.2, 0.0, 0.0), 0.2) == "teleport"  # back again
-    assert gate.check(Pose2D(0.3, 0.3, 0.0, 0.0), 0.3) is None
+    assert gate.check(Pose2D(0.2, 0.2, 0.0, 0.0), 0.2) is None  # plausible from before it
+
+
+def test_a_real_position_reset_is_followed_after_one_pose() -> None:
+    gate = _gate()
+    assert gate.check(Pose2D(0.0, 0.0, 0.0, 0.0), 0.0) is None
+    assert gate.check(Pose2D(0.1, 50.0, 0.0, 0.0), 0.1) == "teleport"  # the EKF re-based
+    assert gate.check(Pose2D(0.2, 50.1, 0.0, 0.0), 0.2) is None
 
 
 def test_turning_faster_than_possible_is_a_teleport() -> None:
