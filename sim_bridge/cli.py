@@ -165,7 +165,8 @@ def run_mavlink(args: argparse.Namespace) -> int:
     last = vehicle.last_command
     print(
         f"simulated {rover.state.t:.3f} s: {vehicle.setpoints_received} setpoints "
-        f"({vehicle.setpoints_refused} refused), mode {vehicle.mode}, "
+        f"({vehicle.setpoints_refused} refused, {vehicle.rejected} bad or unsigned messages), "
+        f"mode {vehicle.mode}, "
         f"{'armed' if vehicle.armed else 'disarmed'}, last setpoint "
         f"v = {last.v:.3f} m/s, ω = {last.omega:.3f} rad/s",
         flush=True,

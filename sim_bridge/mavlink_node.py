@@ -35,7 +35,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from rover_driver.control.kinematics import twist_to_wheels
-from rover_driver.links.mavlink import ROVER_MODES, mavlink, open_connection
+from rover_driver.links.mavlink import ROVER_MODES, mavlink, open_connection, setup_signing
+from rover_driver.links.signing import load_signing_key
 from rover_driver.params import param
 from rover_driver.types import Twist
 
@@ -85,6 +86,10 @@ class MavlinkVehicleParams:
     arming_refused_reason: str = param(
         "", description="non-empty: refuse to arm with 'PreArm: <this>'"
     )
+    signing_key_file: str = param(
+        "", description="MAVLink 2 signing key file (mode 600); empty: no signing"
+    )
+    require_signing: bool = param(True, description="with a key: ignore unsigned messages")
     heartbeat_stop_s: float = param(
         -1.0, unit="s", ge=-1.0, le=1e6, description="fault: no heartbeat from here on; -1: never"
     )
@@ -111,6 +116,7 @@ class MavlinkSimVehicle:
         self.armed = False
         self.setpoints_received = 0
         self.setpoints_refused = 0
+        self.rejected = 0
         self.last_command = Twist(0.0, 0.0)
         self.guided_timed_out = False
         self._intervals_s: dict[int, float] = {}
@@ -128,6 +134,13 @@ class MavlinkSimVehicle:
     def open(self) -> None:
         p = self.params
         self._conn = open_connection(self.connect, 115200, p.system_id, p.component_id)
+        if p.signing_key_file:
+            setup_signing(
+                self._conn,
+                load_signing_key(p.signing_key_file),
+                require=p.require_signing,
+                link_id=0,
+            )
         self._stop.clear()
         self._thread = threading.Thread(
             target=self._receive_loop, name="sim mavlink rx", daemon=True
@@ -291,6 +304,9 @@ class MavlinkSimVehicle:
             if msg is None:
                 continue
             kind = msg.get_type()
+            if kind == "BAD_DATA":
+                self.rejected += 1  # garbage, or unsigned / wrongly signed when signing is on
+                continue
             if kind == "COMMAND_LONG":
                 self._on_command(msg)
             elif kind == "SET_POSITION_TARGET_LOCAL_NED":

@@ -40,6 +40,7 @@ from typing import Any, ClassVar
 from rover_driver.control.angles import wrap_to_pi
 from rover_driver.errors import LinkError
 from rover_driver.links.base import Command, LinkBase
+from rover_driver.links.signing import load_signing_key
 from rover_driver.params import param
 from rover_driver.types import DriverState, Pose2D, Twist
 
@@ -110,6 +111,13 @@ class MavlinkLinkParams:
         1.0, unit="s", gt=0.0, le=30.0, description="wait this long for each COMMAND_ACK"
     )
     command_retries: int = param(3, ge=1, le=10, description="attempts per command")
+    signing_key_file: str = param(
+        "", description="MAVLink 2 signing key file (mode 600); empty: no signing"
+    )
+    require_signing: bool = param(
+        True, description="with a key: ignore unsigned and wrongly signed messages"
+    )
+    signing_link_id: int = param(1, ge=0, le=255, description="our signing link id")
     set_guided: bool = param(False, description="switch the vehicle to GUIDED on open")
     arm: bool = param(False, description="arm the vehicle on open (after GUIDED)")
 
@@ -161,6 +169,20 @@ def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+def setup_signing(conn: Any, key: bytes, *, require: bool, link_id: int) -> None:
+    """Sign what we send; with ``require`` accept only correctly signed messages (pymavlink
+    also rejects a signed packet whose timestamp is not newer than the last of its stream,
+    i.e. a replay)."""
+
+    def allow_unsigned(mav: Any, message_id: int) -> bool:
+        del mav, message_id
+        return not require
+
+    conn.setup_signing(
+        key, sign_outgoing=True, allow_unsigned_callback=allow_unsigned, link_id=link_id
+    )
+
+
 def message_record(msg: Any) -> dict[str, Any]:
     """A MAVLink message as the recorder logs it."""
     try:
@@ -210,6 +232,13 @@ class MavlinkLink(LinkBase):
         p = self.params
         self._conn = open_connection(p.connect, p.baud, p.system_id, p.component_id)
         self._conn.mav.set_send_callback(self._on_sent)
+        if p.signing_key_file:
+            setup_signing(
+                self._conn,
+                load_signing_key(p.signing_key_file),
+                require=p.require_signing,
+                link_id=p.signing_link_id,
+            )
         self._stop.clear()
         self._started_s = time.monotonic()
         for target, name in ((self._receive_loop, "rx"), (self._heartbeat_loop, "heartbeat")):
@@ -441,7 +470,12 @@ class MavlinkLink(LinkBase):
         if self.wire_tap is not None:
             self.wire_tap("rx", message_record(msg))
         if kind == "BAD_DATA" or kind.startswith("UNKNOWN"):
-            self._reject("bad_data" if kind == "BAD_DATA" else "unknown_message")
+            if kind.startswith("UNKNOWN"):
+                self._reject("unknown_message")
+            elif "signature" in str(getattr(msg, "reason", "")):
+                self._reject("bad_signature")  # unsigned, wrong key, or replayed
+            else:
+                self._reject("bad_data")
             return
         p = self.params
         if msg.get_srcSystem() != p.target_system or msg.get_srcComponent() != p.target_component:
