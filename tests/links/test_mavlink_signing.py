@@ -2,12 +2,14 @@
 127.0.0.1): signed traffic works, unsigned and replayed traffic is ignored, keys are
 guarded."""
 
+import json
 import math
 import os
 import time
 from pathlib import Path
 
 import pytest
+from rover_driver.config import config_as_dict, load_config
 from rover_driver.errors import ConfigError, LinkError
 from rover_driver.links.mavlink import (
     MavlinkLink,
@@ -112,3 +114,11 @@ def test_unsigned_and_replayed_packets_are_rejected_by_the_link(
             finally:
                 impostor.close()
                 signer.close()
+
+
+def test_the_key_is_never_in_the_recorded_config(key_file: Path) -> None:
+    config = load_config(None, ["link.kind=mavlink", f'link.mavlink.signing_key_file="{key_file}"'])
+    recorded = json.dumps(config_as_dict(config))
+    assert str(key_file) in recorded
+    assert "correct horse" not in recorded
+    assert load_signing_key(key_file).hex() not in recorded
