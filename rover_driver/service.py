@@ -79,6 +79,13 @@ class ServiceParams:
     finish_hold_s: float = param(
         0.5, unit="s", ge=0.0, le=60.0, description="hold still this long after the end"
     )
+    reconnect_after_s: float = param(
+        2.0,
+        unit="s",
+        gt=0.0,
+        le=600.0,
+        description="in failsafe with the link unhealthy this long, reopen it (backoff 1–10 s)",
+    )
 
 
 class ExitReason(IntEnum):
@@ -250,6 +257,8 @@ class Service:
         self._paused_at: float | None = None  # trajectory time when the failsafe began
         self._last_pose_t: float | None = None
         self._state_since = 0.0
+        self._reconnects = 0
+        self._next_reconnect_s = -math.inf
 
     # --- control ------------------------------------------------------------------------
 
@@ -411,9 +420,32 @@ class Service:
     def _consider_resuming(self, now: float, pose: Pose2D | None) -> None:
         if pose is not None and self.params.resume_after_failsafe:
             self._resume(pose)
-        elif now - self._result.stats.started_s > self._run_time_budget_s():
+            return
+        self._maybe_reconnect(now)
+        if self._state is not DriverState.FAILSAFE:
+            return
+        if now - self._result.stats.started_s > self._run_time_budget_s():
             self._result.reason = ExitReason.FAILSAFE_STOP
             self._enter(DriverState.FINISHED, "run time is up while stopped in failsafe")
+
+    def _maybe_reconnect(self, now: float) -> None:
+        """Reopen a link that stayed unhealthy in failsafe, with backoff 1, 2, 4, 8, 10 s.
+
+        Opening can block (a MAVLink link waits for the heartbeat): the rover is already
+        commanded to zero and the vehicle's own timeout stops it meanwhile."""
+        if self.link.health().healthy or now - self._state_since < self.params.reconnect_after_s:
+            return
+        if now < self._next_reconnect_s:
+            return
+        self._reconnects += 1
+        self._next_reconnect_s = now + min(2.0 ** (self._reconnects - 1), 10.0)
+        self.recorder.event(now, f"reconnecting the link (attempt {self._reconnects})", "warning")
+        log.warning("link unhealthy in failsafe: reconnecting (attempt %d)", self._reconnects)
+        self.link.close()
+        try:
+            self.link.open()
+        except LinkError as exc:
+            log.warning("reconnect failed: %s", exc)
 
     # --- states -------------------------------------------------------------------------
 

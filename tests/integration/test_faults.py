@@ -1,7 +1,9 @@
 """Faults injected by the simulated rover, and the service surviving them (lock-step CAN)."""
 
 import itertools
+import threading
 
+import can
 import pytest
 from rover_driver.config import load_config
 from rover_driver.service import ExitReason
@@ -85,3 +87,34 @@ def test_a_pose_dropout_from_config_is_a_failsafe_then_a_resume() -> None:
     states = [state for _, state, _ in result.transitions]
     assert states.count(DriverState.FAILSAFE) == 1 and result.reason is ExitReason.FINISHED
     assert node.faults_injected["pose_dropped"] == pytest.approx(25, abs=1)  # 0.5 s at 50 Hz
+
+
+def test_a_bus_that_goes_away_is_reopened_with_backoff_and_the_run_resumes() -> None:
+    config = load_config(
+        None,
+        [
+            "simulator.in_process=true",
+            "service.rate_hz=50",
+            "trajectory.duration_s=4",
+            "recording.enabled=false",
+            "service.pose_timeout_s=0.5",
+            "service.reconnect_after_s=0.5",
+            f'link.can.channel="faults-{next(_channels)}"',
+        ],
+    )
+    with build_stack(config) as stack:
+        link = stack.service.link
+
+        def break_the_bus() -> None:
+            def dead(timeout=None):
+                raise can.CanOperationError("the interface went away")
+
+            link._bus.recv = dead  # what python-can raises when the socket dies
+
+        threading.Timer(1.0, break_the_bus).start()
+        result = stack.service.run()
+    states = [state for _, state, _ in result.transitions]
+    reasons = [reason for _, state, reason in result.transitions if state is DriverState.FAILSAFE]
+    assert DriverState.FAILSAFE in states and result.reason is ExitReason.FINISHED
+    assert reasons[0].startswith("link unhealthy: bus error: the interface went away")
+    assert states[-2:] == [DriverState.TRACKING, DriverState.FINISHED]  # resumed after reopening
