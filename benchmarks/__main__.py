@@ -10,12 +10,21 @@ from benchmarks import (
     mavlink_loop,
     paper_cases,
     recording,
+    soak,
     tracking_vs_rate,
 )
 from benchmarks.common import Row, report
 
 #: the literal list of benchmarks, in the order they print
-BENCHMARKS = (controller_step, tracking_vs_rate, paper_cases, can_loop, mavlink_loop, recording)
+BENCHMARKS = (
+    controller_step,
+    tracking_vs_rate,
+    paper_cases,
+    can_loop,
+    mavlink_loop,
+    recording,
+    soak,
+)
 
 
 def main() -> None:

@@ -63,6 +63,7 @@ def run_info(args: argparse.Namespace) -> int:
             "failsafes": failsafes,
             "version": meta.get("version"),
             "tracking": None if summary is None else summary.as_dict(),
+            "rejected": contents.last_health.get("rejected", {}),
         }
         print(json.dumps(payload, sort_keys=True))
         return 0
@@ -76,6 +77,11 @@ def run_info(args: argparse.Namespace) -> int:
         print("tracking:")
         print(format_summary(summary))
     print(f"failsafes: {len(failsafes)}" + "".join(f"\n  {text}" for text in failsafes))
+    rejected = contents.last_health.get("rejected", {})
+    print(
+        "rejected by the link: "
+        + (", ".join(f"{k} {v}" for k, v in sorted(rejected.items())) if rejected else "none")
+    )
     return 0
 
 

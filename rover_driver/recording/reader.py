@@ -39,6 +39,7 @@ class LogContents:
     control_ns: list[int] = field(default_factory=list)
     logs: list[tuple[int, str, str]] = field(default_factory=list)  # (log_time_ns, level, text)
     wire: list[tuple[int, str, dict[str, Any]]] = field(default_factory=list)
+    last_health: dict[str, Any] = field(default_factory=dict)  # the last /rover/health record
     first_ns: int | None = None
     last_ns: int | None = None
 
@@ -127,6 +128,8 @@ def _take_message(contents: LogContents, channel: Channel, message: Message, wir
     if topic == topics.CONTROL:
         contents.control.append(json.loads(message.data))
         contents.control_ns.append(ns)
+    elif topic == topics.HEALTH:
+        contents.last_health = json.loads(message.data)
     elif topic == topics.LOG:
         entry = Log()
         entry.ParseFromString(message.data)

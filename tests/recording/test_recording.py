@@ -118,7 +118,7 @@ def test_info_and_plot_of_a_recorded_run(recorded, capsys, tmp_path: Path) -> No
     path, result, _ = recorded
     assert main(["info", str(path), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
-    assert info["closed_cleanly"] and info["failsafes"] == []
+    assert info["closed_cleanly"] and info["failsafes"] == [] and info["rejected"] == {}
     assert info["topics"][topics.CONTROL] == result.stats.periods
     assert info["tracking"]["samples"] == 200
     assert info["tracking"]["rms_error_m"] == pytest.approx(
