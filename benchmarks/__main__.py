@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 from benchmarks import (
+    batch,
     can_loop,
     controller_step,
     mavlink_loop,
@@ -24,6 +25,7 @@ BENCHMARKS = (
     mavlink_loop,
     recording,
     soak,
+    batch,
 )
 
 

@@ -20,11 +20,11 @@ STEPS = 50_000
 DT_S = 0.01
 
 
-def _time_steps(params: ControllerParams) -> list[float]:
+def _time_steps(params: ControllerParams, steps: int = STEPS) -> list[float]:
     controller = DoubleLoopController(params)
     limiter = CommandLimiter(VehicleParams())
     trajectory = FigureEight()
-    references = [trajectory.sample(k * DT_S) for k in range(STEPS)]
+    references = [trajectory.sample(k * DT_S) for k in range(steps)]
     poses = [Pose2D(r.t, r.x + 0.01, r.y - 0.02, 0.3) for r in references]
     timings_us = []
     clock = time.perf_counter_ns
@@ -36,14 +36,14 @@ def _time_steps(params: ControllerParams) -> list[float]:
     return timings_us
 
 
-def run() -> list[Row]:
+def run(quick: bool = False) -> list[Row]:
     rows = []
     for label, params in (
         ("full mode, differentiator", ControllerParams()),
         ("paper mode, differentiator", ControllerParams(mode="paper")),
         ("full mode, analytic θ̇d", ControllerParams(theta_d_dot_source="analytic")),
     ):
-        timings = sorted(_time_steps(params))
+        timings = sorted(_time_steps(params, 2_000 if quick else STEPS))
         p99 = timings[int(0.99 * len(timings))]
         rows.append(
             Row("controller_step", f"{label} + limits, median", statistics.median(timings), "µs")

@@ -89,14 +89,15 @@ def _run(directory: Path, *, clock: str, recording: bool, duration_s: float) -> 
     }
 
 
-def run() -> list[Row]:
+def run(quick: bool = False) -> list[Row]:
     rows: list[Row] = []
+    lockstep_s, realtime_s = (1.0, 0.5) if quick else (20.0, 5.0)
     with tempfile.TemporaryDirectory() as scratch:
         directory = Path(scratch)
-        rows += _throughput(directory)
+        rows += _throughput(directory, 2_000 if quick else 20_000)
         for recording in (False, True):
             label = "on" if recording else "off"
-            lock = _run(directory, clock="lockstep", recording=recording, duration_s=20.0)
+            lock = _run(directory, clock="lockstep", recording=recording, duration_s=lockstep_s)
             rows.append(
                 Row(
                     "recording",
@@ -105,7 +106,7 @@ def run() -> list[Row]:
                     "× real time",
                 )
             )
-            real = _run(directory, clock="realtime", recording=recording, duration_s=5.0)
+            real = _run(directory, clock="realtime", recording=recording, duration_s=realtime_s)
             rows.append(
                 Row(
                     "recording",

@@ -15,7 +15,9 @@ from sim_bridge.soak import run_soak
 from benchmarks.common import Row, report
 
 
-def run(minutes: float = 30.0) -> list[Row]:
+def run(minutes: float = 30.0, quick: bool = False) -> list[Row]:
+    if quick:
+        minutes = 0.25
     with tempfile.TemporaryDirectory() as scratch:
         r = run_soak(minutes, Path(scratch))
     rows = [

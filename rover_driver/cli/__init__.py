@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from types import ModuleType
 
 from rover_driver import __version__
-from rover_driver.cli import check_config, demo, link_check, logs, run, simulate
+from rover_driver.cli import check_config, demo, link_check, logs, run, simulate, sweep
 from rover_driver.errors import RoverError
 
 
@@ -35,6 +35,7 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "check-config": _module(check_config),
     "demo": _module(demo),
     "simulate": _module(simulate),
+    "sweep": _module(sweep),
     "link-check": _module(link_check),
     "info": Subcommand(logs.INFO_HELP, logs.add_info_arguments, logs.run_info),
     "plot": Subcommand(logs.PLOT_HELP, logs.add_plot_arguments, logs.run_plot),

@@ -1,0 +1,291 @@
+"""A vectorised twin of the controller, limiter and plant: N rovers at once in numpy.
+
+Same equations, modes, differentiator and limits as :class:`DoubleLoopController`,
+:class:`CommandLimiter` and :func:`sim_bridge.plant.step`, written on float64 arrays of
+shape (N,) so that thousands of gain sets (and disturbance seeds) run in one pass: the
+engine of ``rover-driver sweep``. Each rover has its own gains; all follow one trajectory.
+The results equal the scalar code's to rounding (tests check 1e-9 step for step).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from rover_driver.control.differentiator import Discretisation, InitialState
+from rover_driver.control.double_loop import ControllerParams, HeadingMode, ThetaDDotSource
+from rover_driver.control.kinematics import VehicleParams
+from rover_driver.control.trajectories import Trajectory
+
+Array = npt.NDArray[np.float64]
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+
+
+def wrap(a: Array) -> Array:
+    """:func:`rover_driver.control.angles.wrap_to_pi` on arrays, to the last bit."""
+    inside = (a > -_PI) & (a <= _PI)
+    wrapped = np.fmod(a + _PI, _TWO_PI)
+    wrapped = np.where(wrapped <= 0.0, wrapped + _TWO_PI, wrapped) - _PI
+    result: Array = np.where(inside, a, wrapped)
+    return result
+
+
+@dataclass
+class BatchGains:
+    """Per-rover controller parameters (arrays of length N); the rest as ``base``."""
+
+    base: ControllerParams
+    k1: Array
+    k2: Array
+    k3: Array
+    eta3: Array
+    boundary_layer_rad: Array
+    bandwidth_R: Array  # noqa: N815 - R is the paper's name
+
+    @classmethod
+    def uniform(cls, base: ControllerParams, n: int) -> BatchGains:
+        def full(value: float) -> Array:
+            return np.full(n, float(value))
+
+        return cls(
+            base,
+            full(base.k1),
+            full(base.k2),
+            full(base.k3),
+            full(base.eta3),
+            full(base.boundary_layer_rad),
+            full(base.differentiator.bandwidth_R),
+        )
+
+    def __len__(self) -> int:
+        return len(self.k1)
+
+
+@dataclass
+class BatchDisturbance:
+    """Per-rover additive disturbances on v and ω: constant bias and white noise."""
+
+    v_bias_mps: Array
+    omega_bias_radps: Array
+    v_noise_std_mps: Array
+    omega_noise_std_radps: Array
+    seeds: npt.NDArray[np.int64]
+
+    @classmethod
+    def none(cls, n: int) -> BatchDisturbance:
+        zeros = np.zeros(n)
+        return cls(zeros, zeros.copy(), zeros.copy(), zeros.copy(), np.arange(n, dtype=np.int64))
+
+
+@dataclass
+class BatchResult:
+    rms_error_m: Array
+    max_error_m: Array
+    final_error_m: Array
+    max_abs_omega_radps: Array
+    saturated_s: Array  # time a speed, wheel or acceleration limit was holding the command
+    steps: int = 0
+    errors: list[Array] = field(default_factory=list)  # per step, when kept
+
+
+def _transition(R: Array, dt: float) -> tuple[Array, Array, Array, Array]:
+    sigma = -0.5 * R
+    omega_d = 0.5 * math.sqrt(7.0) * R
+    decay = np.exp(sigma * dt)
+    c = np.cos(omega_d * dt)
+    s_over_w = np.sin(omega_d * dt) / omega_d
+    a = 2.0 * R * R
+    half_b = 0.5 * R
+    return (
+        decay * (c + half_b * s_over_w),
+        decay * s_over_w,
+        -a * decay * s_over_w,
+        decay * (c - half_b * s_over_w),
+    )
+
+
+def _step_towards(current: Array, target: Array, max_step: Array) -> Array:
+    up = target > current + max_step
+    down = target < current - max_step
+    result: Array = np.where(up, current + max_step, np.where(down, current - max_step, target))
+    return result
+
+
+def simulate_batch(  # noqa: PLR0915 - one pass mirrors the scalar code line by line
+    trajectory: Trajectory,
+    duration_s: float,
+    rate_hz: float,
+    gains: BatchGains,
+    vehicle: VehicleParams,
+    *,
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    disturbance: BatchDisturbance | None = None,
+    keep_errors: bool = False,
+) -> BatchResult:
+    """Run N rovers in lock-step as :func:`rover_driver.simulation.simulate` runs one."""
+    n = len(gains)
+    dt = 1.0 / rate_hz
+    steps = round(duration_s * rate_hz)
+    base = gains.base
+    mode = HeadingMode(base.mode)
+    analytic = ThetaDDotSource(base.theta_d_dot_source) is ThetaDDotSource.ANALYTIC
+    discretisation = Discretisation(base.differentiator.discretisation)
+    initial = InitialState(base.differentiator.initial_state)
+    if initial is InitialState.AUTO:
+        initial = InitialState.ZERO if mode is HeadingMode.PAPER else InitialState.FIRST_INPUT
+    phi11, phi12, phi21, phi22 = _transition(gains.bandwidth_R, dt)
+    dist = disturbance or BatchDisturbance.none(n)
+    rngs = [np.random.default_rng(int(seed)) for seed in dist.seeds]
+    noisy = bool(np.any(dist.v_noise_std_mps > 0) or np.any(dist.omega_noise_std_radps > 0))
+
+    x = np.full(n, start[0])
+    y = np.full(n, start[1])
+    theta_plant = np.full(n, start[2])
+    theta_prev = np.zeros(n)
+    theta_d_prev = np.zeros(n)
+    x1 = np.zeros(n)
+    x2 = np.zeros(n)
+    last_v = np.zeros(n)
+    last_omega = np.zeros(n)
+    sum_sq = np.zeros(n)
+    max_err = np.zeros(n)
+    max_omega = np.zeros(n)
+    saturated = np.zeros(n)
+    errors: list[Array] = []
+    r, half_track, w_max = (
+        vehicle.wheel_radius_m,
+        0.5 * vehicle.track_width_m,
+        vehicle.max_wheel_speed_radps,
+    )
+    err = np.zeros(n)
+    for k in range(steps + 1):
+        ref = trajectory.sample(k * dt)
+        meas = wrap(theta_plant)
+        err = np.hypot(x - ref.x, y - ref.y)
+        sum_sq += err * err
+        np.maximum(max_err, err, out=max_err)
+        if keep_errors:
+            errors.append(err.copy())
+        # --- controller --------------------------------------------------------------
+        x_e = x - ref.x
+        y_e = y - ref.y
+        u1 = ref.vx - gains.k1 * x_e
+        u2 = ref.vy - gains.k2 * y_e
+        theta = meas if k == 0 else theta_prev + wrap(meas - theta_prev)
+        if mode is HeadingMode.PAPER:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio_theta = np.arctan(u2 / u1)
+            theta_d = np.where(
+                u1 != 0.0, ratio_theta, np.where(u2 != 0.0, np.copysign(0.5 * _PI, u2), 0.0)
+            )
+            speed = np.hypot(u1, u2)
+            v = np.where(u1 != 0.0, np.copysign(speed, u1), np.abs(u2))
+            theta_e = theta - theta_d
+        else:
+            speed = np.hypot(u1, u2)
+            previous = theta if k == 0 else theta_d_prev
+            theta_d = np.where(
+                speed > 1e-9, previous + wrap(np.arctan2(u2, u1) - previous), previous
+            )
+            theta_e = wrap(theta - theta_d)
+            v = speed * np.maximum(np.cos(theta_e), 0.0) if base.project_speed_on_heading else speed
+        if analytic:
+            norm_sq = u1 * u1 + u2 * u2
+            u1_dot = ref.ax - gains.k1 * (v * np.cos(theta) - ref.vx)
+            u2_dot = ref.ay - gains.k2 * (v * np.sin(theta) - ref.vy)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                theta_d_dot = np.where(norm_sq <= 1e-18, 0.0, (u1 * u2_dot - u2 * u1_dot) / norm_sq)
+        else:
+            if k == 0 and initial is InitialState.FIRST_INPUT:
+                x1 = theta_d.copy()
+            error = x1 - theta_d
+            x1_new = theta_d + phi11 * error + phi12 * x2
+            x2 = phi21 * error + phi22 * x2
+            zoh = discretisation is Discretisation.ZOH
+            theta_d_dot = x2 if zoh else (x1_new - x1) / dt
+            x1 = x1_new
+        s3 = theta_e
+        omega = (
+            theta_d_dot
+            - gains.k3 * s3
+            - gains.eta3 * np.clip(s3 / gains.boundary_layer_rad, -1.0, 1.0)
+        )
+        theta_prev, theta_d_prev = theta, theta_d
+        # --- limiter -----------------------------------------------------------------
+        tv = np.clip(v, -vehicle.max_speed_mps, vehicle.max_speed_mps)
+        tw = np.clip(omega, -vehicle.max_yaw_rate_radps, vehicle.max_yaw_rate_radps)
+        fastest = (np.abs(tv) + np.abs(tw * half_track)) / r
+        over = fastest > w_max
+        with np.errstate(divide="ignore", invalid="ignore"):
+            scale = np.where(over, w_max / fastest, 1.0)
+        tv, tw = tv * scale, tw * scale
+        v_step = (
+            np.where(np.abs(tv) < np.abs(last_v), vehicle.max_decel_mps2, vehicle.max_accel_mps2)
+            * dt
+        )
+        new_v = _step_towards(last_v, tv, v_step)
+        new_w = _step_towards(last_omega, tw, np.full(n, vehicle.max_yaw_accel_radps2 * dt))
+        left = (new_v - new_w * half_track) / r
+        right = (new_v + new_w * half_track) / r
+        broken = (np.abs(left) > w_max) | (np.abs(right) > w_max)
+        if np.any(broken):
+            last_left = (last_v - last_omega * half_track) / r
+            last_right = (last_v + last_omega * half_track) / r
+            fraction = np.minimum(
+                _fraction_within(last_left, left, w_max), _fraction_within(last_right, right, w_max)
+            )
+            new_v = np.where(broken, last_v + fraction * (new_v - last_v), new_v)
+            new_w = np.where(broken, last_omega + fraction * (new_w - last_omega), new_w)
+        limited = (tv != v) | (tw != omega) | (new_v != tv) | (new_w != tw)
+        saturated += np.where(limited, dt, 0.0)
+        last_v, last_omega = new_v, new_w
+        np.maximum(max_omega, np.abs(new_w), out=max_omega)
+        if k == steps:
+            break
+        # --- plant (exact, with the disturbance) --------------------------------------
+        dv, dw = dist.v_bias_mps, dist.omega_bias_radps
+        if noisy:
+            dv = dv + np.array(
+                [
+                    g.normal(0.0, s) if s > 0 else 0.0
+                    for g, s in zip(rngs, dist.v_noise_std_mps, strict=True)
+                ]
+            )
+            dw = dw + np.array(
+                [
+                    g.normal(0.0, s) if s > 0 else 0.0
+                    for g, s in zip(rngs, dist.omega_noise_std_radps, strict=True)
+                ]
+            )
+        pv, pw = new_v + dv, new_w + dw
+        half_turn = 0.5 * pw * dt
+        small = np.abs(half_turn) < 1e-4
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sinc = np.where(small, 1.0 - half_turn * half_turn / 6.0, np.sin(half_turn) / half_turn)
+        distance = pv * dt * sinc
+        mid = theta_plant + half_turn
+        x = x + distance * np.cos(mid)
+        y = y + distance * np.sin(mid)
+        theta_plant = theta_plant + pw * dt
+    samples = steps + 1
+    return BatchResult(
+        rms_error_m=np.sqrt(sum_sq / samples),
+        max_error_m=max_err,
+        final_error_m=err,
+        max_abs_omega_radps=max_omega,
+        saturated_s=saturated,
+        steps=samples,
+        errors=errors,
+    )
+
+
+def _fraction_within(start: Array, end: Array, limit: float) -> Array:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bound = np.copysign(limit, end)
+        fraction = np.maximum(0.0, (bound - start) / (end - start))
+    result: Array = np.where((np.abs(end) <= limit) | (end == start), 1.0, fraction)
+    return result
