@@ -31,7 +31,7 @@ def _time_steps(params: ControllerParams, steps: int = STEPS) -> list[float]:
     for pose, reference in zip(poses, references, strict=True):
         start = clock()
         out = controller.step(pose, reference, DT_S)
-        limiter.limit(out.twist, DT_S)
+        limiter.limit_values(out.v, out.omega, DT_S)  # as the service calls it
         timings_us.append((clock() - start) / 1000.0)
     return timings_us
 

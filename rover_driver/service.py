@@ -324,7 +324,7 @@ class Service:
             if self.hooks is not None:
                 self.hooks.before_period(now)
             desired, period = self._step(now)
-            command = self._limiter.limit(desired, now - last_send_s)
+            command = self._limiter.limit_values(desired.v, desired.omega, now - last_send_s)
             last_send_s = now
             self._send(command)
             if period.output is not None:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -22,7 +21,7 @@ from sim_bridge.runner import RealTimeRunner
 
 from rover_driver.clock import Clock, LockStepClock, MonotonicClock
 from rover_driver.config import Config, config_as_dict
-from rover_driver.errors import LinkError, RecordingError
+from rover_driver.errors import RecordingError
 from rover_driver.links.base import LinkBase, make_link
 from rover_driver.links.can import CanLinkParams
 from rover_driver.links.pose_gate import PoseGate
@@ -33,40 +32,28 @@ from rover_driver.trajectory_catalog import build_trajectory, resolve_duration_s
 
 log = logging.getLogger(__name__)
 
-#: how long a lock-step period waits for the simulated rover's frames to cross the bus (they
-#: take well under a millisecond; a stalled VM, 0.1–0.2 s)
-LOCKSTEP_TIMEOUT_S = 0.5
-
 
 class LockStepCanHooks:
-    """Gives the in-process CAN rover its turn around each service period: it publishes
-    its pose (and whatever else is due) before the period, waits for the period's setpoint
-    after it, and advances one period."""
+    """Gives the in-process CAN rover its turn around each service period, on the service's
+    own thread: before the period it publishes its pose (and whatever else is due) and the
+    link takes the frames off the bus; after it the rover takes the setpoint and advances
+    one period. No receive threads, no hand-offs: fast and deterministic."""
 
     def __init__(self, node: CanSimNode, link: LinkBase) -> None:
         self.node = node
         self.link = link
-        self._setpoints = 0
-        self._last_pose_t = -math.inf
 
     def before_period(self, now_s: float) -> None:
         del now_s
         self.node.publish_due(poses=False)
-        if self.node.publish_pose():  # False: a fault kept it off the bus or corrupted it
-            try:
-                sample = self.link.wait_for_pose(self._last_pose_t, LOCKSTEP_TIMEOUT_S)
-            except LinkError as exc:  # the link rejected it (or a stranger's frame): a lost pose
-                log.debug("lock-step: %s", exc)
-                return
-            self._last_pose_t = sample.pose.t
+        self.node.publish_pose()  # a fault may keep it off the bus: then no pose this period
+        poll = getattr(self.link, "poll", None)
+        if poll is not None:
+            poll()
 
     def after_period(self, now_s: float, dt_s: float) -> None:
         del now_s
-        self._setpoints += 1
-        if not self.node.wait_for_setpoints(self._setpoints, LOCKSTEP_TIMEOUT_S):
-            # the rover rejected it (a corrupted frame, a stranger's counter): a lost setpoint
-            log.debug("lock-step: the simulated rover got no setpoint %d", self._setpoints)
-            self._setpoints = self.node.setpoints_received
+        self.node.poll()
         self.node.advance(dt_s)
 
 
@@ -104,6 +91,25 @@ def open_recorder(config: Config, clock: Clock, link: LinkBase) -> McapRecorder 
     return recorder
 
 
+def _recording(
+    config: Config, clock: Clock, link: LinkBase, recorder: Recorder | None
+) -> tuple[Recorder | None, Path | None, Callable[[], str] | None]:
+    """The run's recorder, where its log goes, and how to ask it what went wrong."""
+    if recorder is not None:
+        if isinstance(recorder, McapRecorder):
+            return recorder, recorder.path, lambda: recorder.error
+        return recorder, None, None
+    try:
+        mcap = open_recorder(config, clock, link)
+    except RecordingError as exc:  # drive on without a log, and keep saying so
+        log.error("%s; running without recording", exc)
+        problem = f"off ({exc})"
+        return None, None, lambda: problem
+    if mcap is None:
+        return None, None, None
+    return mcap, mcap.path, lambda: mcap.error  # the error is set when the disk fails
+
+
 @contextlib.contextmanager
 def build_stack(
     config: Config,
@@ -121,6 +127,8 @@ def build_stack(
     kwargs: dict[str, Any] = {"clock": clock.now}
     if isinstance(config.link.params, CanLinkParams):
         kwargs["max_wheel_speed_radps"] = config.vehicle.max_wheel_speed_radps
+        if lockstep:  # the lock-step hooks drain the bus on the service's thread
+            kwargs["receive"] = "poll"
     link = make_link(config.link.kind, config.link.params, **kwargs)
     options = config.link.options
     link.pose_gate = PoseGate(
@@ -128,26 +136,13 @@ def build_stack(
     )
     trajectory = build_trajectory(config.trajectory.params, config.base_dir)
     duration_s = resolve_duration_s(config.trajectory.duration_s, trajectory)
-    log_path = None
-    recording_problem: Callable[[], str] | None = None
-    if recorder is None:
-        try:
-            mcap = open_recorder(config, clock, link)
-        except RecordingError as exc:  # drive on without a log, and keep saying so
-            log.error("%s; running without recording", exc)
-            problem = f"off ({exc})"
-            recording_problem, mcap = (lambda: problem), None
-        if mcap is not None:
-            recorder, log_path = mcap, mcap.path
-            recording_problem = lambda: mcap.error  # noqa: E731 - set when the disk fails
-    elif isinstance(recorder, McapRecorder):
-        recording_problem = lambda: recorder.error  # noqa: E731
+    recorder, log_path, recording_problem = _recording(config, clock, link, recorder)
     node = runner = hooks = None
     sim = config.simulator
     if sim.in_process:
         assert isinstance(config.link.params, CanLinkParams)
         node = CanSimNode(SimulatedRover(sim.plant, sim.start_pose()), config.link.params, sim.can)
-        node.open()
+        node.open(poll=lockstep)
         if lockstep:
             hooks = LockStepCanHooks(node, link)
         else:

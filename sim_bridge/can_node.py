@@ -123,9 +123,11 @@ class CanSimNode:
 
     # --- lifecycle --------------------------------------------------------------------
 
-    def open(self) -> None:
+    def open(self, poll: bool = False) -> None:
+        """Open the bus; ``poll``: no receive thread, the caller drains it with poll()."""
         self._bus = open_bus(self.bus_params)
-        self._notifier = start_notifier(self._bus, self._on_message, self._on_error)
+        if not poll:
+            self._notifier = start_notifier(self._bus, self._on_message, self._on_error)
         start = self.rover.state.t
         self._next_due = dict.fromkeys(self._next_due, start)
 
@@ -219,6 +221,21 @@ class CanSimNode:
             }
         counter = self._counters_out.next(FrameKind.VEHICLE_STATUS)
         self._send(self.codec.encode(FrameKind.VEHICLE_STATUS, signals, counter))
+
+    def poll(self) -> int:
+        """Receive every frame waiting on the bus now (opened with ``poll=True``)."""
+        count = 0
+        while self._bus is not None:
+            try:
+                msg = self._bus.recv(timeout=0.0)
+            except (can.CanError, OSError) as exc:
+                self._on_error(exc)
+                break
+            if msg is None:
+                break
+            self._on_message(msg)
+            count += 1
+        return count
 
     def wait_for_setpoints(self, count: int, timeout_s: float) -> bool:
         """Block until ``count`` valid setpoints have arrived in all (lock-step runs)."""

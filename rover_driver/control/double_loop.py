@@ -45,7 +45,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import NamedTuple
 
-from rover_driver.control.angles import unwrap_near, wrap_to_pi
+from rover_driver.control.angles import wrap_to_pi
 from rover_driver.control.differentiator import (
     DifferentiatorParams,
     Discretisation,
@@ -55,6 +55,7 @@ from rover_driver.control.differentiator import (
 from rover_driver.params import param
 from rover_driver.types import Pose2D, Reference, Twist
 
+_PI = math.pi
 _HALF_PI = 0.5 * math.pi
 #: below this |u| (m/s) the desired heading is undefined and held
 _MIN_SPEED_FOR_HEADING_MPS = 1e-9
@@ -157,6 +158,10 @@ class DoubleLoopController:
         p = self.params
         self._mode = HeadingMode(p.mode)
         self._analytic = ThetaDDotSource(p.theta_d_dot_source) is ThetaDDotSource.ANALYTIC
+        self._k1, self._k2, self._k3, self._eta3 = p.k1, p.k2, p.k3, p.eta3
+        self._phi = p.boundary_layer_rad
+        self._project = p.project_speed_on_heading
+        self._reset_after_s = p.reset_after_s
         initial = InitialState(p.differentiator.initial_state)
         if initial is InitialState.AUTO:
             paper = self._mode is HeadingMode.PAPER
@@ -174,72 +179,69 @@ class DoubleLoopController:
         self._theta_d: float | None = None
         self._theta: float | None = None
 
-    def step(self, pose: Pose2D, reference: Reference, dt: float) -> ControlOutput:
+    def step(self, pose: Pose2D, reference: Reference, dt: float) -> ControlOutput:  # noqa: PLR0912
         """One control period: measured pose and reference at the same time, ``dt`` (s)
-        since the previous step."""
-        p = self.params
-        isfinite = math.isfinite
-        if not (
-            isfinite(pose.x)
-            and isfinite(pose.y)
-            and isfinite(pose.theta)
-            and isfinite(reference.x)
-            and isfinite(reference.y)
-            and isfinite(reference.vx)
-            and isfinite(reference.vy)
-            and isfinite(reference.ax)
-            and isfinite(reference.ay)
-        ):
+        since the previous step.
+
+        Runs every period, so it is written for speed (one finiteness check on a sum, the
+        gains cached, the common cases of the angle wraps inline) with the same arithmetic
+        as the plain formulas (and as :mod:`rover_driver.control.batch`)."""
+        px, py, ptheta = pose.x, pose.y, pose.theta
+        rx, ry, rvx, rvy = reference.x, reference.y, reference.vx, reference.vy
+        # a NaN or ±inf anywhere makes the sum non-finite (so do sums beyond 1e308)
+        if not math.isfinite(px + py + ptheta + rx + ry + rvx + rvy + reference.ax + reference.ay):
             return self._invalid()
-        x_e = pose.x - reference.x
-        y_e = pose.y - reference.y
-        u1 = reference.vx - p.k1 * x_e
-        u2 = reference.vy - p.k2 * y_e
+        x_e = px - rx
+        y_e = py - ry
+        u1 = rvx - self._k1 * x_e
+        u2 = rvy - self._k2 * y_e
         speed = math.hypot(u1, u2)
-        if not isfinite(speed):  # also catches overflow in u1 or u2
+        if not math.isfinite(speed):  # u1 or u2 overflowed
             return self._invalid()
 
-        theta = pose.theta if self._theta is None else unwrap_near(pose.theta, self._theta)
+        last = self._theta
+        if last is None:
+            theta = ptheta
+        else:
+            d = ptheta - last
+            theta = last + (d if -_PI < d <= _PI else wrap_to_pi(d))
         if self._mode is HeadingMode.PAPER:
             theta_d, v = paper_heading(u1, u2)
             theta_e = theta - theta_d
         else:
             previous = theta if self._theta_d is None else self._theta_d
             if speed > _MIN_SPEED_FOR_HEADING_MPS:
-                theta_d = unwrap_near(math.atan2(u2, u1), previous)
+                d = math.atan2(u2, u1) - previous
+                theta_d = previous + (d if -_PI < d <= _PI else wrap_to_pi(d))
             else:
                 theta_d = previous
-            theta_e = wrap_to_pi(theta - theta_d)
-            v = speed * max(math.cos(theta_e), 0.0) if p.project_speed_on_heading else speed
+            d = theta - theta_d
+            theta_e = d if -_PI < d <= _PI else wrap_to_pi(d)
+            if self._project:
+                c = math.cos(theta_e)
+                v = speed * c if c > 0.0 else 0.0
+            else:
+                v = speed
 
         if self._analytic:
             theta_d_dot = self._analytic_theta_d_dot(u1, u2, v, theta, reference)
         else:
-            if not (dt <= p.reset_after_s):  # a long gap, or a non-finite dt
+            if not (dt <= self._reset_after_s):  # a long gap, or a non-finite dt
                 if math.isfinite(dt):
                     self._differentiator.reset(theta_d)
                 dt = 0.0
             theta_d_dot = self._differentiator.update(theta_d, dt)
 
-        s3 = theta_e
-        omega = theta_d_dot - p.k3 * s3 - p.eta3 * saturation(s3 / p.boundary_layer_rad)
-        if not (isfinite(v) and isfinite(omega)):
+        z = theta_e / self._phi
+        sat = -1.0 if z < -1.0 else (1.0 if z > 1.0 else z)
+        omega = theta_d_dot - self._k3 * theta_e - self._eta3 * sat
+        if not math.isfinite(v + omega):
             self._differentiator.reset(theta_d)
             return self._invalid()
         self._theta = theta
         self._theta_d = theta_d
         return ControlOutput(
-            v=v,
-            omega=omega,
-            x_e=x_e,
-            y_e=y_e,
-            theta_e=theta_e,
-            theta_d=theta_d,
-            theta_d_dot=theta_d_dot,
-            u1=u1,
-            u2=u2,
-            s3=s3,
-            valid=True,
+            v, omega, x_e, y_e, theta_e, theta_d, theta_d_dot, u1, u2, theta_e, True
         )
 
     def _analytic_theta_d_dot(

@@ -112,11 +112,23 @@ class CommandLimiter:
 
     def limit(self, desired: Twist, dt: float) -> LimitedCommand:
         """The command to send ``dt`` seconds after the previous one."""
+        return self.limit_values(desired.v, desired.omega, dt)
+
+    def limit_values(self, v: float, omega: float, dt: float) -> LimitedCommand:
+        """:meth:`limit` for a desired (v, ω) given as numbers (the service's hot path)."""
         p = self.params
-        v, omega = desired.v, desired.omega
-        if not (math.isfinite(v) and math.isfinite(omega)):
+        if not math.isfinite(v + omega):
             v = omega = 0.0
-        target_v, target_omega = self._within_speed_limits(v, omega)
+        # steps 2 and 3 (as _within_speed_limits, inline: this runs every period)
+        v_max, omega_max = p.max_speed_mps, p.max_yaw_rate_radps
+        target_v = -v_max if v < -v_max else (v_max if v > v_max else v)
+        target_omega = (
+            -omega_max if omega < -omega_max else (omega_max if omega > omega_max else omega)
+        )
+        fastest = (abs(target_v) + abs(target_omega * 0.5 * p.track_width_m)) / p.wheel_radius_m
+        if fastest > p.max_wheel_speed_radps:
+            scale = p.max_wheel_speed_radps / fastest
+            target_v, target_omega = target_v * scale, target_omega * scale
         saturated = target_v != v or target_omega != omega
 
         if not (dt > 0.0 and math.isfinite(dt)):  # no (believable) time passed: hold
@@ -126,8 +138,18 @@ class CommandLimiter:
         # False and the target passes: "no limit" stays no limit
         v_step = (p.max_decel_mps2 if abs(target_v) < abs(last_v) else p.max_accel_mps2) * dt
         omega_step = p.max_yaw_accel_radps2 * dt
-        new_v = _step_towards(last_v, target_v, v_step)
-        new_omega = _step_towards(last_omega, target_omega, omega_step)
+        if target_v > last_v + v_step:
+            new_v = last_v + v_step
+        elif target_v < last_v - v_step:
+            new_v = last_v - v_step
+        else:
+            new_v = target_v
+        if target_omega > last_omega + omega_step:
+            new_omega = last_omega + omega_step
+        elif target_omega < last_omega - omega_step:
+            new_omega = last_omega - omega_step
+        else:
+            new_omega = target_omega
         rate_limited = new_v != target_v or new_omega != target_omega
 
         r, half_track, w_max = p.wheel_radius_m, 0.5 * p.track_width_m, p.max_wheel_speed_radps
@@ -146,12 +168,11 @@ class CommandLimiter:
             new_omega = last_omega + fraction * (new_omega - last_omega)
             left = (new_v - new_omega * half_track) / r
             right = (new_v + new_omega * half_track) / r
+            left = -w_max if left < -w_max else (w_max if left > w_max else left)
+            right = -w_max if right < -w_max else (w_max if right > w_max else right)
         self._last_v, self._last_omega = new_v, new_omega
         return LimitedCommand(
-            Twist(new_v, new_omega),
-            WheelSpeeds(_clamp(left, w_max), _clamp(right, w_max)),  # the last bit of rounding
-            saturated,
-            rate_limited,
+            Twist(new_v, new_omega), WheelSpeeds(left, right), saturated, rate_limited
         )
 
     def _within_speed_limits(self, v: float, omega: float) -> tuple[float, float]:

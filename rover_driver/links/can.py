@@ -194,8 +194,14 @@ class CanLink(LinkBase):
         clock: Callable[[], float] = time.monotonic,
         *,
         max_wheel_speed_radps: float | None = None,
+        receive: str = "thread",
     ) -> None:
         super().__init__(clock)
+        if receive not in ("thread", "poll"):
+            raise ValueError(f"receive must be 'thread' or 'poll', got {receive!r}")
+        #: "thread": a can.Notifier receives; "poll": the caller drains the bus with poll()
+        #: (lock-step runs: one thread, no hand-offs, deterministic)
+        self.receive = receive
         self.params = params or CanLinkParams()
         self.codec = RoverCanCodec(self.params.ids)
         low, high = self.codec.signal_range(FrameKind.WHEEL_SETPOINT, "Left")
@@ -221,7 +227,8 @@ class CanLink(LinkBase):
 
     def _open(self) -> None:
         self._bus = open_bus(self.params)
-        self._notifier = start_notifier(self._bus, self._on_message, self._on_error)
+        if self.receive == "thread":
+            self._notifier = start_notifier(self._bus, self._on_message, self._on_error)
         log.info("CAN link open on %s (ids %s)", self._bus.channel_info, self.codec.frame_ids())
 
     def _close(self) -> None:
@@ -256,6 +263,21 @@ class CanLink(LinkBase):
         return ""
 
     # --- extras -----------------------------------------------------------------------
+
+    def poll(self) -> int:
+        """Receive every frame waiting on the bus now (``receive = "poll"``); how many."""
+        bus, count = self._bus, 0
+        while bus is not None:
+            try:
+                msg = bus.recv(timeout=0.0)
+            except (can.CanError, OSError) as exc:
+                self._on_error(exc)
+                break
+            if msg is None:
+                break
+            self._on_message(msg)
+            count += 1
+        return count
 
     def latest_wheel_feedback(self) -> WheelSpeeds | None:
         with self._lock:
