@@ -6,7 +6,7 @@ they cannot drift apart. It is pure (bytes in, values out; no bus, no clock) and
 
 Every frame is 8 bytes and carries, as AUTOSAR E2E profile 1 does, a 4-bit rolling
 ``Counter`` (+1 mod 16 per frame of that id) and a ``CRC``: CRC-8 SAE J1850 (polynomial
-0x1D, init 0xFF, final xor 0xFF, check value 0x4B), computed with the ``crc`` library over
+0x1D, init 0xFF, final xor 0xFF, check value 0x4B), computed with the ``anycrc`` library over
 the frame's id (low byte, high byte: the E2E "data id") and then bytes 0–6; the CRC is
 byte 7. A frame is rejected (and counted by the receiver) for an unknown id, a wrong
 length, a bad checksum, a value outside the DBC's [min, max], and, by
@@ -24,16 +24,16 @@ from enum import IntEnum, StrEnum
 from importlib import resources
 from typing import Any, NamedTuple
 
+import anycrc
 import cantools
 import cantools.database
-from crc import Calculator, Crc8
 
 from rover_driver.errors import ConfigError, LinkError
 from rover_driver.params import param
 
 FRAME_LENGTH = 8
 COUNTER_MODULO = 16
-_CRC = Calculator(Crc8.SAEJ1850.value, optimized=True)
+_CRC = anycrc.Model("CRC8-SAE-J1850")  # C implementation: 0.3 µs a frame
 #: the base id the DBC's frame ids are written for
 DBC_BASE_ID = 0x100
 
@@ -163,10 +163,19 @@ class RoverCanCodec:
     def encode(self, kind: FrameKind, signals: dict[str, float], counter: int) -> CanFrame:
         """A frame with its counter and CRC. Values outside the DBC range raise LinkError."""
         message = self._messages[kind]
+        values = {**signals, "Counter": counter % COUNTER_MODULO, "CRC": 0}
+        # our own strict check (cantools' strict mode costs more than the encoding itself)
+        for name, low, high in self._ranges[kind]:
+            value = values.get(name)
+            if value is None or not (low <= value <= high):
+                raise LinkError(
+                    f"cannot encode {message.name} {signals}: {name} = {value!r} "
+                    f"is outside {low:g}..{high:g}"
+                )
+        if len(values) != len(self._ranges[kind]) + 1:
+            raise LinkError(f"cannot encode {message.name} {signals}: unexpected signals")
         try:
-            payload = message.encode(
-                {**signals, "Counter": counter % COUNTER_MODULO, "CRC": 0}, strict=True
-            )
+            payload = message.encode(values, strict=False)
         except (cantools.database.EncodeError, KeyError, ValueError, TypeError) as exc:
             raise LinkError(f"cannot encode {message.name} {signals}: {exc}") from exc
         data = payload[:7] + bytes([frame_checksum(message.frame_id, payload)])
@@ -211,7 +220,7 @@ class RoverCanCodec:
 
 def crc8_sae_j1850(data: bytes) -> int:
     """CRC-8 SAE J1850 (poly 0x1D, init 0xFF, xor-out 0xFF) of ``data``."""
-    return int(_CRC.checksum(data))
+    return int(_CRC.calc(data))
 
 
 def frame_checksum(frame_id: int, payload: bytes) -> int:
