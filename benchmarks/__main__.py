@@ -11,6 +11,7 @@ from benchmarks import (
     mavlink_loop,
     paper_cases,
     recording,
+    service_loop,
     soak,
     tracking_vs_rate,
 )
@@ -24,6 +25,7 @@ BENCHMARKS = (
     can_loop,
     mavlink_loop,
     recording,
+    service_loop,
     soak,
     batch,
 )

@@ -10,12 +10,13 @@ from benchmarks import (
     mavlink_loop,
     paper_cases,
     recording,
+    service_loop,
     soak,
     tracking_vs_rate,
 )
 from benchmarks.common import format_table
 
-QUICK = {controller_step: True, recording: True, soak: True, batch: True}
+QUICK = {controller_step: True, recording: True, soak: True, batch: True, service_loop: True}
 
 
 @pytest.mark.parametrize(
@@ -29,6 +30,7 @@ QUICK = {controller_step: True, recording: True, soak: True, batch: True}
         recording,
         soak,
         batch,
+        service_loop,
     ],
     ids=lambda m: m.__name__.rsplit(".", 1)[-1],
 )
