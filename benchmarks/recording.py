@@ -21,7 +21,7 @@ from rover_driver.control.kinematics import LimitedCommand
 from rover_driver.recording.recorder import McapRecorder, RecordingParams
 from rover_driver.service import Period
 from rover_driver.stack import build_stack
-from rover_driver.types import DriverState, Pose2D, Reference, Twist, WheelSpeeds
+from rover_driver.types import DriverState, Pose2D, Reference
 
 from benchmarks.common import Row, report
 
@@ -33,7 +33,7 @@ def _throughput(directory: Path, periods: int = 20_000) -> list[Row]:
         directory / "throughput.mcap", RecordingParams(queue_size=1_000_000), clock=time.monotonic
     )
     output = ControlOutput(1.0, 0.1, 0.01, 0.02, 0.003, 0.5, 0.1, 1.0, 0.5, 0.003, True)
-    command = LimitedCommand(Twist(1.0, 0.1), WheelSpeeds(9.9, 10.1), False, False)
+    command = LimitedCommand(1.0, 0.1, 9.9, 10.1, False, False)
     start = time.perf_counter()
     for k in range(periods):
         t = k * 0.01

@@ -43,11 +43,10 @@ from rover_driver.errors import LinkError
 from rover_driver.links.base import LinkBase, LinkHealth
 from rover_driver.params import param
 from rover_driver.tracking import TrackingStats, TrackingTrace
-from rover_driver.types import DriverState, Pose2D, Reference, Twist, WheelSpeeds
+from rover_driver.types import DriverState, Pose2D, Reference, WheelSpeeds
 
 log = logging.getLogger(__name__)
 
-_ZERO = Twist(0.0, 0.0)
 #: how often the driver's state goes to the vehicle (CAN heartbeat; MAVLink sends 1 Hz)
 _STATUS_PERIOD_S = 0.1
 #: periods of zero setpoints sent after braking, before the link is closed
@@ -323,12 +322,12 @@ class Service:
             now = self.clock.now()
             if self.hooks is not None:
                 self.hooks.before_period(now)
-            desired, period = self._step(now)
-            command = self._limiter.limit_values(desired.v, desired.omega, now - last_send_s)
+            desired_v, desired_omega, period = self._step(now)
+            command = self._limiter.limit_values(desired_v, desired_omega, now - last_send_s)
             last_send_s = now
             self._send(command)
             if period.output is not None:
-                self._track(period, command.twist)
+                self._track(period, command.v, command.omega)
             if now - last_status_sent_s >= _STATUS_PERIOD_S:
                 self.link.send_status(self._state)
                 last_status_sent_s = now
@@ -356,7 +355,7 @@ class Service:
                 deadline = start + k * self._period_s
             self.clock.sleep_until(deadline)
 
-    def _step(self, now: float) -> tuple[Twist, Seen]:
+    def _step(self, now: float) -> tuple[float, float, Seen]:
         """Decide the state and the desired twist for this period."""
         sample = self.link.latest_pose()
         pose = None if sample is None else sample.pose
@@ -379,33 +378,35 @@ class Service:
         elif self._state is DriverState.FAILSAFE:
             self._consider_resuming(now, pose if usable and healthy else None)
         if self._state is not DriverState.TRACKING:
-            return _ZERO, seen
+            return 0.0, 0.0, seen
         if pose is None or not usable:
             why = "no pose" if pose is None else "invalid pose"
             if age is not None and age > self.params.pose_timeout_s:
                 why = f"pose {age:.3f} s old (limit {self.params.pose_timeout_s:g} s)"
             self._failsafe(why)
-            return _ZERO, seen
+            return 0.0, 0.0, seen
         if not healthy:
             self._failsafe(f"link unhealthy: {self.link.health().detail}")
-            return _ZERO, seen
+            return 0.0, 0.0, seen
         return self._track_step(pose, seen)
 
-    def _track_step(self, pose: Pose2D, seen: Seen) -> tuple[Twist, Seen]:
+    def _track_step(self, pose: Pose2D, seen: Seen) -> tuple[float, float, Seen]:
         assert self._t0_pose is not None
         trajectory_t = pose.t - self._t0_pose
         if trajectory_t >= self.duration_s:
             self._enter(DriverState.FINISHED, f"trajectory done at t = {trajectory_t:.3f} s")
-            return _ZERO, seen
+            return 0.0, 0.0, seen
         reference = self._active.sample(trajectory_t)
         dt = self._period_s if self._last_pose_t is None else pose.t - self._last_pose_t
         self._last_pose_t = pose.t
         output = self._controller.step(pose, reference, dt)
         if not output.valid:
             self._failsafe("the controller rejected the pose or reference")
-            return _ZERO, seen
-        return output.twist, seen._replace(
-            trajectory_t=trajectory_t, reference=reference, output=output
+            return 0.0, 0.0, seen
+        return (
+            output.v,
+            output.omega,
+            seen._replace(trajectory_t=trajectory_t, reference=reference, output=output),
         )
 
     def _await_first_pose(self, now: float, pose: Pose2D | None) -> None:
@@ -489,7 +490,7 @@ class Service:
     def _done(self, command: LimitedCommand) -> bool:
         if self._state is not DriverState.FINISHED:
             return False
-        stopped = command.twist.v == 0.0 and command.twist.omega == 0.0
+        stopped = command.v == 0.0 and command.omega == 0.0
         held = self.clock.now() - self._state_since >= (
             0.0 if self._stop_requested else self.params.finish_hold_s
         )
@@ -511,13 +512,13 @@ class Service:
             log.warning("setpoint not sent: %s", exc)
             self.recorder.event(self.clock.now(), f"setpoint not sent: {exc}", "warning")
 
-    def _track(self, seen: Seen, command: Twist) -> None:
+    def _track(self, seen: Seen, v: float, omega: float) -> None:
         """Accumulate the tracking figures of a tracked period (and its trace row)."""
         pose, reference, output, t = seen.pose, seen.reference, seen.output, seen.trajectory_t
         assert pose is not None and reference is not None and output is not None and t is not None
         error = math.hypot(pose.x - reference.x, pose.y - reference.y)
         heading_error = wrap_to_pi(pose.theta - output.theta_d)
-        self._result.tracking.add(t, error, heading_error, output.theta_d, command.v, command.omega)
+        self._result.tracking.add(t, error, heading_error, output.theta_d, v, omega)
         if self.keep_trace:
             self._rows.append(
                 (
@@ -530,8 +531,8 @@ class Service:
                     output.theta_d,
                     output.theta_d_dot,
                     output.theta_e,
-                    command.v,
-                    command.omega,
+                    v,
+                    omega,
                 )
             )
 

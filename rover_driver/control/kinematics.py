@@ -81,12 +81,25 @@ def wheels_to_twist(wheels: WheelSpeeds, wheel_radius_m: float, track_width_m: f
 
 
 class LimitedCommand(NamedTuple):
-    """What the vehicle is sent: the twist, the same as wheel speeds, and what limited it."""
+    """What the vehicle is sent: (v, ω), the same as wheel speeds, and what limited it.
 
-    twist: Twist
-    wheels: WheelSpeeds
+    Plain numbers (built every period); :attr:`twist` and :attr:`wheels` make the value
+    objects the links take, only for the one that is sent."""
+
+    v: float
+    omega: float
+    left: float  # wheel angular speeds, rad/s
+    right: float
     saturated: bool  # a speed or wheel limit cut the request
     rate_limited: bool  # an acceleration limit held the command back
+
+    @property
+    def twist(self) -> Twist:
+        return Twist(self.v, self.omega)
+
+    @property
+    def wheels(self) -> WheelSpeeds:
+        return WheelSpeeds(self.left, self.right)
 
 
 class CommandLimiter:
@@ -171,9 +184,7 @@ class CommandLimiter:
             left = -w_max if left < -w_max else (w_max if left > w_max else left)
             right = -w_max if right < -w_max else (w_max if right > w_max else right)
         self._last_v, self._last_omega = new_v, new_omega
-        return LimitedCommand(
-            Twist(new_v, new_omega), WheelSpeeds(left, right), saturated, rate_limited
-        )
+        return LimitedCommand(new_v, new_omega, left, right, saturated, rate_limited)
 
     def _within_speed_limits(self, v: float, omega: float) -> tuple[float, float]:
         """Steps 2 and 3: clamp |v| and |ω|, then scale both so the wheels are within limits."""
