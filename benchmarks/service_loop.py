@@ -208,21 +208,25 @@ def run(quick: bool = False) -> list[Row]:
     rows: list[Row] = []
     with tempfile.TemporaryDirectory() as scratch:
         directory = Path(scratch)
-        can = [
-            "simulator.in_process=true",
-            "service.rate_hz=100",
-            "trajectory.duration_s=3",
-            f'link.can.channel="latency-{next(_channels)}"',
-            "service.pose_timeout_s=0.5",
-        ]
-        rows += _latency_rows("virtual CAN, 100 Hz", can, None)
-        with mavlink_sim(None) as sim:
-            mav = [
-                f'link.mavlink.connect="{sim.connect}"',
+        for trigger in ("timer", "pose"):
+            can = [
+                "simulator.in_process=true",
+                "service.rate_hz=100",
                 "trajectory.duration_s=3",
+                f'link.can.channel="latency-{next(_channels)}"',
                 "service.pose_timeout_s=0.5",
+                f"service.trigger={trigger}",
             ]
-            rows += _latency_rows("MAVLink UDP, 50 Hz", mav, ROOT / "configs" / "sim-mavlink.toml")
+            rows += _latency_rows(f"virtual CAN, 100 Hz, {trigger}-triggered", can, None)
+            with mavlink_sim(None) as sim:
+                mav = [
+                    f'link.mavlink.connect="{sim.connect}"',
+                    "trajectory.duration_s=3",
+                    "service.pose_timeout_s=0.5",
+                    f"service.trigger={trigger}",
+                ]
+                sim_mavlink = ROOT / "configs" / "sim-mavlink.toml"
+                rows += _latency_rows(f"MAVLink UDP, 50 Hz, {trigger}-triggered", mav, sim_mavlink)
         if quick:
             return rows
         for rate in (50.0, 1000.0):

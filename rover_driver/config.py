@@ -251,6 +251,11 @@ def check_combination(config: Config) -> None:
     """Rules that span sections; each error names the keys involved."""
     where = config.source
     service, sim, link = config.service, config.simulator, config.link
+    if service.trigger == "pose" and service.clock == "lockstep":
+        raise ConfigError(
+            f"{where}: [service] trigger = 'pose' needs clock = 'realtime' (lock-step periods "
+            "are driven by the simulated clock)"
+        )
     if service.clock == "lockstep" and not sim.in_process:
         raise ConfigError(
             f"{where}: [service] clock = 'lockstep' needs [simulator] in_process = true "

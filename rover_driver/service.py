@@ -10,6 +10,10 @@ overrun and the loop skips to the next one instead of bursting):
    it: wheel speeds on CAN, (v, ω) on MAVLink;
 4. hand the period to the recorder.
 
+With ``trigger = "pose"`` the loop instead runs as soon as a new pose arrives (and at
+least every 1/rate_hz without one), which removes the wait for the next tick from the
+pose-to-setpoint latency; there is no fixed schedule then, and no overruns are counted.
+
 States (:class:`~rover_driver.types.DriverState`): WAITING_FOR_LINK (opening the link,
 retried every second for ``link_timeout_s``) → WAITING_FOR_POSE (zero setpoints until a
 fresh valid pose, for at most ``pose_wait_timeout_s``) → TRACKING → FINISHED (the
@@ -34,7 +38,7 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import NamedTuple, Protocol
 
-from rover_driver.clock import Clock
+from rover_driver.clock import Clock, LockStepClock
 from rover_driver.control.angles import wrap_to_pi
 from rover_driver.control.double_loop import ControllerParams, ControlOutput, DoubleLoopController
 from rover_driver.control.kinematics import CommandLimiter, LimitedCommand, VehicleParams
@@ -62,6 +66,12 @@ class ServiceParams:
         "realtime",
         choices=("realtime", "lockstep"),
         description="lockstep: simulated time, only with the in-process simulator",
+    )
+    trigger: str = param(
+        "timer",
+        choices=("timer", "pose"),
+        description="timer: fixed-rate absolute deadlines; pose: run as soon as a new pose "
+        "arrives (and at least at rate_hz)",
     )
     pose_timeout_s: float = param(
         0.2, unit="s", gt=0.0, le=10.0, description="a pose older than this: failsafe"
@@ -231,6 +241,8 @@ class Service:
     ) -> None:
         if not (math.isfinite(duration_s) and duration_s > 0.0):
             raise ValueError(f"duration_s must be finite and > 0, got {duration_s!r}")
+        if params.trigger == "pose" and isinstance(clock, LockStepClock):
+            raise ValueError("trigger 'pose' needs a real-time clock")
         self.link = link
         self.trajectory = trajectory
         self.duration_s = duration_s
@@ -344,6 +356,12 @@ class Service:
                 zero_periods_left -= 1
                 if zero_periods_left <= 0:
                     return
+            if self.params.trigger == "pose":
+                # run again as soon as a newer pose arrives, or one period from now at the
+                # latest (the failsafe checks still run at rate_hz without poses)
+                newest = period.pose.t if period.pose is not None else -math.inf
+                self.link.wait_for_new_pose(newest, self.clock.now() + self._period_s)
+                continue
             # absolute deadlines: the next one after now, counting those we missed
             k += 1
             deadline = start + k * self._period_s

@@ -137,6 +137,17 @@ class LinkBase:
                 self._pose_arrived.wait(remaining)
             return self._latest
 
+    def wait_for_new_pose(self, newer_than_t: float, until_monotonic_s: float) -> bool:
+        """Wait until a pose measured after ``newer_than_t`` is in the slot, or until the
+        monotonic time ``until_monotonic_s``; True if one came (the pose-triggered loop)."""
+        with self._pose_arrived:
+            while self._latest is None or not self._latest.pose.t > newer_than_t:
+                remaining = until_monotonic_s - time.monotonic()
+                if remaining <= 0.0:
+                    return False
+                self._pose_arrived.wait(remaining)
+            return True
+
     def send(self, command: Command) -> None:
         if not isinstance(command, self.command_type):
             raise LinkError(
