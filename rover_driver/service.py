@@ -46,7 +46,7 @@ from rover_driver.control.trajectories import Anchored, Trajectory
 from rover_driver.errors import LinkError
 from rover_driver.links.base import LinkBase, LinkHealth
 from rover_driver.params import param
-from rover_driver.tracking import TrackingStats, TrackingTrace
+from rover_driver.tracking import TraceBuilder, TrackingStats, TrackingTrace
 from rover_driver.types import DriverState, Pose2D, Reference, WheelSpeeds
 
 log = logging.getLogger(__name__)
@@ -261,7 +261,7 @@ class Service:
         self._stop_requested = False
         self._state = DriverState.WAITING_FOR_LINK
         self._result = RunResult(ExitReason.FINISHED, LoopStats(), TrackingStats())
-        self._rows: list[tuple[float, ...]] = []
+        self._trace = TraceBuilder()
         # tracking bookkeeping
         self._active: Trajectory = trajectory
         self._t0_pose: float | None = None  # pose time at trajectory time 0
@@ -297,11 +297,8 @@ class Service:
             stats.wall_s = time.monotonic() - wall_start
             self.link.close()
             self.recorder.close()
-        if self.keep_trace and self._rows:
-            import numpy as np  # noqa: PLC0415 - only runs that keep a trace need it
-
-            columns = np.asarray(self._rows, dtype=np.float64).T
-            self._result.trace = TrackingTrace(*columns)
+        if self.keep_trace and self._trace:
+            self._result.trace = self._trace.build()
         return self._result
 
     # --- the loop -----------------------------------------------------------------------
@@ -538,21 +535,7 @@ class Service:
         heading_error = wrap_to_pi(pose.theta - output.theta_d)
         self._result.tracking.add(t, error, heading_error, output.theta_d, v, omega)
         if self.keep_trace:
-            self._rows.append(
-                (
-                    t,
-                    pose.x,
-                    pose.y,
-                    pose.theta,
-                    reference.x,
-                    reference.y,
-                    output.theta_d,
-                    output.theta_d_dot,
-                    output.theta_e,
-                    v,
-                    omega,
-                )
-            )
+            self._trace.add(t, pose, reference, output, v, omega)
 
     def _status(self, now: float, seen: Seen) -> Status:
         error = None

@@ -12,15 +12,13 @@ import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
-import numpy as np
-
-from rover_driver.control.double_loop import ControllerParams, ControlOutput, DoubleLoopController
+from rover_driver.control.double_loop import ControllerParams, DoubleLoopController
 from rover_driver.control.kinematics import CommandLimiter, VehicleParams
 from rover_driver.control.trajectories import Trajectory
 from rover_driver.errors import LinkError
 from rover_driver.links.base import LinkBase
-from rover_driver.tracking import TrackingTrace
-from rover_driver.types import Pose2D, Reference, Twist, WheelSpeeds
+from rover_driver.tracking import TraceBuilder, TrackingTrace
+from rover_driver.types import Pose2D, WheelSpeeds
 from sim_bridge import plant
 
 
@@ -40,37 +38,6 @@ class SimulationSetup:
             raise ValueError(f"rate_hz must be finite and > 0, got {self.rate_hz!r}")
 
 
-class _TraceBuilder:
-    """Collects one row per control period and builds the :class:`TrackingTrace`."""
-
-    def __init__(self) -> None:
-        self._rows: list[tuple[float, ...]] = []
-
-    def add(
-        self, t: float, pose: Pose2D, reference: Reference, output: ControlOutput, command: Twist
-    ) -> None:
-        """One period at trajectory time ``t``: the measured pose and what came of it."""
-        self._rows.append(
-            (
-                t,
-                pose.x,
-                pose.y,
-                pose.theta,
-                reference.x,
-                reference.y,
-                output.theta_d,
-                output.theta_d_dot,
-                output.theta_e,
-                command.v,
-                command.omega,
-            )
-        )
-
-    def build(self) -> TrackingTrace:
-        columns = np.asarray(self._rows, dtype=np.float64).reshape(-1, 11).T
-        return TrackingTrace(*columns)
-
-
 def simulate(setup: SimulationSetup) -> TrackingTrace:
     """Run the closed loop for ``duration_s`` and return one sample per period (+ the end)."""
     dt = 1.0 / setup.rate_hz
@@ -79,7 +46,7 @@ def simulate(setup: SimulationSetup) -> TrackingTrace:
     limiter = CommandLimiter(setup.vehicle)
     start = setup.initial_pose
     state = plant.PlantState(0.0, start.x, start.y, start.theta)
-    trace = _TraceBuilder()
+    trace = TraceBuilder()
     for k in range(steps + 1):
         t = k * dt
         state = plant.PlantState(t, state.x, state.y, state.theta)  # no float drift in t
@@ -87,7 +54,7 @@ def simulate(setup: SimulationSetup) -> TrackingTrace:
         reference = setup.trajectory.sample(t)
         output = controller.step(pose, reference, dt)
         command = limiter.limit(output.twist, dt).twist
-        trace.add(t, pose, reference, output, command)
+        trace.add(t, pose, reference, output, command.v, command.omega)
         state = plant.step(state, command, dt)
     return trace.build()
 
@@ -122,7 +89,7 @@ def simulate_over_link(
     steps = round(setup.duration_s * setup.rate_hz)
     controller = DoubleLoopController(setup.controller)
     limiter = CommandLimiter(setup.vehicle)
-    trace = _TraceBuilder()
+    trace = TraceBuilder()
     start_t: float | None = None
     previous_t = -math.inf
     for k in range(steps + 1):
@@ -138,7 +105,7 @@ def simulate_over_link(
         link.send(command.wheels if link.command_type is WheelSpeeds else command.twist)
         if vehicle is not None and not vehicle.wait_for_setpoints(k + 1, timeout_s):
             raise LinkError(f"the simulated vehicle got no setpoint {k + 1} within {timeout_s} s")
-        trace.add(pose.t - start_t, pose, reference, output, command.twist)
+        trace.add(pose.t - start_t, pose, reference, output, command.v, command.omega)
         if vehicle is not None:
             vehicle.advance(dt)
     return trace.build()

@@ -12,6 +12,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import numpy.typing as npt
 
+from rover_driver.control.double_loop import ControlOutput
+from rover_driver.types import Pose2D, Reference
+
 FloatArray = npt.NDArray[np.float64]
 
 
@@ -150,3 +153,43 @@ class TrackingStats:
             duration_s=self._last_t - self._first_t,
             samples=self.samples,
         )
+
+
+class TraceBuilder:
+    """Collects one row per control period and builds the :class:`TrackingTrace`."""
+
+    def __init__(self) -> None:
+        self._rows: list[tuple[float, ...]] = []
+
+    def add(
+        self,
+        t: float,
+        pose: Pose2D,
+        reference: Reference,
+        output: ControlOutput,
+        v: float,
+        omega: float,
+    ) -> None:
+        """One period at trajectory time ``t``: the measured pose and what came of it."""
+        self._rows.append(
+            (
+                t,
+                pose.x,
+                pose.y,
+                pose.theta,
+                reference.x,
+                reference.y,
+                output.theta_d,
+                output.theta_d_dot,
+                output.theta_e,
+                v,
+                omega,
+            )
+        )
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def build(self) -> TrackingTrace:
+        columns = np.asarray(self._rows, dtype=np.float64).reshape(-1, 11).T
+        return TrackingTrace(*columns)
