@@ -1,13 +1,33 @@
-"""Terminal output shared by the subcommands: summaries, status lines, a progress bar."""
+"""What the subcommands share: flag overrides, summaries, status lines, a progress bar."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from typing import TextIO
 
 from rover_driver.service import RunResult, Status
 from rover_driver.tracking import TrackingSummary, format_summary
+
+#: common flags → the config keys they override (flags win over --set)
+FLAG_KEYS = {
+    "trajectory": "trajectory.name",
+    "mode": "controller.mode",
+    "duration": "trajectory.duration_s",
+    "rate": "service.rate_hz",
+}
+
+
+def flag_overrides(args: argparse.Namespace) -> list[str]:
+    """``--set`` items, then the common flags given (``--trajectory``, ``--mode``,
+    ``--duration``, ``--rate``) as overrides of their config keys."""
+    overrides = list(getattr(args, "set", []))
+    for flag, key in FLAG_KEYS.items():
+        value = getattr(args, flag, None)
+        if value is not None:
+            overrides.append(f"{key}={value!r}" if isinstance(value, float) else f"{key}={value}")
+    return overrides
 
 
 def print_summary(summary: TrackingSummary, *, as_json: bool, heading: str) -> None:

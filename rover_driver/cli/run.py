@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from types import FrameType
 
-from rover_driver.cli.output import StatusPrinter, print_run_result
+from rover_driver.cli.output import StatusPrinter, flag_overrides, print_run_result
 from rover_driver.config import Config, load_config
 from rover_driver.stack import build_stack
 from rover_driver.trajectory_catalog import TRAJECTORY_KINDS
@@ -34,14 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> Config:
-    overrides = list(args.set)
-    if args.trajectory is not None:
-        overrides.append(f"trajectory.name={args.trajectory}")
-    if args.duration is not None:
-        overrides.append(f"trajectory.duration_s={args.duration!r}")
-    if args.rate is not None:
-        overrides.append(f"service.rate_hz={args.rate!r}")
-    return load_config(args.config, overrides)
+    """The config file with the command line's overrides on top (flags win over --set)."""
+    return load_config(args.config, flag_overrides(args))
 
 
 def run(args: argparse.Namespace) -> int:

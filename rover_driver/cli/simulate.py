@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rover_driver.cli.output import print_summary
+from rover_driver.cli.output import flag_overrides, print_summary
 from rover_driver.config import Config, load_config
 from rover_driver.control.double_loop import HeadingMode
 from rover_driver.control.kinematics import VehicleParams
@@ -53,16 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> Config:
     """The config file with the command line's overrides on top (flags win over --set)."""
-    overrides = list(args.set)
-    if args.trajectory is not None:
-        overrides.append(f"trajectory.name={args.trajectory}")
-    if args.mode is not None:
-        overrides.append(f"controller.mode={args.mode}")
-    if args.duration is not None:
-        overrides.append(f"trajectory.duration_s={args.duration!r}")
-    if args.rate is not None:
-        overrides.append(f"service.rate_hz={args.rate!r}")
-    return load_config(args.config, overrides)
+    return load_config(args.config, flag_overrides(args))
 
 
 def setup_from_config(config: Config, *, vehicle_limits: bool) -> SimulationSetup:

@@ -32,16 +32,16 @@ def _config(*extra: str):
 def test_an_unwritable_log_directory_runs_without_recording(tmp_path: Path) -> None:
     locked = tmp_path / "locked"
     locked.mkdir(mode=0o500)
-    _run_without_log(_config(f'recording.directory="{locked}"'))
+    _check_runs_without_log(_config(f'recording.directory="{locked}"'))
 
 
 def test_a_log_directory_that_is_a_file_runs_without_recording(tmp_path: Path) -> None:
     blocker = tmp_path / "not-a-folder"
     blocker.write_text("")
-    _run_without_log(_config(f'recording.directory="{blocker}"'))
+    _check_runs_without_log(_config(f'recording.directory="{blocker}"'))
 
 
-def _run_without_log(config) -> None:
+def _check_runs_without_log(config) -> None:
     statuses: list[Status] = []
     with build_stack(config, on_status=statuses.append) as stack:
         result = stack.service.run()
