@@ -7,6 +7,8 @@ the offline replay rate; and the peak memory of a 10-minute lock-step run.
 * loop: 5 s runs with the simulated rover in-process on virtual CAN (its threads run in
   the same process and count in the CPU figure) at 50 Hz and 1 kHz, recording on and off;
   over MAVLink the rover is another process, so the CPU is the driver's alone;
+* highest rate: of 50, 100, 200, 500 and 1000 Hz, the highest that a 4 s run holds with
+  fewer than 0.1 % overruns, recording on and off;
 * replay: ``replay_rows`` over a recorded 60 s, 100 Hz run, × real time;
 * memory: peak RSS of a process running 10 simulated minutes in lock-step with recording.
 """
@@ -135,6 +137,33 @@ def _loop_rows(rate_hz: float, recording: bool, directory: Path) -> list[Row]:
     ]
 
 
+def _highest_rate_rows(directory: Path) -> list[Row]:
+    """The highest of 50, 100, 200, 500 and 1000 Hz held for 4 s with < 0.1 % overruns."""
+    rows = []
+    for recording in (False, True):
+        best = 0.0
+        for rate in (50.0, 100.0, 200.0, 500.0, 1000.0):
+            config = load_config(
+                None,
+                [
+                    "simulator.in_process=true",
+                    f"service.rate_hz={rate}",
+                    "trajectory.duration_s=4",
+                    f'link.can.channel="rate-{next(_channels)}"',
+                    "service.pose_timeout_s=0.5",
+                    f'recording.directory="{directory}"',
+                    f"recording.enabled={'true' if recording else 'false'}",
+                ],
+            )
+            with build_stack(config) as stack:
+                stats = stack.service.run().stats
+            if stats.overruns < 0.001 * stats.periods:
+                best = rate
+        label = f"highest loop rate with < 0.1 % overruns, recording {'on' if recording else 'off'}"
+        rows.append(Row("service_loop", f"{label} (0: none of 50–1000 Hz)", best, "Hz"))
+    return rows
+
+
 def _replay_rows(directory: Path) -> list[Row]:
     config = load_config(
         None,
@@ -232,6 +261,7 @@ def run(quick: bool = False) -> list[Row]:
         for rate in (50.0, 1000.0):
             for recording in (False, True):
                 rows += _loop_rows(rate, recording, directory)
+        rows += _highest_rate_rows(directory)
         rows += _replay_rows(directory)
         rows += _memory_rows(directory)
     return rows
