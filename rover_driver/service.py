@@ -385,7 +385,8 @@ class Service:
             and age <= self.params.pose_timeout_s
             and pose.is_finite()
         )
-        healthy = self.link.health().healthy
+        link_problem = self.link.problem()
+        healthy = not link_problem
         if self._stop_requested:
             self._enter(DriverState.FINISHED, "stop requested")
         if self._state is DriverState.WAITING_FOR_POSE:
@@ -401,7 +402,7 @@ class Service:
             self._failsafe(why)
             return 0.0, 0.0, seen
         if not healthy:
-            self._failsafe(f"link unhealthy: {self.link.health().detail}")
+            self._failsafe(f"link unhealthy: {link_problem}")
             return 0.0, 0.0, seen
         return self._track_step(pose, seen)
 
@@ -449,7 +450,7 @@ class Service:
 
         Opening can block (a MAVLink link waits for the heartbeat): the rover is already
         commanded to zero and the vehicle's own timeout stops it meanwhile."""
-        if self.link.health().healthy or now - self._state_since < self.params.reconnect_after_s:
+        if not self.link.problem() or now - self._state_since < self.params.reconnect_after_s:
             return
         if now < self._next_reconnect_s:
             return

@@ -81,6 +81,7 @@ class Link(Protocol):
     def send(self, command: Command) -> None: ...
     def send_status(self, state: DriverState) -> None: ...
     def health(self) -> LinkHealth: ...
+    def problem(self) -> str: ...
     def close(self) -> None: ...
 
 
@@ -160,6 +161,16 @@ class LinkBase:
     def send_status(self, state: DriverState) -> None:
         if self._is_open:
             self._send_status(state)
+
+    def problem(self) -> str:
+        """Why the link is unhealthy right now, or "" when it is healthy.
+
+        The cheap form of ``health().healthy`` / ``health().detail`` that the control loop
+        asks every period."""
+        failure = self._failure or self._condition(self._clock())
+        if failure:
+            return failure
+        return "" if self._is_open else "not open"
 
     def health(self) -> LinkHealth:
         now = self._clock()

@@ -153,6 +153,14 @@ def test_a_failing_bus_is_counted_and_marks_the_link_unhealthy(link) -> None:
     assert _wait(lambda: link.health().bus_errors >= 1)
     health = link.health()
     assert not health.healthy and "interface went down" in health.detail
+    assert link.problem() == health.detail  # the control loop's cheap form says the same
+
+
+def test_a_healthy_link_has_no_problem_and_a_closed_one_says_so(bus_params) -> None:
+    link = CanLink(bus_params)
+    with link:
+        assert link.problem() == "" and link.health().healthy
+    assert link.problem() == "not open" and not link.health().healthy
 
 
 def test_an_out_of_protocol_setpoint_is_replaced_by_zero_and_counted(link, node) -> None:
