@@ -3,35 +3,17 @@
 Nothing here asserts a time: the figures are for the closing notes and the README."""
 
 import pytest
-from benchmarks import (
-    batch,
-    can_loop,
-    controller_step,
-    mavlink_loop,
-    paper_cases,
-    recording,
-    service_loop,
-    soak,
-    tracking_vs_rate,
-)
+from benchmarks import batch, controller_step, recording, service_loop, soak
+from benchmarks.__main__ import BENCHMARKS
 from benchmarks.common import format_table
 
-QUICK = {controller_step: True, recording: True, soak: True, batch: True, service_loop: True}
+#: benchmarks with a quick mode (the others are quick already)
+QUICK = {controller_step, recording, soak, batch, service_loop}
 
 
 @pytest.mark.parametrize(
     "module",
-    [
-        controller_step,
-        tracking_vs_rate,
-        paper_cases,
-        can_loop,
-        mavlink_loop,
-        recording,
-        soak,
-        batch,
-        service_loop,
-    ],
+    BENCHMARKS,
     ids=lambda m: m.__name__.rsplit(".", 1)[-1],
 )
 def test_the_benchmark_runs_and_reports_named_figures(module) -> None:
