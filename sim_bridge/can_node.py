@@ -31,6 +31,7 @@ from rover_driver.links.can import (
     start_notifier,
 )
 from rover_driver.links.can_codec import (
+    MEAS_TIME_WRAP_US,
     CounterCheck,
     CounterSource,
     FrameKind,
@@ -44,7 +45,6 @@ from rover_driver.types import DriverState, WheelSpeeds
 from sim_bridge.plant import SimulatedRover
 
 log = logging.getLogger(__name__)
-_US_WRAP = 1 << 32
 
 
 @dataclass(frozen=True, slots=True)
@@ -183,7 +183,7 @@ class CanSimNode:
             pose = self.rover.measure()
         counter = self._counters_out.next(FrameKind.POSE_POSITION)
         self._counters_out.next(FrameKind.POSE_HEADING)
-        meas_us = round(pose.t * 1e6) % _US_WRAP
+        meas_us = round(pose.t * 1e6) % MEAS_TIME_WRAP_US
         position = self._send(
             self.codec.encode(FrameKind.POSE_POSITION, {"X": pose.x, "Y": pose.y}, counter)
         )

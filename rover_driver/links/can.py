@@ -26,6 +26,7 @@ import can
 from rover_driver.errors import ConfigError, LinkError
 from rover_driver.links.base import Command, LinkBase
 from rover_driver.links.can_codec import (
+    MEAS_TIME_WRAP_US,
     CanFrame,
     CanIds,
     CounterCheck,
@@ -50,7 +51,6 @@ VEHICLE_FRAMES = frozenset(
 )
 DRIVER_FRAMES = frozenset({FrameKind.WHEEL_SETPOINT, FrameKind.DRIVER_HEARTBEAT})
 _STATUS_FLAGS = ("SetpointTimeout", "WheelLimit", "MotorFault", "EmergencyStop", "LocalisationLost")
-_US_WRAP = 1 << 32
 #: how long the receive thread waits in one recv(); bounds how long close() takes
 NOTIFIER_POLL_S = 0.05
 #: how long a send may wait for room in the transmit queue before it counts as failed
@@ -104,8 +104,12 @@ class _TimeUnwrapper:
 
     def seconds(self, raw_us: int) -> float:
         last = self._last_raw
-        if last is not None and last > _US_WRAP - self.WINDOW_US and raw_us < self.WINDOW_US:
-            self._offset += _US_WRAP
+        if (
+            last is not None
+            and last > MEAS_TIME_WRAP_US - self.WINDOW_US
+            and raw_us < self.WINDOW_US
+        ):
+            self._offset += MEAS_TIME_WRAP_US
         self._last_raw = raw_us
         return (raw_us + self._offset) * 1e-6
 

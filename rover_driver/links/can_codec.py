@@ -33,6 +33,8 @@ from rover_driver.params import param
 
 FRAME_LENGTH = 8
 COUNTER_MODULO = 16
+#: the pose's MeasTime signal is a 32-bit microsecond count: it wraps every 71.6 minutes
+MEAS_TIME_WRAP_US = 1 << 32
 _CRC = anycrc.Model("CRC8-SAE-J1850")  # C implementation: 0.3 µs a frame
 #: the base id the DBC's frame ids are written for
 DBC_BASE_ID = 0x100
