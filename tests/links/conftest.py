@@ -3,6 +3,8 @@ SocketCAN on ``vcan0`` where the host has it (it is missing on CI machines)."""
 
 import itertools
 import socket
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -43,3 +45,20 @@ def bus_params(request: pytest.FixtureRequest) -> CanLinkParams:
     if request.param == "virtual":
         return CanLinkParams(interface="virtual", channel=f"test-{next(_channels)}")
     return CanLinkParams(interface="socketcan", channel="vcan0")
+
+
+@pytest.fixture
+def wait_until(request: pytest.FixtureRequest) -> Callable[..., bool]:
+    """``wait_until(condition, timeout_s=TIMEOUT_S)``: poll ``condition()`` until it is true
+    or the time is up (the test module's ``TIMEOUT_S`` by default); its last value."""
+    default_timeout_s: float = request.module.TIMEOUT_S
+
+    def wait(condition: Callable[[], object], timeout_s: float = default_timeout_s) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if condition():
+                return True
+            time.sleep(0.002)
+        return bool(condition())
+
+    return wait

@@ -6,7 +6,6 @@ test that does not.
 """
 
 import math
-import time
 from collections.abc import Iterator
 from dataclasses import replace
 
@@ -43,15 +42,6 @@ def raw_bus(bus_params: CanLinkParams) -> Iterator[can.BusABC]:
     bus.shutdown()
 
 
-def _wait(condition, timeout_s: float = TIMEOUT_S) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.002)
-    return bool(condition())
-
-
 def test_the_pose_arrives_with_its_values_and_measurement_time(link, node) -> None:
     node.publish_pose()
     pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
@@ -78,7 +68,7 @@ def test_wheel_setpoints_move_the_plant_as_the_kinematics_say(link, node) -> Non
     assert node.last_setpoint == WheelSpeeds(5.0, 15.0)
 
 
-def test_the_vehicle_watchdog_stops_the_wheels_and_the_link_sees_it(link, node) -> None:
+def test_the_vehicle_watchdog_stops_the_wheels_and_the_link_sees_it(link, node, wait_until) -> None:
     link.send(WheelSpeeds(10.0, 10.0))
     assert node.wait_for_setpoints(1, TIMEOUT_S)
     for _ in range(40):
@@ -86,18 +76,18 @@ def test_the_vehicle_watchdog_stops_the_wheels_and_the_link_sees_it(link, node) 
     assert node.watchdog_tripped and node.rover.wheels == WheelSpeeds(0.0, 0.0)
     node.publish_status()
     node.publish_feedback()
-    assert _wait(lambda: "SetpointTimeout" in link.health().vehicle_state)
+    assert wait_until(lambda: "SetpointTimeout" in link.health().vehicle_state)
     assert link.health().vehicle_state.startswith("STOPPED")
-    assert _wait(lambda: link.latest_wheel_feedback() == WheelSpeeds(0.0, 0.0))
+    assert wait_until(lambda: link.latest_wheel_feedback() == WheelSpeeds(0.0, 0.0))
 
 
-def test_the_driver_heartbeat_reaches_the_vehicle(link, node) -> None:
+def test_the_driver_heartbeat_reaches_the_vehicle(link, node, wait_until) -> None:
     link.send_status(DriverState.TRACKING)
-    assert _wait(lambda: node.driver_state is DriverState.TRACKING)
+    assert wait_until(lambda: node.driver_state is DriverState.TRACKING)
 
 
 def test_garbage_on_the_bus_is_counted_by_reason_and_the_pose_still_comes(
-    link, node, raw_bus
+    link, node, raw_bus, wait_until
 ) -> None:
     codec = RoverCanCodec()
     good = codec.encode(FrameKind.POSE_POSITION, {"X": 0.0, "Y": 0.0}, 0)
@@ -108,28 +98,30 @@ def test_garbage_on_the_bus_is_counted_by_reason_and_the_pose_still_comes(
         CanFrame(0x120, bytes(8)),  # a driver frame: not ours to receive
     ):
         raw_bus.send(message_from_frame(frame))
-    assert _wait(lambda: link.health().frames_rejected == 4)
+    assert wait_until(lambda: link.health().frames_rejected == 4)
     assert link.health().rejected == {"unknown_id": 2, "wrong_length": 1, "bad_checksum": 1}
     node.publish_pose()
     assert link.wait_for_pose(-math.inf, TIMEOUT_S).pose.t == pytest.approx(12.5)
 
 
-def test_repeated_and_stale_counters_are_rejected(link, raw_bus) -> None:
+def test_repeated_and_stale_counters_are_rejected(link, raw_bus, wait_until) -> None:
     codec = RoverCanCodec()
     frames = [
         codec.encode(FrameKind.WHEEL_FEEDBACK, {"Left": 1.0, "Right": 1.0}, c) for c in (4, 4, 12)
     ]
     for frame in frames:
         raw_bus.send(message_from_frame(frame))
-    assert _wait(lambda: sum(link.health().rejected.values()) == 2)
+    assert wait_until(lambda: sum(link.health().rejected.values()) == 2)
     assert link.health().rejected == {"repeated_counter": 1, "stale_counter": 1}
 
 
-def test_a_pose_half_without_its_partner_is_counted_and_not_used(link, node, raw_bus) -> None:
+def test_a_pose_half_without_its_partner_is_counted_and_not_used(
+    link, node, raw_bus, wait_until
+) -> None:
     codec = RoverCanCodec()
     raw_bus.send(message_from_frame(codec.encode(FrameKind.POSE_POSITION, {"X": 9, "Y": 9}, 7)))
     raw_bus.send(message_from_frame(codec.encode(FrameKind.POSE_POSITION, {"X": 1, "Y": 1}, 8)))
-    assert _wait(lambda: link.health().rejected.get("unpaired_pose") == 1)
+    assert wait_until(lambda: link.health().rejected.get("unpaired_pose") == 1)
     assert link.latest_pose() is None
 
 
@@ -145,12 +137,12 @@ def test_measurement_time_is_unwrapped_across_the_32_bit_microsecond_wrap(link, 
     assert link.latest_pose().pose.t == pytest.approx((2**32 + 500) * 1e-6)
 
 
-def test_a_failing_bus_is_counted_and_marks_the_link_unhealthy(link) -> None:
+def test_a_failing_bus_is_counted_and_marks_the_link_unhealthy(link, wait_until) -> None:
     def broken_recv(timeout=None):
         raise can.CanOperationError("interface went down")
 
     link._bus.recv = broken_recv  # what python-can raises when a socket dies
-    assert _wait(lambda: link.health().bus_errors >= 1)
+    assert wait_until(lambda: link.health().bus_errors >= 1)
     health = link.health()
     assert not health.healthy and "interface went down" in health.detail
     assert link.problem() == health.detail  # the control loop's cheap form says the same
@@ -206,14 +198,14 @@ def test_the_registry_builds_links_by_kind(bus_params) -> None:
         link_class("carrier-pigeon")
 
 
-def test_the_node_publishes_pose_feedback_and_status_at_their_rates(link, node) -> None:
+def test_the_node_publishes_pose_feedback_and_status_at_their_rates(link, node, wait_until) -> None:
     # 0.1 s of plant time in 1 ms steps, both ends of it included: pose at 100 Hz (11),
     # feedback at 50 Hz (6), status at 10 Hz (2)
     for _ in range(100):
         node.advance(0.001)
         node.publish_due()
-    assert _wait(lambda: link.health().poses_received == 11)
-    assert _wait(lambda: link.health().frames_received == 11 * 2 + 6 + 2)
+    assert wait_until(lambda: link.health().poses_received == 11)
+    assert wait_until(lambda: link.health().frames_received == 11 * 2 + 6 + 2)
     assert link.health().vehicle_state == "READY"
 
 

@@ -30,15 +30,6 @@ def _params(port: int, **overrides) -> MavlinkLinkParams:
     return MavlinkLinkParams(**{**defaults, **overrides})
 
 
-def _wait(condition, timeout_s: float = TIMEOUT_S) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.005)
-    return bool(condition())
-
-
 def test_handshake_sets_guided_and_arms_with_acks(tmp_path: Path) -> None:
     with (
         mavlink_sim(tmp_path / "sim.log") as sim,
@@ -124,7 +115,7 @@ def test_setpoints_move_the_plant_as_turn_rate_and_speed(tmp_path: Path) -> None
         )
 
 
-def test_the_guided_timeout_stops_the_rover(tmp_path: Path) -> None:
+def test_the_guided_timeout_stops_the_rover(tmp_path: Path, wait_until) -> None:
     sim = ["--set", "simulator.mavlink.guided_timeout_s=0.3"]
     with (
         mavlink_sim(tmp_path / "sim.log", *sim) as sim,
@@ -132,7 +123,7 @@ def test_the_guided_timeout_stops_the_rover(tmp_path: Path) -> None:
     ):
         start = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
         link.send(Twist(1.0, 0.0))
-        assert _wait(lambda: any("no setpoint, stopping" in t for t in link.statustexts()))
+        assert wait_until(lambda: any("no setpoint, stopping" in t for t in link.statustexts()))
         time.sleep(0.1)  # let the poses published before the stop arrive
         stopped = link.latest_pose().pose
         time.sleep(0.3)
@@ -141,16 +132,16 @@ def test_the_guided_timeout_stops_the_rover(tmp_path: Path) -> None:
         assert later.x == pytest.approx(stopped.x, abs=1e-6)
 
 
-def test_setpoints_outside_guided_are_refused_with_a_statustext(tmp_path: Path) -> None:
+def test_setpoints_outside_guided_are_refused_with_a_statustext(tmp_path: Path, wait_until) -> None:
     with (
         mavlink_sim(tmp_path / "sim.log") as sim,
         MavlinkLink(_params(sim.port)) as link,
     ):  # HOLD, disarmed
         link.send(Twist(1.0, 0.0))
-        assert _wait(lambda: "setpoint ignored: not in GUIDED" in link.statustexts())
+        assert wait_until(lambda: "setpoint ignored: not in GUIDED" in link.statustexts())
 
 
-def test_messages_from_a_foreign_system_are_ignored_and_counted(tmp_path: Path) -> None:
+def test_messages_from_a_foreign_system_are_ignored_and_counted(tmp_path: Path, wait_until) -> None:
     with (
         mavlink_sim(tmp_path / "sim.log", *START) as sim,
         MavlinkLink(_params(sim.port, pose_rate_hz=10)) as link,
@@ -161,7 +152,7 @@ def test_messages_from_a_foreign_system_are_ignored_and_counted(tmp_path: Path) 
                 intruder.mav.heartbeat_send(10, 3, 129, 15, 4)
                 intruder.mav.local_position_ned_send(1, 999.0, 999.0, 0.0, 0.0, 0.0, 0.0)
                 intruder.mav.attitude_send(1, 0.0, 0.0, 3.0, 0.0, 0.0, 0.0)
-            assert _wait(lambda: link.health().rejected.get("foreign_sender", 0) >= 9)
+            assert wait_until(lambda: link.health().rejected.get("foreign_sender", 0) >= 9)
         finally:
             intruder.close()
         pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose

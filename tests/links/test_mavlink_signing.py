@@ -5,7 +5,6 @@ guarded."""
 import json
 import math
 import os
-import time
 from pathlib import Path
 
 import pytest
@@ -35,15 +34,6 @@ def key_file(tmp_path: Path) -> Path:
 
 def _sim_args(key: Path) -> list[str]:
     return ["--lockstep", "0.01", "--set", f'simulator.mavlink.signing_key_file="{key}"']
-
-
-def _wait(condition, timeout_s: float = TIMEOUT_S) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.005)
-    return bool(condition())
 
 
 def test_a_key_readable_by_others_is_refused(key_file: Path) -> None:
@@ -93,7 +83,7 @@ def test_a_vehicle_that_requires_signing_ignores_an_unsigned_driver(
 
 
 def test_unsigned_and_replayed_packets_are_rejected_by_the_link(
-    tmp_path: Path, key_file: Path
+    tmp_path: Path, key_file: Path, wait_until
 ) -> None:
     with mavlink_sim(tmp_path / "sim.log", *_sim_args(key_file)) as sim:
         params = MavlinkLinkParams(
@@ -110,7 +100,7 @@ def test_unsigned_and_replayed_packets_are_rejected_by_the_link(
                 packet = message.pack(signer.mav)
                 signer.write(packet)  # signed, new: accepted as a message from the vehicle
                 signer.write(packet)  # the same signed bytes again: a replay
-                assert _wait(lambda: link.health().rejected.get("bad_signature", 0) >= 2)
+                assert wait_until(lambda: link.health().rejected.get("bad_signature", 0) >= 2)
             finally:
                 impostor.close()
                 signer.close()
