@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import time
 
+from rover_driver.app.simulation import SimulationSetup, simulate
 from rover_driver.control.batch import BatchGains, simulate_batch
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import PaperAperiodic
-from rover_driver.simulation import SimulationSetup, simulate
 
 from benchmarks.common import Row, report
 

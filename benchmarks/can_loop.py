@@ -11,11 +11,12 @@ from __future__ import annotations
 import statistics
 import time
 
+from rover_driver.app.simulation import SimulationSetup, simulate, simulate_over_link
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.trajectories import PaperAperiodic
-from rover_driver.links.can import CanLink, CanLinkParams
+from rover_driver.links.can import CanLinkParams
 from rover_driver.links.can_codec import FrameKind, RoverCanCodec
-from rover_driver.simulation import SimulationSetup, simulate, simulate_over_link
+from rover_driver.links.can_link import CanLink
 from rover_driver.tracking import summarize
 from sim_bridge.can_node import CanSimNode
 from sim_bridge.plant import PlantParams, SimulatedRover

@@ -10,7 +10,8 @@ import statistics
 import time
 
 from rover_driver.control.double_loop import ControllerParams, DoubleLoopController
-from rover_driver.control.kinematics import CommandLimiter, VehicleParams
+from rover_driver.control.kinematics import VehicleParams
+from rover_driver.control.limiter import CommandLimiter
 from rover_driver.control.trajectories import FigureEight
 from rover_driver.types import Pose2D
 

@@ -7,10 +7,11 @@ from __future__ import annotations
 
 import time
 
+from rover_driver.app.simulation import SimulationSetup, simulate, simulate_over_link
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.trajectories import PaperAperiodic
-from rover_driver.links.mavlink import MavlinkLink, MavlinkLinkParams
-from rover_driver.simulation import SimulationSetup, simulate, simulate_over_link
+from rover_driver.links.mavlink import MavlinkLinkParams
+from rover_driver.links.mavlink_link import MavlinkLink
 from rover_driver.tracking import summarize
 from sim_bridge.process import mavlink_sim
 

@@ -5,9 +5,9 @@
 
 from __future__ import annotations
 
+from rover_driver.app.simulation import SimulationSetup, simulate
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.trajectories import PaperAperiodic, PaperPeriodic
-from rover_driver.simulation import SimulationSetup, simulate
 from rover_driver.tracking import summarize
 
 from benchmarks.common import Row, report

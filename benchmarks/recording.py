@@ -15,13 +15,15 @@ import tempfile
 import time
 from pathlib import Path
 
-from rover_driver.config import load_config
-from rover_driver.control.double_loop import ControlOutput
-from rover_driver.control.kinematics import LimitedCommand
-from rover_driver.recording.recorder import McapRecorder, RecordingParams
-from rover_driver.service import Period
-from rover_driver.stack import build_stack
-from rover_driver.types import DriverState, Pose2D, Reference
+from rover_driver.app.config import load_config
+from rover_driver.app.stack import build_stack
+from rover_driver.control.cycle import ControlCycle
+from rover_driver.control.double_loop import ControllerParams
+from rover_driver.control.kinematics import VehicleParams
+from rover_driver.control.trajectories import Line
+from rover_driver.recording.params import RecordingParams
+from rover_driver.recording.recorder import McapRecorder
+from rover_driver.types import Pose2D
 
 from benchmarks.common import Row, report
 
@@ -32,23 +34,14 @@ def _throughput(directory: Path, periods: int = 20_000) -> list[Row]:
     recorder = McapRecorder(
         directory / "throughput.mcap", RecordingParams(queue_size=1_000_000), clock=time.monotonic
     )
-    output = ControlOutput(1.0, 0.1, 0.01, 0.02, 0.003, 0.5, 0.1, 1.0, 0.5, 0.003, True)
-    command = LimitedCommand(1.0, 0.1, 9.9, 10.1, False, False)
+    cycle = ControlCycle(Line(), ControllerParams(), VehicleParams(), 0.01)
+    rows = [
+        cycle.track(k * 0.01, Pose2D(k * 0.01, k * 0.01, 0.0, 0.0), 0.001, k * 0.01, 0.01)
+        for k in range(periods)
+    ]
     start = time.perf_counter()
-    for k in range(periods):
-        t = k * 0.01
-        recorder.record(
-            Period(
-                t,
-                DriverState.TRACKING,
-                Pose2D(t, t, 0.0, 0.0),
-                0.001,
-                t,
-                Reference(t, t, 0.0, 1.0, 0.0, 0.0, 0.0),
-                output,
-                command,
-            )
-        )
+    for row in rows:
+        recorder.record(row)
     put_s = time.perf_counter() - start
     recorder.close()
     total_s = time.perf_counter() - start

@@ -24,11 +24,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rover_driver.config import load_config
+from rover_driver.app.config import load_config
+from rover_driver.app.replay import replay_rows
+from rover_driver.app.stack import build_stack
+from rover_driver.control.cycle import ControlRow
 from rover_driver.recording.reader import read_log
-from rover_driver.recording.replay import replay_rows
-from rover_driver.service import NullRecorder, Period
-from rover_driver.stack import build_stack
+from rover_driver.service import NullRecorder
 from sim_bridge.process import mavlink_sim
 
 from benchmarks.common import Row, report
@@ -42,11 +43,11 @@ class _Latency(NullRecorder):
         self.rows: list[tuple[float, float]] = []  # (period start, pose received)
         self._last_pose_t = float("nan")
 
-    def record(self, period: Period) -> None:
-        pose, age = period.pose, period.pose_age_s
-        if pose is not None and age is not None and pose.t != self._last_pose_t:
-            self._last_pose_t = pose.t
-            self.rows.append((period.now_s, period.now_s - age))
+    def record(self, row: ControlRow) -> None:
+        pose_t, age = row.pose_t, row.pose_age_s
+        if pose_t is not None and age is not None and pose_t != self._last_pose_t:
+            self._last_pose_t = pose_t
+            self.rows.append((row.t, row.t - age))
 
 
 def _percentile(values: list[float], q: float) -> float:
@@ -203,8 +204,8 @@ def _replay_rows(directory: Path) -> list[Row]:
 
 
 TEN_MINUTES = """
-from rover_driver.config import load_config
-from rover_driver.stack import build_stack
+from rover_driver.app.config import load_config
+from rover_driver.app.stack import build_stack
 config = load_config(None, ["simulator.in_process=true", "service.clock=lockstep",
     "service.rate_hz=100", "trajectory.name=figure_eight", "trajectory.duration_s=600",
     'link.can.channel="rss"', 'recording.directory="{directory}"'])

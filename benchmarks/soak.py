@@ -10,9 +10,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from sim_bridge.soak import run_soak
-
 from benchmarks.common import Row, report
+from benchmarks.soak_harness import run_soak
 
 
 def run(minutes: float = 30.0, quick: bool = False) -> list[Row]:

@@ -13,10 +13,10 @@ mode, discretisation and rate:
 from __future__ import annotations
 
 import numpy as np
+from rover_driver.app.simulation import SimulationSetup, simulate
 from rover_driver.control.differentiator import DifferentiatorParams
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.trajectories import PaperAperiodic
-from rover_driver.simulation import SimulationSetup, simulate
 from rover_driver.tracking import TrackingTrace, summarize
 
 from benchmarks.common import Row, report

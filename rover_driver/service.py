@@ -4,11 +4,13 @@ Each period (absolute deadlines ``t0 + k·T``, so no drift; a missed deadline co
 overrun and the loop skips to the next one instead of bursting):
 
 1. take the latest pose from the link (never blocks) and the link's health;
-2. decide the state (below) and, while tracking, evaluate the reference at the pose's
-   trajectory time and step the controller with the elapsed measurement time;
-3. pass the desired (v, ω) through the vehicle limits with the elapsed loop time and send
-   it: wheel speeds on CAN, (v, ω) on MAVLink;
-4. hand the period to the recorder.
+2. decide the state (below);
+3. run the period through the :class:`~rover_driver.control.cycle.ControlCycle`: while
+   tracking, the reference at the pose's trajectory time, the controller stepped with the
+   elapsed measurement time and the limiter with the elapsed loop time; otherwise a stop
+   within the limits;
+4. send the command (wheel speeds on CAN, (v, ω) on MAVLink) and hand the period's
+   :class:`~rover_driver.control.cycle.ControlRow` to the recorder.
 
 With ``trigger = "pose"`` the loop instead runs as soon as a new pose arrives (and at
 least every 1/rate_hz without one), which removes the wait for the next tick from the
@@ -36,18 +38,18 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import NamedTuple, Protocol
+from typing import Protocol
 
 from rover_driver.clock import Clock, LockStepClock
-from rover_driver.control.angles import wrap_to_pi
-from rover_driver.control.double_loop import ControllerParams, ControlOutput, DoubleLoopController
-from rover_driver.control.kinematics import CommandLimiter, LimitedCommand, VehicleParams
+from rover_driver.control.cycle import ControlCycle, ControlRow
+from rover_driver.control.double_loop import ControllerParams
+from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import Anchored, Trajectory
 from rover_driver.errors import LinkError
 from rover_driver.links.base import LinkBase, LinkHealth
 from rover_driver.params import param
-from rover_driver.tracking import TraceBuilder, TrackingStats, TrackingTrace
-from rover_driver.types import DriverState, Pose2D, Reference, WheelSpeeds
+from rover_driver.tracking import TrackingStats, TrackingTrace
+from rover_driver.types import DriverState, Pose2D, Twist, WheelSpeeds
 
 log = logging.getLogger(__name__)
 
@@ -105,34 +107,10 @@ class ExitReason(IntEnum):
     FAILSAFE_STOP = 4  # stopped in failsafe and not allowed to resume
 
 
-class Seen(NamedTuple):
-    """What a period saw and computed (None where it did not get that far)."""
-
-    pose: Pose2D | None
-    pose_age_s: float | None
-    trajectory_t: float | None
-    reference: Reference | None
-    output: ControlOutput | None
-
-
-@dataclass(frozen=True)
-class Period:
-    """One control period, as handed to the recorder."""
-
-    now_s: float
-    state: DriverState
-    pose: Pose2D | None
-    pose_age_s: float | None
-    trajectory_t: float | None
-    reference: Reference | None
-    output: ControlOutput | None
-    command: LimitedCommand
-
-
 class Recorder(Protocol):
     """Where the service hands what it does (the MCAP recorder implements it)."""
 
-    def record(self, period: Period) -> None: ...
+    def record(self, row: ControlRow) -> None: ...
     def event(self, now_s: float, text: str, level: str = "info") -> None: ...
     def plan(self, now_s: float, start: Pose2D, points: list[tuple[float, float]]) -> None: ...
     def health(self, now_s: float, health: LinkHealth) -> None: ...
@@ -140,8 +118,8 @@ class Recorder(Protocol):
 
 
 class NullRecorder:
-    def record(self, period: Period) -> None:
-        del period
+    def record(self, row: ControlRow) -> None:
+        del row
 
     def event(self, now_s: float, text: str, level: str = "info") -> None:
         del now_s, text, level
@@ -255,18 +233,16 @@ class Service:
         self.status_interval_s = status_interval_s
         self.keep_trace = keep_trace
         self.recording_problem = recording_problem or (lambda: "")
-        self._controller = DoubleLoopController(controller)
-        self._limiter = CommandLimiter(vehicle)
         self._period_s = 1.0 / params.rate_hz
+        self._cycle = ControlCycle(trajectory, controller, vehicle, self._period_s)
         self._stop_requested = False
         self._state = DriverState.WAITING_FOR_LINK
         self._result = RunResult(ExitReason.FINISHED, LoopStats(), TrackingStats())
-        self._trace = TraceBuilder()
+        self._rows: list[ControlRow] = []
         # tracking bookkeeping
-        self._active: Trajectory = trajectory
         self._t0_pose: float | None = None  # pose time at trajectory time 0
         self._paused_at: float | None = None  # trajectory time when the failsafe began
-        self._last_pose_t: float | None = None
+        self._last_trajectory_t: float | None = None  # of the last tracked period
         self._state_since = 0.0
         self._reconnects = 0
         self._next_reconnect_s = -math.inf
@@ -297,8 +273,8 @@ class Service:
             stats.wall_s = time.monotonic() - wall_start
             self.link.close()
             self.recorder.close()
-        if self.keep_trace and self._trace:
-            self._result.trace = self._trace.build()
+        if self.keep_trace and self._rows:
+            self._result.trace = TrackingTrace.from_rows(self._rows)
         return self._result
 
     # --- the loop -----------------------------------------------------------------------
@@ -331,16 +307,17 @@ class Service:
             now = self.clock.now()
             if self.hooks is not None:
                 self.hooks.before_period(now)
-            desired_v, desired_omega, period = self._step(now)
-            command = self._limiter.limit_values(desired_v, desired_omega, now - last_send_s)
+            row = self._step(now, now - last_send_s)
             last_send_s = now
-            self._send(command)
-            if period.output is not None:
-                self._track(period, command.v, command.omega)
+            self._send(row)
+            if row.tracked:
+                self._result.tracking.add(row)
+                if self.keep_trace:
+                    self._rows.append(row)
             if now - last_status_sent_s >= _STATUS_PERIOD_S:
                 self.link.send_status(self._state)
                 last_status_sent_s = now
-            self.recorder.record(Period(now, self._state, *period, command=command))
+            self.recorder.record(row)
             stats.periods += 1
             if self.hooks is not None:
                 self.hooks.after_period(now, self._period_s)
@@ -348,15 +325,15 @@ class Service:
                 last_status_s = now
                 self.recorder.health(now, self.link.health())
                 if self.on_status is not None:
-                    self.on_status(self._status(now, period))
-            if self._done(command):
+                    self.on_status(self._status(now, row))
+            if self._done(row):
                 zero_periods_left -= 1
                 if zero_periods_left <= 0:
                     return
             if self.params.trigger == "pose":
                 # run again as soon as a newer pose arrives, or one period from now at the
                 # latest (the failsafe checks still run at rate_hz without poses)
-                newest = period.pose.t if period.pose is not None else -math.inf
+                newest = row.pose_t if row.pose_t is not None else -math.inf
                 self.link.wait_for_new_pose(newest, self.clock.now() + self._period_s)
                 continue
             # absolute deadlines: the next one after now, counting those we missed
@@ -370,15 +347,14 @@ class Service:
                 deadline = start + k * self._period_s
             self.clock.sleep_until(deadline)
 
-    def _step(self, now: float) -> tuple[float, float, Seen]:
-        """Decide the state and the desired twist for this period."""
+    def _step(self, now: float, loop_dt_s: float) -> ControlRow:
+        """Decide the state and run this period through the control cycle."""
         sample = self.link.latest_pose()
         pose = None if sample is None else sample.pose
         age = None if sample is None else now - sample.received_s
         stats = self._result.stats
         if age is not None:
             stats.max_pose_age_s = max(stats.max_pose_age_s, age)
-        seen = Seen(pose, age, None, None, None)
         usable = (
             pose is not None
             and age is not None
@@ -393,37 +369,36 @@ class Service:
             self._await_first_pose(now, pose if usable and healthy else None)
         elif self._state is DriverState.FAILSAFE:
             self._consider_resuming(now, pose if usable and healthy else None)
-        if self._state is not DriverState.TRACKING:
-            return 0.0, 0.0, seen
-        if pose is None or not usable:
-            why = "no pose" if pose is None else "invalid pose"
-            if age is not None and age > self.params.pose_timeout_s:
-                why = f"pose {age:.3f} s old (limit {self.params.pose_timeout_s:g} s)"
-            self._failsafe(why)
-            return 0.0, 0.0, seen
-        if not healthy:
-            self._failsafe(f"link unhealthy: {link_problem}")
-            return 0.0, 0.0, seen
-        return self._track_step(pose, seen)
+        if self._state is DriverState.TRACKING:
+            if pose is None or not usable:
+                why = "no pose" if pose is None else "invalid pose"
+                if age is not None and age > self.params.pose_timeout_s:
+                    why = f"pose {age:.3f} s old (limit {self.params.pose_timeout_s:g} s)"
+                self._failsafe(why)
+            elif not healthy:
+                self._failsafe(f"link unhealthy: {link_problem}")
+            else:
+                return self._track_step(now, pose, age, loop_dt_s)
+        return self._cycle.hold(self._run_t(now), self._state.name, pose, age, loop_dt_s)
 
-    def _track_step(self, pose: Pose2D, seen: Seen) -> tuple[float, float, Seen]:
+    def _track_step(
+        self, now: float, pose: Pose2D, age: float | None, loop_dt_s: float
+    ) -> ControlRow:
         assert self._t0_pose is not None
         trajectory_t = pose.t - self._t0_pose
         if trajectory_t >= self.duration_s:
             self._enter(DriverState.FINISHED, f"trajectory done at t = {trajectory_t:.3f} s")
-            return 0.0, 0.0, seen
-        reference = self._active.sample(trajectory_t)
-        dt = self._period_s if self._last_pose_t is None else pose.t - self._last_pose_t
-        self._last_pose_t = pose.t
-        output = self._controller.step(pose, reference, dt)
-        if not output.valid:
+            return self._cycle.hold(self._run_t(now), self._state.name, pose, age, loop_dt_s)
+        row = self._cycle.track(self._run_t(now), pose, age, trajectory_t, loop_dt_s)
+        self._last_trajectory_t = trajectory_t
+        if not row.valid:
             self._failsafe("the controller rejected the pose or reference")
-            return 0.0, 0.0, seen
-        return (
-            output.v,
-            output.omega,
-            seen._replace(trajectory_t=trajectory_t, reference=reference, output=output),
-        )
+            row = row._replace(state=self._state.name)
+        return row
+
+    def _run_t(self, now: float) -> float:
+        """Service clock time since the run started (the rows' ``t``)."""
+        return now - self._result.stats.started_s
 
     def _await_first_pose(self, now: float, pose: Pose2D | None) -> None:
         if pose is not None:
@@ -478,35 +453,33 @@ class Service:
         self._state_since = now
 
     def _start_tracking(self, pose: Pose2D) -> None:
+        active = self.trajectory
         if self.anchor == "start_pose":
-            self._active = Anchored(self.trajectory, pose.x, pose.y, pose.theta)
+            active = Anchored(self.trajectory, pose.x, pose.y, pose.theta)
         self._t0_pose = pose.t
-        self._last_pose_t = None
-        self._controller.reset()
+        self._last_trajectory_t = None
+        self._cycle.restart(active)
         self._enter(DriverState.TRACKING, f"first pose at ({pose.x:.3f}, {pose.y:.3f})")
         count = 500
-        path = [self._active.sample(self.duration_s * k / count) for k in range(count + 1)]
+        path = [active.sample(self.duration_s * k / count) for k in range(count + 1)]
         self.recorder.plan(self.clock.now(), pose, [(r.x, r.y) for r in path])
 
     def _failsafe(self, reason: str) -> None:
         self._result.stats.failsafes += 1
-        pose_t = self._last_pose_t
-        self._paused_at = (
-            None if pose_t is None or self._t0_pose is None else pose_t - self._t0_pose
-        )
+        self._paused_at = self._last_trajectory_t
         self._enter(DriverState.FAILSAFE, reason)
 
     def _resume(self, pose: Pose2D) -> None:
         paused_at = self._paused_at or 0.0
         self._t0_pose = pose.t - paused_at  # the trajectory's clock was paused
-        self._last_pose_t = None
-        self._controller.reset()
+        self._last_trajectory_t = None
+        self._cycle.restart()
         self._enter(DriverState.TRACKING, f"fresh poses again; resuming at t = {paused_at:.3f} s")
 
-    def _done(self, command: LimitedCommand) -> bool:
+    def _done(self, row: ControlRow) -> bool:
         if self._state is not DriverState.FINISHED:
             return False
-        stopped = command.v == 0.0 and command.omega == 0.0
+        stopped = row.v == 0.0 and row.omega == 0.0
         held = self.clock.now() - self._state_since >= (
             0.0 if self._stop_requested else self.params.finish_hold_s
         )
@@ -518,38 +491,29 @@ class Service:
 
     # --- output -------------------------------------------------------------------------
 
-    def _send(self, command: LimitedCommand) -> None:
+    def _send(self, row: ControlRow) -> None:
         try:
             if self.link.command_type is WheelSpeeds:
-                self.link.send(command.wheels)
+                self.link.send(WheelSpeeds(row.wheel_left, row.wheel_right))
             else:
-                self.link.send(command.twist)
+                self.link.send(Twist(row.v, row.omega))
         except LinkError as exc:
             log.warning("setpoint not sent: %s", exc)
             self.recorder.event(self.clock.now(), f"setpoint not sent: {exc}", "warning")
 
-    def _track(self, seen: Seen, v: float, omega: float) -> None:
-        """Accumulate the tracking figures of a tracked period (and its trace row)."""
-        pose, reference, output, t = seen.pose, seen.reference, seen.output, seen.trajectory_t
-        assert pose is not None and reference is not None and output is not None and t is not None
-        error = math.hypot(pose.x - reference.x, pose.y - reference.y)
-        heading_error = wrap_to_pi(pose.theta - output.theta_d)
-        self._result.tracking.add(t, error, heading_error, output.theta_d, v, omega)
-        if self.keep_trace:
-            self._trace.add(t, pose, reference, output, v, omega)
-
-    def _status(self, now: float, seen: Seen) -> Status:
+    def _status(self, now: float, row: ControlRow) -> Status:
         error = None
-        if seen.pose is not None and seen.reference is not None:
-            error = math.hypot(seen.pose.x - seen.reference.x, seen.pose.y - seen.reference.y)
+        if row.x is not None and row.y is not None and row.x_ref is not None:
+            assert row.y_ref is not None
+            error = math.hypot(row.x - row.x_ref, row.y - row.y_ref)
         stats = self._result.stats
         elapsed = now - stats.started_s
         return Status(
             state=self._state,
-            trajectory_t=seen.trajectory_t,
+            trajectory_t=row.trajectory_t,
             duration_s=self.duration_s,
             position_error_m=error,
-            pose_age_s=seen.pose_age_s,
+            pose_age_s=row.pose_age_s,
             loop_rate_hz=stats.periods / elapsed if elapsed > 0 else math.nan,
             overruns=stats.overruns,
             recording_problem=self.recording_problem(),

@@ -1,19 +1,21 @@
 """A run as arrays (:class:`TrackingTrace`) and its summary figures (:class:`TrackingSummary`).
 
-Shared by the offline simulation, and by the log tools once they read MCAP files, so a
-run is summarised and plotted the same way wherever it came from.
+Both are made from the tracked :class:`~rover_driver.control.cycle.ControlRow` s of a run,
+wherever the rows came from (the offline simulation, the service, a log read back), so a
+run is summarised and plotted the same way everywhere.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 
 import numpy as np
 import numpy.typing as npt
 
-from rover_driver.control.double_loop import ControlOutput
-from rover_driver.types import Pose2D, Reference
+from rover_driver.control.angles import wrap_to_pi
+from rover_driver.control.cycle import ControlRow
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -40,6 +42,33 @@ class TrackingTrace:
     def position_error_m(self) -> FloatArray:
         return np.hypot(self.x - self.x_ref, self.y - self.y_ref)
 
+    @classmethod
+    def from_rows(cls, rows: Iterable[ControlRow]) -> TrackingTrace:
+        """The tracked rows the controller accepted as a trace; ``t`` is the trajectory time."""
+        values = [
+            tuple(getattr(row, name) for name in _TRACE_COLUMNS)
+            for row in rows
+            if row.tracked and row.valid
+        ]
+        columns = np.asarray(values, dtype=np.float64).reshape(-1, len(_TRACE_COLUMNS)).T
+        return cls(*columns)
+
+
+#: the ControlRow field behind each TrackingTrace field, in order
+_TRACE_COLUMNS = (
+    "trajectory_t",
+    "x",
+    "y",
+    "theta",
+    "x_ref",
+    "y_ref",
+    "theta_d",
+    "theta_d_dot",
+    "theta_e",
+    "v",
+    "omega",
+)
+
 
 @dataclass(frozen=True)
 class TrackingSummary:
@@ -59,12 +88,6 @@ class TrackingSummary:
         return asdict(self)
 
 
-def wrap_to_pi_array(angles: FloatArray) -> FloatArray:
-    wrapped: FloatArray = np.mod(angles + math.pi, 2.0 * math.pi) - math.pi
-    wrapped[wrapped == -math.pi] = math.pi
-    return wrapped
-
-
 def summarize(trace: TrackingTrace) -> TrackingSummary:
     """Summary figures of a trace. |θ_d| is taken wrapped to (−π, π], so it reads the same
     in both heading modes; the final heading error is θ − θ_d wrapped."""
@@ -75,8 +98,8 @@ def summarize(trace: TrackingTrace) -> TrackingSummary:
         rms_error_m=float(np.sqrt(np.mean(error**2))),
         max_error_m=float(np.max(error)),
         final_error_m=float(error[-1]),
-        final_heading_error_rad=float(wrap_to_pi_array(trace.theta - trace.theta_d)[-1]),
-        max_abs_theta_d_rad=float(np.max(np.abs(wrap_to_pi_array(trace.theta_d)))),
+        final_heading_error_rad=float(wrap_to_pi(trace.theta - trace.theta_d, np)[-1]),
+        max_abs_theta_d_rad=float(np.max(np.abs(wrap_to_pi(trace.theta_d, np)))),
         max_abs_v_mps=float(np.max(np.abs(trace.v))),
         max_abs_omega_radps=float(np.max(np.abs(trace.omega))),
         duration_s=float(trace.t[-1] - trace.t[0]),
@@ -118,15 +141,15 @@ class TrackingStats:
         self._first_t = math.nan
         self._last_t = math.nan
 
-    def add(
-        self,
-        t: float,
-        error_m: float,
-        heading_error_rad: float,
-        theta_d: float,
-        v: float,
-        omega: float,
-    ) -> None:
+    def add(self, row: ControlRow) -> None:
+        """One period; only tracked ones the controller accepted count."""
+        if not row.tracked or not row.valid:
+            return
+        t, theta_d = row.trajectory_t, row.theta_d
+        assert t is not None and theta_d is not None and row.theta is not None
+        assert row.x is not None and row.y is not None and row.x_ref is not None
+        assert row.y_ref is not None
+        error_m = math.hypot(row.x - row.x_ref, row.y - row.y_ref)
         if self.samples == 0:
             self._first_t = t
         self.samples += 1
@@ -134,10 +157,10 @@ class TrackingStats:
         self._sum_sq += error_m * error_m
         self._max_error = max(self._max_error, error_m)
         self._final_error = error_m
-        self._final_heading_error = heading_error_rad
-        self._max_theta_d = max(self._max_theta_d, abs(math.remainder(theta_d, 2.0 * math.pi)))
-        self._max_v = max(self._max_v, abs(v))
-        self._max_omega = max(self._max_omega, abs(omega))
+        self._final_heading_error = wrap_to_pi(row.theta - theta_d)
+        self._max_theta_d = max(self._max_theta_d, abs(wrap_to_pi(theta_d)))
+        self._max_v = max(self._max_v, abs(row.v))
+        self._max_omega = max(self._max_omega, abs(row.omega))
 
     def summary(self) -> TrackingSummary:
         if self.samples == 0:
@@ -153,43 +176,3 @@ class TrackingStats:
             duration_s=self._last_t - self._first_t,
             samples=self.samples,
         )
-
-
-class TraceBuilder:
-    """Collects one row per control period and builds the :class:`TrackingTrace`."""
-
-    def __init__(self) -> None:
-        self._rows: list[tuple[float, ...]] = []
-
-    def add(
-        self,
-        t: float,
-        pose: Pose2D,
-        reference: Reference,
-        output: ControlOutput,
-        v: float,
-        omega: float,
-    ) -> None:
-        """One period at trajectory time ``t``: the measured pose and what came of it."""
-        self._rows.append(
-            (
-                t,
-                pose.x,
-                pose.y,
-                pose.theta,
-                reference.x,
-                reference.y,
-                output.theta_d,
-                output.theta_d_dot,
-                output.theta_e,
-                v,
-                omega,
-            )
-        )
-
-    def __len__(self) -> int:
-        return len(self._rows)
-
-    def build(self) -> TrackingTrace:
-        columns = np.asarray(self._rows, dtype=np.float64).reshape(-1, 11).T
-        return TrackingTrace(*columns)

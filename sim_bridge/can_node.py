@@ -18,20 +18,15 @@ import random
 import threading
 import time
 from collections import Counter
-from dataclasses import dataclass
-from typing import Any
 
-import can
-from rover_driver.links.can import (
-    DRIVER_FRAMES,
-    CanLinkParams,
-    frame_from_message,
-    message_from_frame,
-    open_bus,
-    start_notifier,
-)
+from rover_driver.errors import LinkError
+from rover_driver.links.base import ReceiveLoop
+from rover_driver.links.can import CanLinkParams
+from rover_driver.links.can_bus import CanBus
 from rover_driver.links.can_codec import (
+    DRIVER_FRAMES,
     MEAS_TIME_WRAP_US,
+    CanFrame,
     CounterCheck,
     CounterSource,
     FrameKind,
@@ -39,47 +34,12 @@ from rover_driver.links.can_codec import (
     RoverCanCodec,
     VehicleState,
 )
-from rover_driver.params import param
 from rover_driver.types import DriverState, WheelSpeeds
 
+from sim_bridge.config import CanNodeParams
 from sim_bridge.plant import SimulatedRover
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True, slots=True)
-class FaultParams:
-    """``[simulator.can.faults]``: faults the simulated rover injects (simulation time)."""
-
-    pose_dropout_start_s: float = param(
-        -1.0, unit="s", ge=-1.0, le=1e6, description="stop publishing poses here; -1: never"
-    )
-    pose_dropout_s: float = param(0.0, unit="s", ge=0.0, le=1e6, description="for this long")
-    status_stop_s: float = param(
-        -1.0, unit="s", ge=-1.0, le=1e6, description="stop the status frames here; -1: never"
-    )
-    silent_from_s: float = param(
-        -1.0, unit="s", ge=-1.0, le=1e6, description="the bus goes dead here; -1: never"
-    )
-    corrupt_probability: float = param(
-        0.0, ge=0.0, le=1.0, description="chance that a sent frame has one bit flipped"
-    )
-    seed: int = param(0, ge=0, le=2**32 - 1, description="seed of the corruption")
-
-
-@dataclass(frozen=True, slots=True)
-class CanNodeParams:
-    """``[simulator.can]``: what the simulated rover publishes and its watchdog."""
-
-    pose_rate_hz: float = param(100.0, unit="Hz", ge=1.0, le=1000.0, description="pose frames")
-    feedback_rate_hz: float = param(
-        50.0, unit="Hz", ge=1.0, le=1000.0, description="wheel feedback frames"
-    )
-    status_rate_hz: float = param(10.0, unit="Hz", ge=0.5, le=100.0, description="status frames")
-    setpoint_timeout_s: float = param(
-        0.3, unit="s", gt=0.0, le=10.0, description="watchdog: stop the wheels after this silence"
-    )
-    faults: FaultParams = param(default_factory=FaultParams, description="injected faults")
 
 
 class CanSimNode:
@@ -118,23 +78,30 @@ class CanSimNode:
         self.faults_injected: Counter[str] = Counter()
         self._last_setpoint_t: float | None = None
         self._next_due = {"pose": 0.0, "feedback": 0.0, "status": 0.0}
-        self._bus: Any = None
-        self._notifier: can.Notifier | None = None
+        low, high = self.codec.signal_range(FrameKind.WHEEL_FEEDBACK, "Left")
+        self._feedback_limit = min(-low, high)
+        self._bus: CanBus | None = None
+        self._receiver: ReceiveLoop | None = None
 
     # --- lifecycle --------------------------------------------------------------------
 
     def open(self, poll: bool = False) -> None:
         """Open the bus; ``poll``: no receive thread, the caller drains it with poll()."""
-        self._bus = open_bus(self.bus_params)
-        if not poll:
-            self._notifier = start_notifier(self._bus, self._on_message, self._on_error)
+        self._bus = CanBus(self.bus_params)
+        self._receiver = ReceiveLoop(
+            self._receive_one,
+            self._on_error,
+            name="sim CAN node rx",
+            mode="poll" if poll else "thread",
+        )
+        self._receiver.start()
         start = self.rover.state.t
         self._next_due = dict.fromkeys(self._next_due, start)
 
     def close(self) -> None:
-        if self._notifier is not None:
-            self._notifier.stop(timeout=1.0)
-            self._notifier = None
+        if self._receiver is not None:
+            self._receiver.stop()
+            self._receiver = None
         if self._bus is not None:
             self._bus.shutdown()
             self._bus = None
@@ -198,7 +165,8 @@ class CanSimNode:
         with self._lock:
             wheels = self.rover.wheels
         counter = self._counters_out.next(FrameKind.WHEEL_FEEDBACK)
-        signals = {"Left": _clip(wheels.left, 300.0), "Right": _clip(wheels.right, 300.0)}
+        limit = self._feedback_limit  # the DBC's range
+        signals = {"Left": _clip(wheels.left, limit), "Right": _clip(wheels.right, limit)}
         self._send(self.codec.encode(FrameKind.WHEEL_FEEDBACK, signals, counter))
 
     def publish_status(self) -> None:
@@ -224,18 +192,7 @@ class CanSimNode:
 
     def poll(self) -> int:
         """Receive every frame waiting on the bus now (opened with ``poll=True``)."""
-        count = 0
-        while self._bus is not None:
-            try:
-                msg = self._bus.recv(timeout=0.0)
-            except (can.CanError, OSError) as exc:
-                self._on_error(exc)
-                break
-            if msg is None:
-                break
-            self._on_message(msg)
-            count += 1
-        return count
+        return 0 if self._receiver is None else self._receiver.poll()
 
     def wait_for_setpoints(self, count: int, timeout_s: float) -> bool:
         """Block until ``count`` valid setpoints have arrived in all (lock-step runs)."""
@@ -244,7 +201,7 @@ class CanSimNode:
 
     # --- bus side ---------------------------------------------------------------------
 
-    def _send(self, frame: Any) -> bool:
+    def _send(self, frame: CanFrame) -> bool:
         """Send a frame; False when a fault kept it from arriving intact."""
         if self._bus is None:
             return False
@@ -260,17 +217,25 @@ class CanSimNode:
             self.faults_injected["corrupt"] += 1
             intact = False
         try:
-            self._bus.send(message_from_frame(frame), timeout=0.002)
-        except (can.CanError, OSError) as exc:
-            log.warning("sim CAN node: send failed: %s", exc)
+            self._bus.send(frame, timeout_s=0.002)
+        except LinkError as exc:
+            log.warning("sim CAN node: %s", exc)
             return False
         return intact
 
-    def _on_error(self, exc: Exception) -> None:
-        log.warning("sim CAN node: bus error %s", exc)
+    def _on_error(self, exc: LinkError) -> None:
+        log.warning("sim CAN node: %s", exc)
 
-    def _on_message(self, msg: can.Message) -> None:
-        decoded = self.codec.decode(frame_from_message(msg), accept=DRIVER_FRAMES)
+    def _receive_one(self, timeout_s: float) -> bool:
+        bus = self._bus
+        frame = None if bus is None else bus.receive(timeout_s)
+        if frame is None:
+            return False
+        self._on_frame(frame)
+        return True
+
+    def _on_frame(self, frame: CanFrame) -> None:
+        decoded = self.codec.decode(frame, accept=DRIVER_FRAMES)
         with self._lock:
             if isinstance(decoded, Rejection):
                 self.rejected[decoded.value] += 1

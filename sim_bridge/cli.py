@@ -2,7 +2,8 @@
 
 * ``sim-bridge can``: the rover on a CAN bus, speaking the driver's protocol, in real time.
   With ``--config`` it takes the bus and ids from ``[link.can]`` and the rover from
-  ``[simulator]`` of the driver's own config file, so both ends agree. python-can's
+  ``[simulator]`` of the driver's own config file, so both ends agree
+  (:mod:`sim_bridge.config` reads only those sections). python-can's
   ``virtual`` bus only reaches buses of the same process: for a separate process use
   ``--interface socketcan --channel vcan0`` on a Linux host.
 * ``sim-bridge mavlink --connect STRING``: the rover as an ArduPilot-Rover-like MAVLink
@@ -26,14 +27,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
 
-from rover_driver.config import load_config
+from rover_driver.control import unicycle
 from rover_driver.errors import RoverError
-from rover_driver.links.can import CanLinkParams
 from rover_driver.types import Twist
 
 from sim_bridge import plant
-from sim_bridge.can_node import CanSimNode
-from sim_bridge.mavlink_node import MavlinkSimVehicle
+from sim_bridge.config import load_sim_config
 from sim_bridge.runner import RealTimeRunner
 
 log = logging.getLogger("sim_bridge")
@@ -111,16 +110,17 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def run_can(args: argparse.Namespace) -> int:
-    overrides = [*args.set, "link.kind=can"]
+    from sim_bridge.can_node import CanSimNode  # noqa: PLC0415 - loads python-can
+
+    overrides = list(args.set)
     for key in ("interface", "channel"):
         if getattr(args, key) is not None:  # as a TOML string, so "0" stays a string
             overrides.append(f"link.can.{key}={json.dumps(getattr(args, key))}")
     if args.bitrate is not None:
         overrides.append(f"link.can.bitrate={args.bitrate}")
-    config = load_config(args.config, overrides)
+    config = load_sim_config(args.config, overrides)
     _check_timing(args)
-    bus_params = config.link.params
-    assert isinstance(bus_params, CanLinkParams)
+    bus_params = config.can_bus
     sim = config.simulator
     rover = plant.SimulatedRover(sim.plant, sim.start_pose())
     node = CanSimNode(rover, bus_params, sim.can)
@@ -142,7 +142,9 @@ def run_can(args: argparse.Namespace) -> int:
 
 
 def run_mavlink(args: argparse.Namespace) -> int:
-    config = load_config(args.config, args.set)
+    from sim_bridge.mavlink_node import MavlinkSimVehicle  # noqa: PLC0415 - loads pymavlink
+
+    config = load_sim_config(args.config, args.set)
     _check_timing(args)
     if args.lockstep is not None and not (
         math.isfinite(args.lockstep) and 1e-4 <= args.lockstep <= 1.0
@@ -218,11 +220,11 @@ def run_open_loop(args: argparse.Namespace) -> int:
     if rows > 1_000_000:
         raise RoverError("more than 1,000,000 rows requested")
     dt = 1.0 / args.rate
-    state = plant.PlantState(0.0, 0.0, 0.0, 0.0)
+    state = unicycle.PlantState(0.0, 0.0, 0.0, 0.0)
     command = Twist(args.v, args.omega)
     print("t_s,x_m,y_m,theta_rad")
     for k in range(rows + 1):
-        pose = plant.measure(plant.PlantState(k * dt, state.x, state.y, state.theta))
+        pose = unicycle.measure(unicycle.PlantState(k * dt, state.x, state.y, state.theta))
         print(f"{pose.t:.6f},{pose.x:.6f},{pose.y:.6f},{pose.theta:.6f}")
-        state = plant.step(state, command, dt)
+        state = unicycle.step(state, command, dt)
     return 0

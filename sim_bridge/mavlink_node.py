@@ -31,20 +31,21 @@ import logging
 import math
 import threading
 import time
-from dataclasses import dataclass
 from typing import Any
 
-from rover_driver.control.kinematics import twist_to_wheels
-from rover_driver.links.mavlink import ROVER_MODES, mavlink, open_connection, setup_signing
+from rover_driver.control.kinematics import body_twist, twist_to_wheels
+from rover_driver.errors import LinkError
+from rover_driver.links.base import ReceiveLoop
+from rover_driver.links.mavlink_adapter import ROVER_MODES, MavlinkConnection, mavlink
 from rover_driver.links.signing import load_signing_key
-from rover_driver.params import param
 from rover_driver.types import Twist
 
+from sim_bridge.config import SUPPORTED_MODES, MavlinkVehicleParams
 from sim_bridge.plant import SimulatedRover
 
 log = logging.getLogger(__name__)
 
-_SUPPORTED_MODES = {ROVER_MODES[m]: m for m in ("MANUAL", "HOLD", "GUIDED")}
+_SUPPORTED_MODES = {ROVER_MODES[m]: m for m in SUPPORTED_MODES}
 _STREAMABLE = {
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED",
     mavlink.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE",
@@ -62,41 +63,6 @@ ACC_IGNORE = (1 << 6) | (1 << 7)
 YAW_IGNORE = 1 << 10
 YAW_RATE_IGNORE = 1 << 11
 _LOCKSTEP_REPEAT_S = 0.2
-
-
-@dataclass(frozen=True, slots=True)
-class MavlinkVehicleParams:
-    """``[simulator.mavlink]``: the simulated ArduPilot Rover."""
-
-    system_id: int = param(1, ge=1, le=255, description="the vehicle's system id")
-    component_id: int = param(1, ge=1, le=255, description="the autopilot's component id")
-    initial_mode: str = param(
-        "HOLD", choices=tuple(_SUPPORTED_MODES.values()), description="mode at boot"
-    )
-    max_stream_rate_hz: float = param(
-        50.0, unit="Hz", ge=1.0, le=1000.0, description="faster stream requests are refused"
-    )
-    guided_timeout_s: float = param(
-        3.0, unit="s", gt=0.0, le=60.0, description="stop when setpoints stop this long"
-    )
-    max_speed_mps: float = param(2.0, unit="m/s", gt=0.0, le=50.0, description="speed clamp")
-    max_turn_rate_radps: float = param(
-        3.0, unit="rad/s", gt=0.0, le=50.0, description="turn rate clamp"
-    )
-    arming_refused_reason: str = param(
-        "", description="non-empty: refuse to arm with 'PreArm: <this>'"
-    )
-    signing_key_file: str = param(
-        "", description="MAVLink 2 signing key file (mode 600); empty: no signing"
-    )
-    require_signing: bool = param(True, description="with a key: ignore unsigned messages")
-    heartbeat_stop_s: float = param(
-        -1.0, unit="s", ge=-1.0, le=1e6, description="fault: no heartbeat from here on; -1: never"
-    )
-    pose_dropout_start_s: float = param(
-        -1.0, unit="s", ge=-1.0, le=1e6, description="fault: stop the pose streams here"
-    )
-    pose_dropout_s: float = param(0.0, unit="s", ge=0.0, le=1e6, description="for this long")
 
 
 class MavlinkSimVehicle:
@@ -125,33 +91,22 @@ class MavlinkSimVehicle:
         self._last_heartbeat_wall = -math.inf
         self._last_statustext: dict[str, float] = {}
         self._lock = threading.Condition()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._conn: Any = None
+        self._receiver = ReceiveLoop(self._receive_one, self._on_error, name="sim mavlink rx")
+        self._conn: MavlinkConnection | None = None
 
     # --- lifecycle --------------------------------------------------------------------
 
     def open(self) -> None:
         p = self.params
-        self._conn = open_connection(self.connect, 115200, p.system_id, p.component_id)
+        self._conn = MavlinkConnection(self.connect, 115200, p.system_id, p.component_id)
         if p.signing_key_file:
-            setup_signing(
-                self._conn,
-                load_signing_key(p.signing_key_file),
-                require=p.require_signing,
-                link_id=0,
+            self._conn.setup_signing(
+                load_signing_key(p.signing_key_file), require=p.require_signing, link_id=0
             )
-        self._stop.clear()
-        self._thread = threading.Thread(
-            target=self._receive_loop, name="sim mavlink rx", daemon=True
-        )
-        self._thread.start()
+        self._receiver.start()
 
     def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self._receiver.stop()
         if self._conn is not None:
             self._conn.close()
             self._conn = None
@@ -252,9 +207,10 @@ class MavlinkSimVehicle:
             wheels = self.rover.wheels
             t_ms = self._time_boot_ms()
             t_us = round(self.rover.state.t * 1e6)
-        r, b = self.rover.params.wheel_radius_m, self.rover.params.track_width_m
-        v = 0.5 * r * (wheels.left + wheels.right)
-        omega = r * (wheels.right - wheels.left) / b
+        geometry = self.rover.params
+        v, omega = body_twist(
+            wheels.left, wheels.right, geometry.wheel_radius_m, geometry.track_width_m
+        )
         vn, ve = v * math.cos(pose.theta), v * math.sin(pose.theta)
         half = 0.5 * pose.theta
         unknown_covariance = [math.nan] + [0.0] * 20
@@ -288,29 +244,24 @@ class MavlinkSimVehicle:
 
     # --- incoming -----------------------------------------------------------------------
 
-    def _receive_loop(self) -> None:
-        while not self._stop.is_set():
-            conn = self._conn
-            if conn is None:
-                return
-            try:
-                msg = conn.recv_match(blocking=True, timeout=0.05)
-            except (OSError, ValueError) as exc:
-                log.warning("sim MAVLink: receive failed: %s", exc)
-                self._stop.wait(0.05)
-                continue
-            if self.lockstep_dt_s is not None:
-                self.publish_due()  # heartbeats and the start-up pose repeat
-            if msg is None:
-                continue
-            kind = msg.get_type()
-            if kind == "BAD_DATA":
-                self.rejected += 1  # garbage, or unsigned / wrongly signed when signing is on
-                continue
-            if kind == "COMMAND_LONG":
-                self._on_command(msg)
-            elif kind == "SET_POSITION_TARGET_LOCAL_NED":
-                self._on_setpoint(msg)
+    def _on_error(self, exc: LinkError) -> None:
+        log.warning("sim MAVLink: %s", exc)
+
+    def _receive_one(self, timeout_s: float) -> bool:
+        conn = self._conn
+        msg = None if conn is None else conn.receive(timeout_s)
+        if self.lockstep_dt_s is not None:
+            self.publish_due()  # heartbeats and the start-up pose repeat
+        if msg is None:
+            return False
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self.rejected += 1  # garbage, or unsigned / wrongly signed when signing is on
+        elif kind == "COMMAND_LONG":
+            self._on_command(msg)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            self._on_setpoint(msg)
+        return True
 
     def _addressed_to_us(self, msg: Any) -> bool:
         return msg.target_system in (0, self.params.system_id) and msg.target_component in (

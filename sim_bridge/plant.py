@@ -1,18 +1,9 @@
-"""The rover as a kinematic unicycle (the paper's eq. 4), integrated exactly.
+"""The simulated rover: the exact unicycle plant behind motor controllers.
 
-Pure: ``step(state, command, dt) -> state``; no clock, no I/O. :class:`SimulatedRover`
-wraps it with what a real rover adds (motor limits and lag, disturbances, pose noise,
-command delay), seeded so every run is the same. A command (v, ω) is held
-constant over the step (zero-order hold, as a real motor controller holds its last
-setpoint), and for constant (v, ω) eq. 4 has the closed-form solution::
-
-    θ(t+dt) = θ + ω·dt
-    x(t+dt) = x + v·dt·cos(θ + ω·dt/2)·sinc(ω·dt/2)
-    y(t+dt) = y + v·dt·sin(θ + ω·dt/2)·sinc(ω·dt/2)        sinc(z) = sin(z)/z
-
-which is exact for any dt (no integration error, no drift on long runs) and well behaved
-as ω → 0. ``theta`` in the state is continuous (not wrapped); :func:`measure` wraps it
-to (−π, π] as a vehicle would report it.
+The plant maths (the closed-form step of eq. 4, the measurement) is
+:mod:`rover_driver.control.unicycle`, shared with the offline and batch simulators.
+:class:`SimulatedRover` wraps it with what a real rover adds (motor limits and lag,
+disturbances, pose noise, command delay), seeded so every run is the same.
 """
 
 from __future__ import annotations
@@ -23,44 +14,20 @@ from dataclasses import dataclass
 
 import numpy as np
 from rover_driver.control.angles import wrap_to_pi
+from rover_driver.control.kinematics import body_twist
+from rover_driver.control.unicycle import PlantState, measure, step
 from rover_driver.params import param
 from rover_driver.types import Pose2D, Twist, WheelSpeeds
 
-
-@dataclass(frozen=True, slots=True)
-class PlantState:
-    """Time (s) and the pose of the midpoint of the drive axle; ``theta`` is unwrapped."""
-
-    t: float
-    x: float
-    y: float
-    theta: float
-
-
-def _sinc(z: float) -> float:
-    if abs(z) < 1e-4:
-        return 1.0 - z * z / 6.0  # Taylor series; error below 1e-17 here
-    return math.sin(z) / z
-
-
-def step(state: PlantState, command: Twist, dt: float) -> PlantState:
-    """Advance the plant by ``dt`` seconds with ``command`` held constant."""
-    if not dt > 0.0:
-        return state
-    half_turn = 0.5 * command.omega * dt
-    distance = command.v * dt * _sinc(half_turn)
-    mid_heading = state.theta + half_turn
-    return PlantState(
-        t=state.t + dt,
-        x=state.x + distance * math.cos(mid_heading),
-        y=state.y + distance * math.sin(mid_heading),
-        theta=state.theta + command.omega * dt,
-    )
-
-
-def measure(state: PlantState) -> Pose2D:
-    """The pose a vehicle reports: measurement time and heading wrapped to (−π, π]."""
-    return Pose2D(t=state.t, x=state.x, y=state.y, theta=wrap_to_pi(state.theta))
+__all__ = [
+    "DisturbanceParams",
+    "PlantParams",
+    "PlantState",
+    "SimulatedRover",
+    "measure",
+    "step",
+    "wheel_response",
+]
 
 
 # --- the rover behind its motor controllers: wheels, disturbances, noise, delay ----------
@@ -178,8 +145,7 @@ class SimulatedRover:
         right_end, right_mean = wheel_response(
             self.wheels.right, self._target.right, dt, p.wheel_time_constant_s
         )
-        v = 0.5 * p.wheel_radius_m * (left_mean + right_mean)
-        omega = p.wheel_radius_m * (right_mean - left_mean) / p.track_width_m
+        v, omega = body_twist(left_mean, right_mean, p.wheel_radius_m, p.track_width_m)
         self.last_disturbance = self._disturbance(self.state.t)
         command = Twist(v + self.last_disturbance.v, omega + self.last_disturbance.omega)
         self.wheels = WheelSpeeds(left_end, right_end)

@@ -3,10 +3,11 @@
 from pathlib import Path
 
 import pytest
-from rover_driver.config import apply_overrides, load_config
+from rover_driver.app.config import check_link, load_config
+from rover_driver.app.trajectory_catalog import build_trajectory, resolve_duration_s
 from rover_driver.control.trajectories import Circle, WaypointPath
 from rover_driver.errors import ConfigError
-from rover_driver.trajectory_catalog import build_trajectory, resolve_duration_s
+from rover_driver.params import apply_overrides
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
@@ -108,7 +109,7 @@ def test_a_bad_value_names_the_file_the_key_the_value_and_what_is_allowed(
 ) -> None:
     path = _write(tmp_path, text)
     with pytest.raises(ConfigError, match=expected) as info:
-        load_config(path)
+        check_link(load_config(path))  # the link's protocol checks are part of the check
     assert str(path) in str(info.value)
 
 

@@ -3,7 +3,7 @@
 import re
 from pathlib import Path
 
-from rover_driver.config_reference import markdown
+from rover_driver.app.config_reference import markdown
 from rover_driver.links.can_codec import protocol_markdown
 
 ROOT = Path(__file__).resolve().parents[1]

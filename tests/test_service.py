@@ -10,12 +10,13 @@ from collections.abc import Callable
 
 import pytest
 from rover_driver.clock import LockStepClock
+from rover_driver.control.cycle import ControlRow
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import Circle, Line
 from rover_driver.errors import LinkError
-from rover_driver.links.base import LinkBase
-from rover_driver.service import ExitReason, Period, Service, ServiceParams
+from rover_driver.links.base import LinkBase, LinkSetup
+from rover_driver.service import ExitReason, Service, ServiceParams
 from rover_driver.types import DriverState, Pose2D, Twist, WheelSpeeds
 
 RATE_HZ = 10.0
@@ -36,7 +37,7 @@ class ScriptedLink(LinkBase):
     command_type = Twist
 
     def __init__(self, clock: LockStepClock, pose_at: Callable[[float], Pose2D | None]) -> None:
-        super().__init__(clock.now)
+        super().__init__(LinkSetup(clock=clock.now, receive="poll"))
         self.pose_at = pose_at
         self.sent: list[tuple[float, Twist]] = []
         self.statuses: list[DriverState] = []
@@ -81,14 +82,14 @@ class Hooks:
 
 class Recorder:
     def __init__(self) -> None:
-        self.periods: list[Period] = []
+        self.periods: list[ControlRow] = []
         self.events: list[str] = []
         self.plans: list = []
         self.healths: list = []
         self.closed = False
 
-    def record(self, period: Period) -> None:
-        self.periods.append(period)
+    def record(self, row: ControlRow) -> None:
+        self.periods.append(row)
 
     def event(self, now_s: float, text: str, level: str = "info") -> None:
         self.events.append(text)
@@ -136,7 +137,7 @@ def on_the_line(now: float) -> Pose2D:
 
 
 def _states(recorder: Recorder) -> list[DriverState]:
-    return [p.state for p in recorder.periods]
+    return [DriverState[p.state] for p in recorder.periods]
 
 
 def test_a_run_goes_waiting_tracking_finished_and_stops_at_zero() -> None:
@@ -157,7 +158,7 @@ def test_a_run_goes_waiting_tracking_finished_and_stops_at_zero() -> None:
 def test_the_loop_runs_on_absolute_deadlines() -> None:
     service, _, recorder = _service(on_the_line)
     service.run()
-    times = [p.now_s for p in recorder.periods]
+    times = [p.t for p in recorder.periods]
     assert times == pytest.approx([k / RATE_HZ for k in range(len(times))], abs=1e-12)
     assert service._result.stats.overruns == 0
 
@@ -173,7 +174,7 @@ def test_an_overrun_is_counted_and_the_loop_skips_ahead_without_drift() -> None:
 
     service.hooks = SlowHooks(service.link)
     result = service.run()
-    times = [round(p.now_s, 9) for p in recorder.periods]
+    times = [round(p.t, 9) for p in recorder.periods]
     assert result.stats.overruns == 1
     assert 1.1 not in times and 1.2 not in times and 1.3 in times  # back on the grid
 
@@ -196,10 +197,10 @@ def test_stale_poses_cause_failsafe_and_the_next_setpoint_is_zero() -> None:
         ),
     )
     result = service.run()
-    first_failsafe = next(p for p in recorder.periods if p.state is DriverState.FAILSAFE)
-    assert first_failsafe.now_s == pytest.approx(1.2)  # last pose at 0.9 s: 0.3 s > 0.25 s
-    assert first_failsafe.command.twist == Twist(0.0, 0.0)
-    failsafe_sends = [cmd for t, cmd in link.sent if t >= first_failsafe.now_s]
+    first_failsafe = next(p for p in recorder.periods if p.state == "FAILSAFE")
+    assert first_failsafe.t == pytest.approx(1.2)  # last pose at 0.9 s: 0.3 s > 0.25 s
+    assert (first_failsafe.v, first_failsafe.omega) == (0.0, 0.0)
+    failsafe_sends = [cmd for t, cmd in link.sent if t >= first_failsafe.t]
     assert all(cmd == Twist(0.0, 0.0) for cmd in failsafe_sends)
     assert result.reason is ExitReason.FAILSAFE_STOP  # stayed stopped though poses came back
     assert any("pose 0.300 s old" in reason for _, _, reason in result.transitions)
@@ -238,10 +239,10 @@ def test_failsafe_resumes_when_poses_return_with_the_trajectory_paused() -> None
         DriverState.TRACKING,
         DriverState.FINISHED,
     ]
-    resumed = [p for p in recorder.periods if p.state is DriverState.TRACKING and p.now_s >= 2.0]
+    resumed = [p for p in recorder.periods if p.state == "TRACKING" and p.t >= 2.0]
     # the reference picked up where it stopped (t ≈ 0.9 s), so the rover is still on it
     assert resumed[0].trajectory_t == pytest.approx(0.9, abs=1e-9)
-    assert max(p.output.x_e for p in resumed if p.output) == pytest.approx(0.0, abs=1e-9)
+    assert max(abs(p.x_e) for p in resumed if p.tracked) == pytest.approx(0.0, abs=1e-9)
     assert result.stats.failsafes == 1
 
 

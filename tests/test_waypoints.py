@@ -3,8 +3,8 @@
 from pathlib import Path
 
 import pytest
+from rover_driver.app.waypoints import load_waypoints
 from rover_driver.errors import TrajectoryError
-from rover_driver.waypoints import load_waypoints
 
 
 def _csv(tmp_path: Path, text: str) -> Path:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rover_driver.config import load_config
-from rover_driver.trajectory_catalog import build_trajectory, resolve_duration_s
+from rover_driver.app.config import check_link, load_config
+from rover_driver.app.trajectory_catalog import build_trajectory, resolve_duration_s
 
 HELP = "validate a config file (every section, key, value and cross-check); sends nothing"
 
@@ -20,6 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     config = load_config(args.file, args.set)
+    check_link(config)
     trajectory = build_trajectory(config.trajectory.params, config.base_dir)
     duration = resolve_duration_s(config.trajectory.duration_s, trajectory)
     simulator = " with the in-process simulated rover" if config.simulator.in_process else ""

@@ -14,10 +14,10 @@ import json
 from datetime import UTC, datetime
 from pathlib import Path
 
+from rover_driver.app.config import load_config
+from rover_driver.app.plotting import plot_tracking
+from rover_driver.app.stack import build_stack
 from rover_driver.cli.output import ProgressBar, StatusPrinter, print_run_result
-from rover_driver.config import load_config
-from rover_driver.plotting import plot_tracking
-from rover_driver.stack import build_stack
 
 HELP = "the whole stack on the paper's trajectory: simulated rover on virtual CAN, summary, figure"
 

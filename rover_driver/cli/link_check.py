@@ -4,22 +4,19 @@ Opens the ``[link]`` of the config (CAN or MAVLink), listens for ``--duration`` 
 prints the vehicle's state, the stream rates it granted, how many poses arrived (and at
 what rate), the last pose, and every rejected frame or message by reason. It never sends a
 setpoint; it changes the vehicle's mode or arms it only when asked (``--guided``,
-``--arm``). Exit 0 when poses arrived, 1 otherwise.
+``--arm``: ``[link.mavlink] set_guided`` / ``arm``). Exit 0 when poses arrived, 1 otherwise.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import time
 from pathlib import Path
 
-from rover_driver.config import load_config
+from rover_driver.app.config import check_link, load_config
 from rover_driver.errors import LinkError
-from rover_driver.links.base import make_link
-from rover_driver.links.can import CanLinkParams
-from rover_driver.links.mavlink import MavlinkLink, MavlinkLinkParams
+from rover_driver.links.base import LinkSetup, make_link
 
 HELP = "connect to the configured vehicle, listen, and report poses, state and rejections"
 
@@ -39,22 +36,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.duration) and 0.0 < args.duration <= 3600.0):
         raise LinkError(f"--duration must be within 0..3600 s, got {args.duration}")
-    config = load_config(args.config, args.set)
-    params = config.link.params
-    if isinstance(params, MavlinkLinkParams):
-        params = dataclasses.replace(params, set_guided=args.guided, arm=args.arm)
-    kwargs = {}
-    if isinstance(params, CanLinkParams):
-        kwargs["max_wheel_speed_radps"] = config.vehicle.max_wheel_speed_radps
-    link = make_link(config.link.kind, params, **kwargs)
-    print(f"link {config.link.kind}: {describe(params)}")
+    overrides = list(args.set)
+    overrides += [f"link.mavlink.set_guided={str(args.guided).lower()}"] if args.guided else []
+    overrides += [f"link.mavlink.arm={str(args.arm).lower()}"] if args.arm else []
+    config = load_config(args.config, overrides)
+    if (args.guided or args.arm) and config.link.kind != "mavlink":
+        raise LinkError("--guided and --arm need [link] kind = 'mavlink'")
+    check_link(config)
+    setup = LinkSetup(max_wheel_speed_radps=config.vehicle.max_wheel_speed_radps)
+    link = make_link(config.link.kind, config.link.params, setup)
+    print(f"link {config.link.kind}: {link.describe()}")
     with link:
-        if isinstance(link, MavlinkLink):
-            mode = link.vehicle_mode()
-            print(
-                f"vehicle heartbeat: {mode[0]} {'armed' if mode[1] else 'disarmed'}" if mode else ""
-            )
-            print(f"stream rates granted: {link.stream_rates()}")
+        for line in link.report():
+            print(line)
         start = time.monotonic()
         poses_before = link.health().poses_received
         time.sleep(args.duration)
@@ -75,15 +69,3 @@ def run(args: argparse.Namespace) -> int:
         f"θ = {pose.theta:.4f} rad"
     )
     return 0
-
-
-def describe(params: object) -> str:
-    if isinstance(params, MavlinkLinkParams):
-        return (
-            f"{params.connect} as {params.system_id}/{params.component_id}, vehicle "
-            f"{params.target_system}/{params.target_component}"
-        )
-    if isinstance(params, CanLinkParams):
-        interface = params.interface or "(python-can config)"
-        return f"{interface} {params.channel}, base id 0x{params.ids.base_id:03X}"
-    return repr(params)

@@ -5,24 +5,28 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from rover_driver.app.config import load_config
+from rover_driver.app.plotting import plot_tracking
+from rover_driver.app.replay import replay_rows
 from rover_driver.cli.output import ProgressBar, print_summary
-from rover_driver.config import apply_overrides, load_config, parse_section
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.errors import RecordingError
 from rover_driver.links.can import CanLinkParams
-from rover_driver.plotting import plot_tracking
+from rover_driver.params import apply_overrides, parse_section
 from rover_driver.recording import topics
-from rover_driver.recording.player import play_can, play_mavlink
-from rover_driver.recording.reader import LogContents, read_log
-from rover_driver.recording.replay import replay_rows
 from rover_driver.tracking import format_summary, summarize
+
+if TYPE_CHECKING:
+    from rover_driver.recording.reader import LogContents
 
 
 def _read(path: Path, *, wire: bool = False) -> LogContents:
     """Read a log with a progress bar on a terminal (long logs take seconds)."""
+    from rover_driver.recording.reader import read_log  # noqa: PLC0415 - loads mcap
+
     bar = ProgressBar()
     contents = read_log(path, wire=wire, progress=lambda f: bar.fraction(f, f"reading {path.name}"))
     bar.finish()
@@ -132,6 +136,8 @@ def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_to_bus(args: argparse.Namespace, contents: LogContents) -> int:
+    from rover_driver.app.player import play_can, play_mavlink  # noqa: PLC0415 - bus libraries
+
     recorded = contents.config().get("link", {})
     bar = ProgressBar()
     progress = None if not bar.enabled else (lambda f: bar.fraction(f, "playing"))

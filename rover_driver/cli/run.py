@@ -13,10 +13,10 @@ import sys
 from pathlib import Path
 from types import FrameType
 
+from rover_driver.app.config import Config, load_config
+from rover_driver.app.stack import build_stack
+from rover_driver.app.trajectory_catalog import TRAJECTORY_KINDS
 from rover_driver.cli.output import StatusPrinter, flag_overrides, print_run_result
-from rover_driver.config import Config, load_config
-from rover_driver.stack import build_stack
-from rover_driver.trajectory_catalog import TRAJECTORY_KINDS
 
 HELP = "run the service: connect to the vehicle, track the trajectory, stop safely"
 

@@ -5,18 +5,18 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rover_driver.cli.output import flag_overrides, print_summary
-from rover_driver.config import Config, load_config
-from rover_driver.control.double_loop import HeadingMode
-from rover_driver.control.kinematics import VehicleParams
-from rover_driver.plotting import plot_tracking
-from rover_driver.simulation import SimulationSetup, simulate
-from rover_driver.tracking import summarize
-from rover_driver.trajectory_catalog import (
+from rover_driver.app.config import Config, load_config
+from rover_driver.app.plotting import plot_tracking
+from rover_driver.app.simulation import SimulationSetup, simulate
+from rover_driver.app.trajectory_catalog import (
     TRAJECTORY_KINDS,
     build_trajectory,
     resolve_duration_s,
 )
+from rover_driver.cli.output import flag_overrides, print_summary
+from rover_driver.control.double_loop import HeadingMode
+from rover_driver.control.kinematics import VehicleParams
+from rover_driver.tracking import summarize
 from rover_driver.types import Pose2D
 
 HELP = "run the controller against the simulated rover offline and print a tracking summary"

@@ -19,11 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
+from rover_driver.app.config import load_config
+from rover_driver.app.trajectory_catalog import build_trajectory, resolve_duration_s
 from rover_driver.cli.output import ProgressBar
-from rover_driver.config import load_config
 from rover_driver.control.batch import BatchDisturbance, BatchGains, simulate_batch
 from rover_driver.errors import ConfigError
-from rover_driver.trajectory_catalog import build_trajectory, resolve_duration_s
 
 HELP = "run a grid of gains on the simulated rover at once; CSV, best combinations, heat map"
 

@@ -1,10 +1,13 @@
 """A vectorised twin of the controller, limiter and plant: N rovers at once in numpy.
 
-Same equations, modes, differentiator and limits as :class:`DoubleLoopController`,
-:class:`CommandLimiter` and :func:`sim_bridge.plant.step`, written on float64 arrays of
-shape (N,) so that thousands of gain sets (and disturbance seeds) run in one pass: the
-engine of ``rover-driver sweep``. Each rover has its own gains; all follow one trajectory.
-The results equal the scalar code's to rounding (tests check 1e-9 step for step).
+Same equations, modes, differentiator and limits as one :class:`~rover_driver.control.cycle.
+ControlCycle` against the exact plant, written on float64 arrays of shape (N,) so that
+thousands of gain sets (and disturbance seeds) run in one pass: the engine of
+``rover-driver sweep``. Each rover has its own gains; all follow one trajectory. The angle
+wrap, the differentiator's transition matrix, the wheel formula and the plant are the scalar
+code's own functions evaluated with ``xp=numpy`` (:mod:`rover_driver.control.xp`); the
+controller and limiter branches are vectorised here. The results equal the cycle's to
+rounding (tests check 1e-9 step for step).
 """
 
 from __future__ import annotations
@@ -15,23 +18,26 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from rover_driver.control.differentiator import Discretisation, InitialState
+from rover_driver.control import unicycle
+from rover_driver.control.angles import wrap_to_pi
+from rover_driver.control.differentiator import (
+    Discretisation,
+    InitialState,
+    Transition,
+    transition,
+)
 from rover_driver.control.double_loop import ControllerParams, HeadingMode, ThetaDDotSource
-from rover_driver.control.kinematics import VehicleParams
+from rover_driver.control.kinematics import VehicleParams, wheel_speeds
 from rover_driver.control.trajectories import Trajectory
 
 Array = npt.NDArray[np.float64]
 _PI = math.pi
-_TWO_PI = 2.0 * math.pi
 
 
 def wrap(a: Array) -> Array:
-    """:func:`rover_driver.control.angles.wrap_to_pi` on arrays, to the last bit."""
-    inside = (a > -_PI) & (a <= _PI)
-    wrapped = np.fmod(a + _PI, _TWO_PI)
-    wrapped = np.where(wrapped <= 0.0, wrapped + _TWO_PI, wrapped) - _PI
-    result: Array = np.where(inside, a, wrapped)
-    return result
+    """:func:`~rover_driver.control.angles.wrap_to_pi` on arrays."""
+    wrapped: Array = wrap_to_pi(a, np)
+    return wrapped
 
 
 @dataclass
@@ -92,22 +98,6 @@ class BatchResult:
     errors: list[Array] = field(default_factory=list)  # per step, when kept
 
 
-def _transition(R: Array, dt: float) -> tuple[Array, Array, Array, Array]:
-    sigma = -0.5 * R
-    omega_d = 0.5 * math.sqrt(7.0) * R
-    decay = np.exp(sigma * dt)
-    c = np.cos(omega_d * dt)
-    s_over_w = np.sin(omega_d * dt) / omega_d
-    a = 2.0 * R * R
-    half_b = 0.5 * R
-    return (
-        decay * (c + half_b * s_over_w),
-        decay * s_over_w,
-        -a * decay * s_over_w,
-        decay * (c - half_b * s_over_w),
-    )
-
-
 def _step_towards(current: Array, target: Array, max_step: Array) -> Array:
     up = target > current + max_step
     down = target < current - max_step
@@ -126,7 +116,7 @@ def simulate_batch(  # noqa: PLR0915 - one pass mirrors the scalar code line by 
     disturbance: BatchDisturbance | None = None,
     keep_errors: bool = False,
 ) -> BatchResult:
-    """Run N rovers in lock-step as :func:`rover_driver.simulation.simulate` runs one."""
+    """Run N rovers in lock-step as :func:`rover_driver.app.simulation.simulate` runs one."""
     n = len(gains)
     dt = 1.0 / rate_hz
     steps = round(duration_s * rate_hz)
@@ -137,7 +127,8 @@ def simulate_batch(  # noqa: PLR0915 - one pass mirrors the scalar code line by 
     initial = InitialState(base.differentiator.initial_state)
     if initial is InitialState.AUTO:
         initial = InitialState.ZERO if mode is HeadingMode.PAPER else InitialState.FIRST_INPUT
-    phi11, phi12, phi21, phi22 = _transition(gains.bandwidth_R, dt)
+    # the controller steps with the elapsed pose time, k·dt − (k−1)·dt, as the cycle does
+    phis: dict[float, Transition] = {}
     dist = disturbance or BatchDisturbance.none(n)
     rngs = [np.random.default_rng(int(seed)) for seed in dist.seeds]
     noisy = bool(np.any(dist.v_noise_std_mps > 0) or np.any(dist.omega_noise_std_radps > 0))
@@ -156,11 +147,8 @@ def simulate_batch(  # noqa: PLR0915 - one pass mirrors the scalar code line by 
     max_omega = np.zeros(n)
     saturated = np.zeros(n)
     errors: list[Array] = []
-    r, half_track, w_max = (
-        vehicle.wheel_radius_m,
-        0.5 * vehicle.track_width_m,
-        vehicle.max_wheel_speed_radps,
-    )
+    r, track, w_max = vehicle.wheel_radius_m, vehicle.track_width_m, vehicle.max_wheel_speed_radps
+    half_track = 0.5 * track
     err = np.zeros(n)
     for k in range(steps + 1):
         ref = trajectory.sample(k * dt)
@@ -202,11 +190,13 @@ def simulate_batch(  # noqa: PLR0915 - one pass mirrors the scalar code line by 
         else:
             if k == 0 and initial is InitialState.FIRST_INPUT:
                 x1 = theta_d.copy()
-            error = x1 - theta_d
-            x1_new = theta_d + phi11 * error + phi12 * x2
-            x2 = phi21 * error + phi22 * x2
+            pose_dt = dt if k == 0 else k * dt - (k - 1) * dt
+            phi = phis.get(pose_dt)
+            if phi is None:
+                phi = phis[pose_dt] = transition(gains.bandwidth_R, pose_dt, np)
+            x1_new, x2 = phi.step(x1, x2, theta_d)
             zoh = discretisation is Discretisation.ZOH
-            theta_d_dot = x2 if zoh else (x1_new - x1) / dt
+            theta_d_dot = x2 if zoh else (x1_new - x1) / pose_dt
             x1 = x1_new
         s3 = theta_e
         omega = (
@@ -229,12 +219,10 @@ def simulate_batch(  # noqa: PLR0915 - one pass mirrors the scalar code line by 
         )
         new_v = _step_towards(last_v, tv, v_step)
         new_w = _step_towards(last_omega, tw, np.full(n, vehicle.max_yaw_accel_radps2 * dt))
-        left = (new_v - new_w * half_track) / r
-        right = (new_v + new_w * half_track) / r
+        left, right = wheel_speeds(new_v, new_w, r, track)
         broken = (np.abs(left) > w_max) | (np.abs(right) > w_max)
         if np.any(broken):
-            last_left = (last_v - last_omega * half_track) / r
-            last_right = (last_v + last_omega * half_track) / r
+            last_left, last_right = wheel_speeds(last_v, last_omega, r, track)
             fraction = np.minimum(
                 _fraction_within(last_left, left, w_max), _fraction_within(last_right, right, w_max)
             )
@@ -261,16 +249,7 @@ def simulate_batch(  # noqa: PLR0915 - one pass mirrors the scalar code line by 
                     for g, s in zip(rngs, dist.omega_noise_std_radps, strict=True)
                 ]
             )
-        pv, pw = new_v + dv, new_w + dw
-        half_turn = 0.5 * pw * dt
-        small = np.abs(half_turn) < 1e-4
-        with np.errstate(divide="ignore", invalid="ignore"):
-            sinc = np.where(small, 1.0 - half_turn * half_turn / 6.0, np.sin(half_turn) / half_turn)
-        distance = pv * dt * sinc
-        mid = theta_plant + half_turn
-        x = x + distance * np.cos(mid)
-        y = y + distance * np.sin(mid)
-        theta_plant = theta_plant + pw * dt
+        x, y, theta_plant = unicycle.advance(x, y, theta_plant, new_v + dv, new_w + dw, dt, np)
     samples = steps + 1
     return BatchResult(
         rms_error_m=np.sqrt(sum_sq / samples),

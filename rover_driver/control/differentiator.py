@@ -32,7 +32,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import Any
 
+from rover_driver.control.xp import SCALAR, Real
 from rover_driver.params import param
 
 
@@ -71,24 +73,33 @@ class DifferentiatorParams:
 
 @dataclass(frozen=True, slots=True)
 class Transition:
-    """Φ(dt) = e^{A·dt} of eq. 23."""
+    """Φ(dt) = e^{A·dt} of eq. 23 (floats, or arrays of one entry per rover)."""
 
-    phi11: float
-    phi12: float
-    phi21: float
-    phi22: float
+    phi11: Real
+    phi12: Real
+    phi21: Real
+    phi22: Real
+
+    def step(self, x1: Real, x2: Real, signal: Real) -> tuple[Real, Real]:
+        """(x1', x2') after one step with ``signal`` held: e = x1 − n,
+        x1' = n + Φ11·e + Φ12·x2, x2' = Φ21·e + Φ22·x2 (the exact solution of eq. 23)."""
+        p: Any = self
+        error: Any = x1 - signal
+        return signal + p.phi11 * error + p.phi12 * x2, p.phi21 * error + p.phi22 * x2
 
 
-def transition(bandwidth_R: float, dt: float) -> Transition:
+def transition(bandwidth_R: Real, dt: float, xp: Any = SCALAR) -> Transition:
     """Closed-form e^{A·dt} for A = [[0, 1], [−2R², −R]]:
-    e^{At} = e^{σt}·(cos(ω_d t)·I + sin(ω_d t)/ω_d·(A − σI)), σ = −R/2, ω_d = R√7/2."""
-    sigma = -0.5 * bandwidth_R
-    omega_d = 0.5 * math.sqrt(7.0) * bandwidth_R
-    decay = math.exp(sigma * dt)
-    c = math.cos(omega_d * dt)
-    s_over_w = math.sin(omega_d * dt) / omega_d
-    a = 2.0 * bandwidth_R * bandwidth_R
-    half_b = 0.5 * bandwidth_R
+    e^{At} = e^{σt}·(cos(ω_d t)·I + sin(ω_d t)/ω_d·(A − σI)), σ = −R/2, ω_d = R√7/2.
+    ``xp``: numpy for an array of R (see :mod:`rover_driver.control.xp`)."""
+    R: Any = bandwidth_R
+    sigma = -0.5 * R
+    omega_d = 0.5 * math.sqrt(7.0) * R
+    decay = xp.exp(sigma * dt)
+    c = xp.cos(omega_d * dt)
+    s_over_w = xp.sin(omega_d * dt) / omega_d
+    a = 2.0 * R * R
+    half_b = 0.5 * R
     return Transition(
         phi11=decay * (c + half_b * s_over_w),
         phi12=decay * s_over_w,
@@ -127,7 +138,7 @@ class LinearDifferentiator:
         self._initial_state = initial_state
         self._discretisation = discretisation
         self._cached_dt = -1.0
-        self._phi = transition(bandwidth_R, 0.0)
+        self._phi: Transition = transition(bandwidth_R, 0.0)
         self.reset()
 
     def reset(self, value: float | None = None) -> None:
@@ -162,12 +173,8 @@ class LinearDifferentiator:
         if dt != self._cached_dt:
             self._phi = transition(self._R, dt)
             self._cached_dt = dt
-        phi = self._phi
-        error = self.x1 - signal
         x1_old = self.x1
-        x2 = self.x2
-        self.x1 = signal + phi.phi11 * error + phi.phi12 * x2
-        self.x2 = phi.phi21 * error + phi.phi22 * x2
+        self.x1, self.x2 = self._phi.step(x1_old, self.x2, signal)
         if self._discretisation is Discretisation.ZOH:
             self.derivative = self.x2
         else:

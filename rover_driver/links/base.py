@@ -1,44 +1,196 @@
-"""The protocol every link implements, the base class that owns the shared part, and the
-literal registry of link kinds (loaded lazily, as python-can's ``BACKENDS``).
+"""What every link shares: the registry of link kinds, the receive loop, the pose slot,
+health and counters.
 
 A link connects the driver to the vehicle. The control loop only ever calls the
-non-blocking methods below; reception runs on the link's own thread and leaves the latest
-valid pose in a slot:
+non-blocking methods of :class:`LinkBase`: :meth:`~LinkBase.latest_pose` (the newest valid
+pose and when it arrived), :meth:`~LinkBase.send` (a setpoint in the link's own command
+type: wheel speeds on CAN, a twist on MAVLink), :meth:`~LinkBase.send_status`,
+:meth:`~LinkBase.problem` / :meth:`~LinkBase.health` and :meth:`~LinkBase.close`.
 
-* :meth:`Link.latest_pose` — the newest valid pose and when it arrived (never blocks);
-* :meth:`Link.send` — a setpoint in the link's own command type (wheel speeds on CAN,
-  a twist on MAVLink);
-* :meth:`Link.send_status` — the driver's state, for the vehicle's heartbeat;
-* :meth:`Link.health` — counters and ages for logs and the failsafe;
-* :meth:`Link.close` — idempotent; also via ``with``.
+Shaped like python-can's ``BusABC``: the base class owns the receive loop
+(:class:`ReceiveLoop`: on its own thread, or drained by :meth:`LinkBase.poll` in lock-step
+runs) and each transport implements only ``_open``, ``_close``, ``_receive_one`` (take one
+frame or message off the wire, hand what it means to ``_deliver_pose`` / ``_reject``),
+``_send_command`` and ``_send_status``. The simulator's bus nodes reuse the same
+:class:`ReceiveLoop`.
 
-Backends subclass :class:`LinkBase` and implement ``_open``, ``_send_command``,
-``_send_status`` and ``_close``; their receive path calls :meth:`LinkBase._deliver_pose`,
-:meth:`LinkBase._reject` and :meth:`LinkBase._count_received`.
+Link kinds are a literal registry (:data:`LINK_KINDS`, loaded lazily as python-can's
+``BACKENDS``): kind → the module and class of its ``[link.<kind>]`` parameters (cheap to
+import: config validation never loads a transport library) and of its link.
 """
 
 from __future__ import annotations
 
 import importlib
+import logging
 import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Any, ClassVar, Protocol, Self
+from typing import Any, ClassVar, Literal, Protocol, Self
 
 from rover_driver.errors import LinkError
 from rover_driver.links.pose_gate import PoseGate
 from rover_driver.types import DriverState, Pose2D, Twist, WheelSpeeds
 
-Command = Twist | WheelSpeeds
+log = logging.getLogger(__name__)
 
-#: kind → "module:Class", imported only when that kind is opened
-LINK_KINDS: dict[str, str] = {
-    "can": "rover_driver.links.can:CanLink",
-    "mavlink": "rover_driver.links.mavlink:MavlinkLink",
+Command = Twist | WheelSpeeds
+#: "thread": a receive thread per link; "poll": the caller drains the wire with poll()
+ReceiveMode = Literal["thread", "poll"]
+#: how long one blocking receive waits; bounds how long stopping a receive loop takes
+RECEIVE_POLL_S = 0.05
+
+
+@dataclass(frozen=True, slots=True)
+class LinkKind:
+    """One registry entry: ``module:Class`` of the kind's parameters and of its link."""
+
+    params: str
+    link: str
+
+
+#: the literal registry of link kinds; a new kind is one line here and its two modules
+LINK_KINDS: dict[str, LinkKind] = {
+    "can": LinkKind("rover_driver.links.can:CanLinkParams", "rover_driver.links.can_link:CanLink"),
+    "mavlink": LinkKind(
+        "rover_driver.links.mavlink:MavlinkLinkParams",
+        "rover_driver.links.mavlink_link:MavlinkLink",
+    ),
 }
+
+
+@dataclass(frozen=True, slots=True)
+class LinkNeeds:
+    """What the service will ask of a link, checked against its protocol at config time."""
+
+    rate_hz: float  # setpoints per second
+    max_wheel_speed_radps: float  # the fastest wheel the vehicle limits allow
+
+
+class LinkParams(Protocol):
+    """What each kind's ``[link.<kind>]`` parameter dataclass offers besides its keys."""
+
+    def problems(self, needs: LinkNeeds) -> list[str]:
+        """Why this link cannot carry ``needs`` (each names the keys involved); [] if it can."""
+        ...
+
+    @property
+    def expected_pose_rate_hz(self) -> float | None:
+        """The pose rate this config asks the vehicle for, if the link asks for one."""
+        ...
+
+    @property
+    def in_process_bus(self) -> bool:
+        """The bus only reaches this process (python-can's ``virtual``): the in-process
+        simulated rover can sit on it, and nothing outside can."""
+        ...
+
+
+@dataclass(frozen=True)
+class LinkSetup:
+    """What the assembly layer hands every link besides its parameters."""
+
+    clock: Callable[[], float] = time.monotonic
+    receive: ReceiveMode = "thread"
+    #: the vehicle's wheel limit (None: not given): a link that carries wheel speeds refuses
+    #: it when its protocol cannot carry it
+    max_wheel_speed_radps: float | None = None
+
+
+def _load(target: str) -> Any:
+    module_name, _, name = target.partition(":")
+    return getattr(importlib.import_module(module_name), name)
+
+
+def _entry(kind: str) -> LinkKind:
+    try:
+        return LINK_KINDS[kind]
+    except KeyError:
+        raise LinkError(f"unknown link kind {kind!r}; known: {', '.join(LINK_KINDS)}") from None
+
+
+def params_class(kind: str) -> type:
+    """The ``[link.<kind>]`` parameter dataclass (its module imports no transport library)."""
+    cls: type = _load(_entry(kind).params)
+    return cls
+
+
+def link_class(kind: str) -> type[LinkBase]:
+    """The link class registered for ``kind`` (imported on first use)."""
+    cls: type[LinkBase] = _load(_entry(kind).link)
+    return cls
+
+
+def make_link(kind: str, params: LinkParams, setup: LinkSetup | None = None) -> LinkBase:
+    """A link of ``kind`` built from its validated parameter dataclass."""
+    return link_class(kind).create(params, setup or LinkSetup())
+
+
+class ReceiveLoop:
+    """Calls ``receive_one(timeout_s)`` over and over: on a daemon thread (``"thread"``),
+    or until nothing is waiting each time :meth:`poll` is called (``"poll"``).
+
+    ``receive_one`` returns True when it took something off the wire; a
+    :class:`LinkError` it raises goes to ``on_error`` and the thread waits one
+    ``timeout_s`` before trying again (a dead bus fails at once on every call: no spin).
+    """
+
+    #: at most this many items per poll(), so a flooded bus cannot hold the caller forever
+    MAX_PER_POLL = 10_000
+
+    def __init__(
+        self,
+        receive_one: Callable[[float], bool],
+        on_error: Callable[[LinkError], None],
+        *,
+        name: str,
+        mode: ReceiveMode = "thread",
+        timeout_s: float = RECEIVE_POLL_S,
+    ) -> None:
+        self.mode = mode
+        self._receive_one = receive_one
+        self._on_error = on_error
+        self._name = name
+        self._timeout_s = timeout_s
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        if self.mode != "thread" or self._thread is not None:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name=self._name, daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            self._thread = None
+
+    def poll(self) -> int:
+        """Receive everything waiting now (poll mode); how many items."""
+        count = 0
+        while count < self.MAX_PER_POLL:
+            try:
+                if not self._receive_one(0.0):
+                    break
+            except LinkError as exc:
+                self._on_error(exc)
+                break
+            count += 1
+        return count
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self._receive_one(self._timeout_s)
+            except LinkError as exc:
+                self._on_error(exc)
+                self._stop.wait(self._timeout_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,27 +224,24 @@ class LinkHealth:
         return sum(self.rejected.values())
 
 
-class Link(Protocol):
-    kind: ClassVar[str]
-    command_type: ClassVar[type]
-
-    def open(self) -> None: ...
-    def latest_pose(self) -> PoseSample | None: ...
-    def send(self, command: Command) -> None: ...
-    def send_status(self, state: DriverState) -> None: ...
-    def health(self) -> LinkHealth: ...
-    def problem(self) -> str: ...
-    def close(self) -> None: ...
-
-
 class LinkBase:
-    """Thread-safe pose slot, counters and health shared by every backend."""
+    """Thread-safe pose slot, counters, health and the receive loop of every backend."""
 
     kind: ClassVar[str] = "base"
     command_type: ClassVar[type] = WheelSpeeds
 
-    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
-        self._clock = clock
+    @classmethod
+    def create(cls, params: LinkParams, setup: LinkSetup) -> Self:
+        """The link for ``params`` (each kind checks they are its own)."""
+        raise NotImplementedError
+
+    def __init__(self, setup: LinkSetup | None = None) -> None:
+        setup = setup or LinkSetup()
+        self._clock = setup.clock
+        self.receive_mode: ReceiveMode = setup.receive
+        self._receiver = ReceiveLoop(
+            self._receive_one, self._on_receive_error, name=f"{self.kind} rx", mode=setup.receive
+        )
         self._lock = threading.Lock()
         self._pose_arrived = threading.Condition(self._lock)
         self._latest: PoseSample | None = None
@@ -106,8 +255,9 @@ class LinkBase:
         self._vehicle_state = "unknown"
         self._vehicle_state_s: float | None = None
         self._is_open = False
-        #: called with (direction "rx"/"tx", record) for every frame or message on the wire
-        self.wire_tap: Callable[[str, dict[str, Any]], None] | None = None
+        #: called with (direction "rx"/"tx", record) for every frame or message on the wire;
+        #: the record is the link's typed wire record (a NamedTuple)
+        self.wire_tap: Callable[[str, Any], None] | None = None
         #: plausibility checks on poses before they reach the slot (set by the stack)
         self.pose_gate: PoseGate | None = None
 
@@ -118,6 +268,11 @@ class LinkBase:
             return
         self._open()
         self._is_open = True
+        self._receiver.start()
+
+    def poll(self) -> int:
+        """Take every frame or message waiting on the wire now (``receive = "poll"``)."""
+        return self._receiver.poll() if self._is_open else 0
 
     def latest_pose(self) -> PoseSample | None:
         with self._lock:
@@ -162,6 +317,14 @@ class LinkBase:
         if self._is_open:
             self._send_status(state)
 
+    def describe(self) -> str:
+        """Where this link goes, in one line (for ``link-check``)."""
+        return self.kind
+
+    def report(self) -> list[str]:
+        """What the link learned of the vehicle while opening, as lines (``link-check``)."""
+        return []
+
     def problem(self) -> str:
         """Why the link is unhealthy right now, or "" when it is healthy.
 
@@ -200,6 +363,7 @@ class LinkBase:
         if not self._is_open:
             return
         self._is_open = False
+        self._receiver.stop()
         self._close()
 
     def __enter__(self) -> Self:
@@ -249,6 +413,10 @@ class LinkBase:
                 self._bus_errors += 1
             self._failure = detail
 
+    def _on_receive_error(self, exc: LinkError) -> None:
+        self._set_failure(str(exc))
+        log.warning("%s link: %s", self.kind, exc)
+
     def _set_vehicle_state(self, state: str) -> None:
         now = self._clock()
         with self._lock:
@@ -265,6 +433,11 @@ class LinkBase:
     def _open(self) -> None:
         raise NotImplementedError
 
+    def _receive_one(self, timeout_s: float) -> bool:
+        """Take one frame or message off the wire (waiting up to ``timeout_s``) and act on
+        it; True if there was one. Raises LinkError when the transport fails."""
+        raise NotImplementedError
+
     def _send_command(self, command: Command) -> None:
         raise NotImplementedError
 
@@ -273,19 +446,3 @@ class LinkBase:
 
     def _close(self) -> None:
         raise NotImplementedError
-
-
-def link_class(kind: str) -> type[LinkBase]:
-    """The link class registered for ``kind`` (imported on first use)."""
-    try:
-        target = LINK_KINDS[kind]
-    except KeyError:
-        raise LinkError(f"unknown link kind {kind!r}; known: {', '.join(LINK_KINDS)}") from None
-    module_name, _, class_name = target.partition(":")
-    cls: type[LinkBase] = getattr(importlib.import_module(module_name), class_name)
-    return cls
-
-
-def make_link(kind: str, params: Any, **kwargs: Any) -> LinkBase:
-    """A link of ``kind`` built from its validated parameter dataclass."""
-    return link_class(kind)(params, **kwargs)

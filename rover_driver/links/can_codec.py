@@ -19,25 +19,23 @@ The pose is one sample split over two frames that carry the same counter value:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from enum import IntEnum, StrEnum
 from importlib import resources
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import anycrc
 import cantools
 import cantools.database
 
 from rover_driver.errors import ConfigError, LinkError
-from rover_driver.params import param
+from rover_driver.links.can import DBC_BASE_ID, CanIds
 
 FRAME_LENGTH = 8
 COUNTER_MODULO = 16
 #: the pose's MeasTime signal is a 32-bit microsecond count: it wraps every 71.6 minutes
 MEAS_TIME_WRAP_US = 1 << 32
 _CRC = anycrc.Model("CRC8-SAE-J1850")  # C implementation: 0.3 µs a frame
-#: the base id the DBC's frame ids are written for
-DBC_BASE_ID = 0x100
 
 
 class FrameKind(StrEnum):
@@ -59,6 +57,18 @@ _DBC_NAMES = {
     FrameKind.WHEEL_SETPOINT: "DriverWheelSetpoint",
     FrameKind.DRIVER_HEARTBEAT: "DriverHeartbeat",
 }
+
+
+#: the frames each end sends
+VEHICLE_FRAMES = frozenset(
+    {
+        FrameKind.POSE_POSITION,
+        FrameKind.POSE_HEADING,
+        FrameKind.WHEEL_FEEDBACK,
+        FrameKind.VEHICLE_STATUS,
+    }
+)
+DRIVER_FRAMES = frozenset({FrameKind.WHEEL_SETPOINT, FrameKind.DRIVER_HEARTBEAT})
 
 
 class Rejection(StrEnum):
@@ -94,30 +104,40 @@ class CanFrame:
     is_remote_frame: bool = False
 
 
+@dataclass(frozen=True, slots=True)
+class CanFrameRecord:
+    """A frame as the log records it (``/can/rx``, ``/can/tx``)."""
+
+    schema_title: ClassVar[str] = "rover_driver.CanFrame"
+
+    id: int
+    extended: bool
+    error_frame: bool
+    remote_frame: bool
+    dlc: int
+    data: str  # the payload as hex
+
+    @classmethod
+    def of(cls, frame: CanFrame) -> CanFrameRecord:
+        return cls(
+            frame.arbitration_id,
+            frame.is_extended_id,
+            frame.is_error_frame,
+            frame.is_remote_frame,
+            len(frame.data),
+            frame.data.hex(),
+        )
+
+    def frame(self) -> CanFrame:
+        return CanFrame(self.id, bytes.fromhex(self.data), self.extended)
+
+
 class Decoded(NamedTuple):
     """A frame that passed every per-frame check: its kind, counter and scaled signals."""
 
     kind: FrameKind
     counter: int
     signals: dict[str, float]
-
-
-@dataclass(frozen=True, slots=True)
-class CanIds:
-    """The 11-bit CAN ids of the protocol's frames. 0 means ``base_id`` + the DBC offset."""
-
-    base_id: int = param(
-        DBC_BASE_ID,
-        ge=0,
-        le=0x7C0,
-        description="node base id; frames sit at base + 0x10..0x13 and base + 0x20..0x21",
-    )
-    pose_position_id: int = param(0, ge=0, le=0x7FF, description="RoverPosePosition id")
-    pose_heading_id: int = param(0, ge=0, le=0x7FF, description="RoverPoseHeading id")
-    wheel_feedback_id: int = param(0, ge=0, le=0x7FF, description="RoverWheelFeedback id")
-    vehicle_status_id: int = param(0, ge=0, le=0x7FF, description="RoverStatus id")
-    wheel_setpoint_id: int = param(0, ge=0, le=0x7FF, description="DriverWheelSetpoint id")
-    driver_heartbeat_id: int = param(0, ge=0, le=0x7FF, description="DriverHeartbeat id")
 
 
 def load_database() -> Any:
@@ -271,11 +291,6 @@ class CounterSource:
         value = self._next[kind]
         self._next[kind] = (value + 1) % COUNTER_MODULO
         return value
-
-
-def can_id_fields() -> tuple[str, ...]:
-    """The names of the per-frame id fields of :class:`CanIds`."""
-    return tuple(f.name for f in fields(CanIds) if f.name != "base_id")
 
 
 _DIRECTION = {

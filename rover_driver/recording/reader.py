@@ -20,8 +20,10 @@ from mcap.exceptions import McapError
 from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
+from rover_driver.control.cycle import ControlRow
 from rover_driver.errors import RecordingError
 from rover_driver.recording import topics
+from rover_driver.recording.schema import from_json
 from rover_driver.tracking import TrackingTrace
 
 _LEVELS = {Log.Level.INFO: "info", Log.Level.WARNING: "warning", Log.Level.ERROR: "error"}
@@ -35,7 +37,7 @@ class LogContents:
     counts: Counter[str] = field(default_factory=Counter)
     schemas: dict[str, str] = field(default_factory=dict)  # topic → schema name
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
-    control: list[dict[str, Any]] = field(default_factory=list)
+    control: list[ControlRow] = field(default_factory=list)
     control_ns: list[int] = field(default_factory=list)
     logs: list[tuple[int, str, str]] = field(default_factory=list)  # (log_time_ns, level, text)
     wire: list[tuple[int, str, dict[str, Any]]] = field(default_factory=list)
@@ -56,30 +58,11 @@ class LogContents:
         return data
 
     def tracking_trace(self) -> TrackingTrace:
-        """The TRACKING periods as a trace (for plots and summaries)."""
-        import numpy as np  # noqa: PLC0415
-
-        names = (
-            "trajectory_t",
-            "x",
-            "y",
-            "theta",
-            "x_ref",
-            "y_ref",
-            "theta_d",
-            "theta_d_dot",
-            "theta_e",
-            "v",
-            "omega",
-        )
-        rows = [
-            [float(row[n]) for n in names]
-            for row in self.control
-            if row.get("state") == "TRACKING" and row.get("x_ref") is not None
-        ]
-        if not rows:
+        """The tracked periods as a trace (for plots and summaries)."""
+        trace = TrackingTrace.from_rows(self.control)
+        if trace.t.size == 0:
             raise RecordingError(f"{self.path}: the log has no tracked periods")
-        return TrackingTrace(*np.asarray(rows, dtype=np.float64).T)
+        return trace
 
 
 def read_log(
@@ -126,7 +109,7 @@ def _take_message(contents: LogContents, channel: Channel, message: Message, wir
     contents.first_ns = ns if contents.first_ns is None else min(contents.first_ns, ns)
     contents.last_ns = ns if contents.last_ns is None else max(contents.last_ns, ns)
     if topic == topics.CONTROL:
-        contents.control.append(json.loads(message.data))
+        contents.control.append(from_json(ControlRow, json.loads(message.data)))
         contents.control_ns.append(ns)
     elif topic == topics.HEALTH:
         contents.last_health = json.loads(message.data)
@@ -134,5 +117,5 @@ def _take_message(contents: LogContents, channel: Channel, message: Message, wir
         entry = Log()
         entry.ParseFromString(message.data)
         contents.logs.append((ns, _LEVELS.get(entry.level, "info"), entry.message))
-    elif wire and topic in (topics.CAN_RX, topics.CAN_TX, topics.MAVLINK_RX, topics.MAVLINK_TX):
+    elif wire and topic.endswith(("/rx", "/tx")):
         contents.wire.append((ns, topic, json.loads(message.data)))

@@ -1,18 +1,19 @@
 """The MCAP recorder: one file per run, written on its own thread.
 
-The service hands every period, event and wire frame to :class:`McapRecorder` through a
-bounded queue (``put_nowait``: a full queue drops the item and counts it, it never blocks
-the loop). The writer thread turns them into messages (topics in
-:mod:`rover_driver.recording.topics`), registers each schema and channel on first use (as
-``mcap-protobuf-support`` does; protobuf schemas are registered with its
-``register_schema``), and closes the open chunk at least every ``flush_interval_s`` so a
-killed process loses at most that much. A clean close writes the chunk index and
-statistics. Chunks are zstd (or lz4) compressed.
+The service hands every period (its :class:`~rover_driver.control.cycle.ControlRow`),
+event and wire record to :class:`McapRecorder` through a bounded queue (``put_nowait``: a
+full queue drops the item and counts it, it never blocks the loop). Each queued item is a
+small typed record; the writer thread dispatches on its type, turns it into messages
+(topics in :mod:`rover_driver.recording.topics`, JSON schemas generated from the record
+types by :mod:`rover_driver.recording.schema`), registers each schema once and each channel
+on first use (as ``mcap-protobuf-support`` does; protobuf schemas with its
+``register_schema``), numbers each channel's messages, and closes the open chunk at least
+every ``flush_interval_s`` so a killed process loses at most that much. A clean close
+writes the chunk index and statistics. Chunks are zstd (or lz4) compressed.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import math
@@ -20,10 +21,9 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, NamedTuple
 
 from foxglove_schemas_protobuf.Color_pb2 import Color
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
@@ -41,37 +41,22 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
 
 from rover_driver import __version__
+from rover_driver.control.cycle import ControlRow
 from rover_driver.errors import RecordingError
 from rover_driver.links.base import LinkHealth
-from rover_driver.params import param
 from rover_driver.recording import topics
-from rover_driver.service import Period
+from rover_driver.recording.params import RecordingParams
+from rover_driver.recording.schema import as_json
 from rover_driver.types import Pose2D
 
 log = logging.getLogger(__name__)
 
-_COMPRESSION = {
+_COMPRESSION = {  # the keys are RecordingParams.compression's choices
     "zstd": CompressionType.ZSTD,
     "lz4": CompressionType.LZ4,
     "none": CompressionType.NONE,
 }
 _LOG_LEVELS = {"info": Log.Level.INFO, "warning": Log.Level.WARNING, "error": Log.Level.ERROR}
-
-
-@dataclass(frozen=True, slots=True)
-class RecordingParams:
-    """``[recording]``: where and how runs are logged."""
-
-    enabled: bool = param(True, description="write an MCAP log of every run")
-    directory: str = param("logs", description="folder for the logs; relative: from the cwd")
-    compression: str = param("zstd", choices=tuple(_COMPRESSION), description="chunk compression")
-    queue_size: int = param(
-        20_000, ge=100, le=10_000_000, description="items waiting for the writer; more drop"
-    )
-    flush_interval_s: float = param(
-        1.0, unit="s", gt=0.0, le=10.0, description="close the open chunk at least this often"
-    )
-    raw_wire: bool = param(True, description="record every CAN frame / MAVLink message")
 
 
 def log_file_name(start: datetime) -> str:
@@ -87,8 +72,38 @@ def _yaw_quaternion(theta: float) -> Quaternion:
     return Quaternion(x=0.0, y=0.0, z=math.sin(0.5 * theta), w=math.cos(0.5 * theta))
 
 
-def _number(value: float | None) -> float | None:
-    return None if value is None or not math.isfinite(value) else float(value)
+# --- what the queue carries: one typed record per kind of item --------------------------
+
+
+class _Period(NamedTuple):
+    log_ns: int
+    row: ControlRow
+
+
+class _Event(NamedTuple):
+    log_ns: int
+    level: str
+    text: str
+
+
+class _Plan(NamedTuple):
+    log_ns: int
+    start: Pose2D
+    points: list[tuple[float, float]]
+
+
+class _Health(NamedTuple):
+    log_ns: int
+    health: LinkHealth
+
+
+class _Wire(NamedTuple):
+    log_ns: int
+    topic: str
+    record: Any  # a link's wire record (NamedTuple)
+
+
+_Item = _Period | _Event | _Plan | _Health | _Wire
 
 
 class McapRecorder:
@@ -111,7 +126,7 @@ class McapRecorder:
         self.dropped = 0
         self.written = 0
         self.error = ""
-        self._queue: queue.Queue[tuple[Any, ...] | None] = queue.Queue(params.queue_size)
+        self._queue: queue.Queue[_Item | None] = queue.Queue(params.queue_size)
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             self._file: IO[bytes] = path.open("wb")
@@ -129,23 +144,32 @@ class McapRecorder:
             },
         )
         self._channels: dict[str, int] = {}
+        self._schemas: dict[bytes, int] = {}  # one schema record per distinct schema
+        self._sequence: dict[int, int] = {}  # per channel
+        self._write_item = {
+            _Period: self._write_period,
+            _Event: self._write_event,
+            _Plan: self._write_plan,
+            _Health: self._write_health,
+            _Wire: self._write_wire,
+        }
         self._closed = False
         self._thread = threading.Thread(target=self._run, name="mcap recorder", daemon=True)
         self._thread.start()
 
     # --- the service's Recorder protocol (called from the control loop) -----------------
 
-    def record(self, period: Period) -> None:
-        self._put(("period", self._now_ns(), period))
+    def record(self, row: ControlRow) -> None:
+        self._put(_Period(self._now_ns(), row))
 
     def event(self, now_s: float, text: str, level: str = "info") -> None:
-        self._put(("log", self._ns(now_s), level, text))
+        self._put(_Event(self._ns(now_s), level, text))
 
     def plan(self, now_s: float, start: Pose2D, points: list[tuple[float, float]]) -> None:
-        self._put(("plan", self._ns(now_s), start, points))
+        self._put(_Plan(self._ns(now_s), start, points))
 
     def health(self, now_s: float, health: LinkHealth) -> None:
-        self._put(("health", self._ns(now_s), health))
+        self._put(_Health(self._ns(now_s), health))
 
     def close(self) -> None:
         if self._closed:
@@ -162,9 +186,10 @@ class McapRecorder:
 
     # --- links' wire taps (any thread) ---------------------------------------------------
 
-    def wire(self, topic: str, record: dict[str, Any]) -> None:
+    def wire(self, topic: str, record: Any) -> None:
+        """A link's typed wire record (``/<kind>/rx`` or ``/<kind>/tx``)."""
         if self.params.raw_wire:
-            self._put(("wire", self._now_ns(), topic, record))
+            self._put(_Wire(self._now_ns(), topic, record))
 
     # --- internals ----------------------------------------------------------------------
 
@@ -174,7 +199,7 @@ class McapRecorder:
     def _now_ns(self) -> int:
         return self._ns(self._clock())
 
-    def _put(self, item: tuple[Any, ...]) -> None:
+    def _put(self, item: _Item) -> None:
         if self._closed or self.error:
             return
         try:
@@ -189,17 +214,17 @@ class McapRecorder:
                 try:
                     item = self._queue.get(timeout=self.params.flush_interval_s)
                 except queue.Empty:
-                    item = ()
+                    item = ()  # type: ignore[assignment]
                 if item is None:
                     break
                 if item:
-                    self._write(item)
+                    self._write_item[type(item)](item)  # type: ignore[operator]
                 if time.monotonic() - last_flush >= self.params.flush_interval_s:
                     self._writer.flush()
                     last_flush = time.monotonic()
             self._writer.finish()
-        except (OSError, ValueError) as exc:
-            self.error = f"{self.path}: writing the log failed: {exc}"
+        except Exception as exc:
+            self.error = f"{self.path}: writing the log failed: {type(exc).__name__}: {exc}"
             log.error("%s; the run goes on without recording", self.error)
         finally:
             try:
@@ -207,7 +232,22 @@ class McapRecorder:
             except OSError as exc:
                 self.error = self.error or f"{self.path}: closing the log failed: {exc}"
 
-    def _channel(self, topic: str, message: Any = None) -> int:
+    def _schema_id(self, name: str, encoding: str, data: bytes) -> int:
+        key = b"%s\0%s\0%s" % (name.encode(), encoding.encode(), data)
+        schema_id = self._schemas.get(key)
+        if schema_id is None:
+            schema_id = self._writer.register_schema(name=name, encoding=encoding, data=data)
+            self._schemas[key] = schema_id
+        return schema_id
+
+    def _json_schema(self, topic: str, record: Any) -> bytes:
+        if topic == topics.CONTROL:
+            return topics.control_schema()
+        if topic == topics.HEALTH:
+            return topics.health_schema()
+        return topics.wire_schema(type(record))
+
+    def _channel(self, topic: str, message: Any = None, record: Any = None) -> int:
         channel = self._channels.get(topic)
         if channel is not None:
             return channel
@@ -215,90 +255,61 @@ class McapRecorder:
             schema = register_schema(self._writer, type(message))
             channel = self._writer.register_channel(topic, "protobuf", schema)
         else:
-            schema = self._writer.register_schema(
-                name=json.loads(topics.JSON_SCHEMAS[topic])["title"],
-                encoding="jsonschema",
-                data=topics.JSON_SCHEMAS[topic],
-            )
+            data = self._json_schema(topic, record)
+            schema = self._schema_id(json.loads(data)["title"], "jsonschema", data)
             channel = self._writer.register_channel(topic, "json", schema)
         self._channels[topic] = channel
         return channel
 
-    def _add(self, topic: str, log_ns: int, message: Any = None, data: bytes = b"") -> None:
-        channel = self._channel(topic, message)
+    def _add(
+        self, topic: str, log_ns: int, message: Any = None, data: bytes = b"", record: Any = None
+    ) -> None:
+        channel = self._channel(topic, message, record)
         payload = message.SerializeToString() if message is not None else data
-        self._writer.add_message(channel, log_time=log_ns, data=payload, publish_time=log_ns)
+        sequence = self._sequence.get(channel, 0)
+        self._sequence[channel] = sequence + 1
+        self._writer.add_message(
+            channel, log_time=log_ns, data=payload, publish_time=log_ns, sequence=sequence
+        )
         self.written += 1
 
-    def _json(self, topic: str, log_ns: int, record: dict[str, Any]) -> None:
-        self._add(topic, log_ns, data=json.dumps(record, separators=(",", ":")).encode())
+    def _json(self, topic: str, log_ns: int, record: Any, data: bytes | None = None) -> None:
+        self._add(topic, log_ns, data=as_json(record) if data is None else data, record=record)
 
-    def _write(self, item: tuple[Any, ...]) -> None:
-        kind, log_ns = item[0], item[1]
-        if kind == "period":
-            self._write_period(log_ns, item[2])
-        elif kind == "log":
-            level, text = item[2], item[3]
-            message = Log(
-                timestamp=_stamp(log_ns),
-                level=_LOG_LEVELS.get(level, Log.Level.INFO),
-                message=text,
-                name="rover_driver",
-            )
-            self._add(topics.LOG, log_ns, message)
-        elif kind == "plan":
-            self._write_plan(log_ns, item[2], item[3])
-        elif kind == "health":
-            health: LinkHealth = item[2]
-            record = {
-                **dataclasses.asdict(health),
-                "frames_rejected": health.frames_rejected,
-                "recorder_dropped": self.dropped,
-            }
-            self._json(topics.HEALTH, log_ns, record)
-            text = (
-                f"{health.kind} {'healthy' if health.healthy else 'UNHEALTHY'}: "
-                f"{health.frames_received} in, {health.frames_sent} out, "
-                f"{health.frames_rejected} rejected, vehicle {health.vehicle_state}"
-                + (f", {health.detail}" if health.detail else "")
-            )
-            level = Log.Level.INFO if health.healthy else Log.Level.WARNING
-            self._add(
-                topics.LOG,
-                log_ns,
-                Log(timestamp=_stamp(log_ns), level=level, message=text, name="health"),
-            )
-        elif kind == "wire":
-            self._json(item[2], log_ns, item[3])
+    def _write_event(self, item: _Event) -> None:
+        message = Log(
+            timestamp=_stamp(item.log_ns),
+            level=_LOG_LEVELS.get(item.level, Log.Level.INFO),
+            message=item.text,
+            name="rover_driver",
+        )
+        self._add(topics.LOG, item.log_ns, message)
 
-    def _write_period(self, log_ns: int, p: Period) -> None:
-        pose, ref, out, cmd = p.pose, p.reference, p.output, p.command
-        row: dict[str, Any] = {
-            "t": _number(p.now_s - self._clock_start_s),
-            "state": p.state.name,
-            "trajectory_t": _number(p.trajectory_t),
-            "pose_t": None if pose is None else _number(pose.t),
-            "x": None if pose is None else _number(pose.x),
-            "y": None if pose is None else _number(pose.y),
-            "theta": None if pose is None else _number(pose.theta),
-            "pose_age_s": _number(p.pose_age_s),
-            "x_ref": None if ref is None else _number(ref.x),
-            "y_ref": None if ref is None else _number(ref.y),
-            "v": cmd.v,
-            "omega": cmd.omega,
-            "wheel_left": cmd.left,
-            "wheel_right": cmd.right,
-            "saturated": cmd.saturated,
-            "rate_limited": cmd.rate_limited,
-            "valid": None if out is None else out.valid,
-        }
-        for name in ("x_e", "y_e", "theta_e", "theta_d", "theta_d_dot", "u1", "u2", "s3"):
-            row[name] = None if out is None else _number(getattr(out, name))
-        row["v_desired"] = None if out is None else _number(out.v)
-        row["omega_desired"] = None if out is None else _number(out.omega)
-        if ref is not None:
-            row.update(vx_ref=ref.vx, vy_ref=ref.vy, ax_ref=ref.ax, ay_ref=ref.ay)
+    def _write_health(self, item: _Health) -> None:
+        health, log_ns = item.health, item.log_ns
+        record = json.loads(as_json(health))
+        record.update(frames_rejected=health.frames_rejected, recorder_dropped=self.dropped)
+        self._json(topics.HEALTH, log_ns, health, json.dumps(record).encode())
+        text = (
+            f"{health.kind} {'healthy' if health.healthy else 'UNHEALTHY'}: "
+            f"{health.frames_received} in, {health.frames_sent} out, "
+            f"{health.frames_rejected} rejected, vehicle {health.vehicle_state}"
+            + (f", {health.detail}" if health.detail else "")
+        )
+        level = Log.Level.INFO if health.healthy else Log.Level.WARNING
+        self._add(
+            topics.LOG,
+            log_ns,
+            Log(timestamp=_stamp(log_ns), level=level, message=text, name="health"),
+        )
+
+    def _write_wire(self, item: _Wire) -> None:
+        self._json(item.topic, item.log_ns, item.record)
+
+    def _write_period(self, item: _Period) -> None:
+        log_ns, row = item.log_ns, item.row
         self._json(topics.CONTROL, log_ns, row)
+        pose, ref = row.pose, row.reference
         stamp = _stamp(log_ns)
         if pose is not None and pose.is_finite():
             orientation = _yaw_quaternion(pose.theta)
@@ -338,7 +349,8 @@ class McapRecorder:
                 ),
             )
 
-    def _write_plan(self, log_ns: int, start: Pose2D, points: list[tuple[float, float]]) -> None:
+    def _write_plan(self, item: _Plan) -> None:
+        log_ns, start, points = item.log_ns, item.start, item.points
         self._writer.add_metadata(
             topics.METADATA_START,
             {

@@ -9,6 +9,10 @@ from __future__ import annotations
 
 import json
 
+from rover_driver.control.cycle import ControlRow
+from rover_driver.links.base import LinkHealth
+from rover_driver.recording.schema import json_schema
+
 POSE = "/rover/pose"  # foxglove.PoseInFrame: the measured pose, frame "world"
 REFERENCE = "/rover/reference"  # foxglove.PoseInFrame: the reference, heading of its velocity
 TF = "/tf"  # foxglove.FrameTransform: world → rover
@@ -16,7 +20,7 @@ PATH = "/rover/path"  # foxglove.SceneUpdate: the planned path, once when tracki
 CONTROL = "/rover/control"  # JSON: every period's inputs, internals and command
 HEALTH = "/rover/health"  # JSON: the link's health, once a second
 LOG = "/rover/log"  # foxglove.Log: transitions, warnings, the health line
-CAN_RX = "/can/rx"  # JSON: every CAN frame received by the link
+CAN_RX = "/can/rx"  # JSON: every CAN frame received by the link (wire_topic("can", "rx"))
 CAN_TX = "/can/tx"  # JSON: every CAN frame sent
 MAVLINK_RX = "/mavlink/rx"  # JSON: every MAVLink message received
 MAVLINK_TX = "/mavlink/tx"  # JSON: every MAVLink message sent
@@ -26,105 +30,36 @@ ROVER_FRAME = "rover"
 METADATA_RUN = "rover-driver"  # version, config source and the config as JSON
 METADATA_START = "start_pose"
 
-_NUMBER = {"type": ["number", "null"]}
+#: the typed record behind each JSON topic (the links' wire topics are added per link kind)
+CONTROL_TITLE = "rover_driver.Control"
+HEALTH_TITLE = "rover_driver.LinkHealth"
 
-CONTROL_FIELDS = (
-    "t",
-    "trajectory_t",
-    "pose_t",
-    "x",
-    "y",
-    "theta",
-    "pose_age_s",
-    "x_ref",
-    "y_ref",
-    "x_e",
-    "y_e",
-    "theta_e",
-    "theta_d",
-    "theta_d_dot",
-    "u1",
-    "u2",
-    "s3",
-    "v_desired",
-    "omega_desired",
-    "v",
-    "omega",
-    "wheel_left",
-    "wheel_right",
-)
 
-CONTROL_SCHEMA = json.dumps(
-    {
-        "title": "rover_driver.Control",
-        "description": "One control period (SI units; null where the period did not get that far)",
-        "type": "object",
-        "properties": {
-            **{name: _NUMBER for name in CONTROL_FIELDS},
-            "state": {"type": "string"},
-            "valid": {"type": ["boolean", "null"]},
-            "saturated": {"type": "boolean"},
-            "rate_limited": {"type": "boolean"},
-        },
-    }
-).encode()
+def wire_topic(kind: str, direction: str) -> str:
+    """``/<kind>/rx`` or ``/<kind>/tx``: the raw traffic of a link kind."""
+    return f"/{kind}/{direction}"
 
-HEALTH_SCHEMA = json.dumps(
-    {
-        "title": "rover_driver.LinkHealth",
-        "type": "object",
-        "properties": {
-            "kind": {"type": "string"},
-            "healthy": {"type": "boolean"},
-            "frames_received": {"type": "integer"},
-            "frames_sent": {"type": "integer"},
-            "frames_rejected": {"type": "integer"},
-            "rejected": {"type": "object"},
-            "poses_received": {"type": "integer"},
-            "last_pose_age_s": _NUMBER,
-            "bus_errors": {"type": "integer"},
-            "send_errors": {"type": "integer"},
-            "vehicle_state": {"type": "string"},
-            "detail": {"type": "string"},
-            "recorder_dropped": {"type": "integer"},
-        },
-    }
-).encode()
 
-CAN_FRAME_SCHEMA = json.dumps(
-    {
-        "title": "rover_driver.CanFrame",
-        "type": "object",
-        "properties": {
-            "id": {"type": "integer"},
-            "extended": {"type": "boolean"},
-            "error_frame": {"type": "boolean"},
-            "remote_frame": {"type": "boolean"},
-            "dlc": {"type": "integer"},
-            "data": {"type": "string", "description": "payload as hex"},
-        },
-    }
-).encode()
+def control_schema() -> bytes:
+    return json_schema(
+        ControlRow,
+        CONTROL_TITLE,
+        "One control period (SI units; null where the period did not get that far)",
+    )
 
-MAVLINK_SCHEMA = json.dumps(
-    {
-        "title": "rover_driver.MavlinkMessage",
-        "type": "object",
-        "properties": {
-            "msgid": {"type": "integer"},
-            "type": {"type": "string"},
-            "sysid": {"type": "integer"},
-            "compid": {"type": "integer"},
-            "bytes": {"type": "string", "description": "the packet as hex"},
-        },
-    }
-).encode()
 
-JSON_SCHEMAS = {
-    CONTROL: CONTROL_SCHEMA,
-    HEALTH: HEALTH_SCHEMA,
-    CAN_RX: CAN_FRAME_SCHEMA,
-    CAN_TX: CAN_FRAME_SCHEMA,
-    MAVLINK_RX: MAVLINK_SCHEMA,
-    MAVLINK_TX: MAVLINK_SCHEMA,
-}
+#: what the recorder adds to each LinkHealth record
+HEALTH_EXTRAS = ("frames_rejected", "recorder_dropped")
+
+
+def health_schema() -> bytes:
+    """LinkHealth's schema, with the recorder's two counters."""
+    schema = json.loads(json_schema(LinkHealth, HEALTH_TITLE))
+    schema["properties"].update({name: {"type": "integer"} for name in HEALTH_EXTRAS})
+    return json.dumps(schema).encode()
+
+
+def wire_schema(record_type: type) -> bytes:
+    """The schema of a link's wire record type (its ``schema_title`` names it)."""
+    title = getattr(record_type, "schema_title", f"rover_driver.{record_type.__name__}")
+    return json_schema(record_type, title)

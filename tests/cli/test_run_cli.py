@@ -4,7 +4,7 @@ import json
 from pathlib import Path
 
 import pytest
-import rover_driver.stack
+import rover_driver.app.stack
 from rover_driver.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -17,7 +17,7 @@ def no_link(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("a link was built although the config is bad")
 
-    monkeypatch.setattr(rover_driver.stack, "make_link", refuse)
+    monkeypatch.setattr(rover_driver.app.stack, "make_link", refuse)
 
 
 @pytest.mark.parametrize(

@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
+from rover_driver.app.simulation import SimulationSetup, simulate
 from rover_driver.control.angles import wrap_to_pi
 from rover_driver.control.batch import BatchDisturbance, BatchGains, simulate_batch, wrap
 from rover_driver.control.differentiator import DifferentiatorParams
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import Circle, FigureEight, PaperAperiodic, PaperPeriodic
-from rover_driver.simulation import SimulationSetup, simulate
 
 LIMITED = VehicleParams(
     max_speed_mps=1.2,

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from rover_driver.app.simulation import SimulationSetup, simulate
 from rover_driver.control.differentiator import DifferentiatorParams
 from rover_driver.control.double_loop import (
     ControllerParams,
@@ -14,7 +15,6 @@ from rover_driver.control.double_loop import (
     saturation,
 )
 from rover_driver.control.trajectories import Circle, FigureEight, PaperAperiodic, PaperPeriodic
-from rover_driver.simulation import SimulationSetup, simulate
 from rover_driver.tracking import summarize
 from rover_driver.types import Pose2D, Reference
 

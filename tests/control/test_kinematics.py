@@ -6,12 +6,8 @@ import math
 import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
-from rover_driver.control.kinematics import (
-    CommandLimiter,
-    VehicleParams,
-    twist_to_wheels,
-    wheels_to_twist,
-)
+from rover_driver.control.kinematics import VehicleParams, twist_to_wheels, wheels_to_twist
+from rover_driver.control.limiter import CommandLimiter
 from rover_driver.types import Twist, WheelSpeeds
 
 VEHICLE = VehicleParams(

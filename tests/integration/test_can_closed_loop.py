@@ -7,10 +7,11 @@ what differs is only the wire's quantisation (1 mm, 1e-4 rad, 0.01 rad/s).
 import itertools
 
 import pytest
+from rover_driver.app.simulation import SimulationSetup, simulate, simulate_over_link
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.trajectories import PaperAperiodic
-from rover_driver.links.can import CanLink, CanLinkParams
-from rover_driver.simulation import SimulationSetup, simulate, simulate_over_link
+from rover_driver.links.can import CanLinkParams
+from rover_driver.links.can_link import CanLink
 from rover_driver.tracking import summarize
 from sim_bridge.can_node import CanSimNode
 from sim_bridge.plant import PlantParams, SimulatedRover

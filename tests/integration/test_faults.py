@@ -5,9 +5,9 @@ import threading
 
 import can
 import pytest
-from rover_driver.config import load_config
+from rover_driver.app.config import load_config
+from rover_driver.app.stack import build_stack
 from rover_driver.service import ExitReason
-from rover_driver.stack import build_stack
 from rover_driver.types import DriverState
 
 _channels = itertools.count()
@@ -109,7 +109,7 @@ def test_a_bus_that_goes_away_is_reopened_with_backoff_and_the_run_resumes() -> 
             def dead(timeout=None):
                 raise can.CanOperationError("the interface went away")
 
-            link._bus.recv = dead  # what python-can raises when the socket dies
+            link._bus._bus.recv = dead  # the python-can bus: what it raises when the socket dies
 
         threading.Timer(1.0, break_the_bus).start()
         result = stack.service.run()

@@ -4,22 +4,20 @@ bad input is counted by reason, and every setpoint stays finite and within the l
 
 import itertools
 import math
-import os
 import random
 import socket
 import threading
 from pathlib import Path
 
 import can
-from rover_driver.config import load_config
+from rover_driver.app.config import load_config
+from rover_driver.app.stack import LockStepCanHooks, build_stack
 from rover_driver.links.can_codec import frame_checksum
-from rover_driver.links.mavlink import open_connection
+from rover_driver.links.mavlink_adapter import MavlinkConnection
 from rover_driver.service import ExitReason
-from rover_driver.stack import LockStepCanHooks, build_stack
 from rover_driver.types import Twist, WheelSpeeds
 from sim_bridge.process import mavlink_sim
 
-os.environ.setdefault("MAVLINK20", "1")
 _channels = itertools.count()
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -133,10 +131,10 @@ def test_a_megabyte_of_garbage_at_the_mavlink_port_while_the_loop_runs(tmp_path)
 
         def fuzz() -> None:
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            spoof = open_connection(
+            spoof = MavlinkConnection(
                 f"udpout:127.0.0.1:{sim.port}", 115200, 1, 1
             )  # the vehicle's ids
-            stranger = open_connection(f"udpout:127.0.0.1:{sim.port}", 115200, 42, 1)
+            stranger = MavlinkConnection(f"udpout:127.0.0.1:{sim.port}", 115200, 42, 1)
             try:
                 while stats["bytes"] < 1_000_000 and not done.is_set():
                     blob = rng.randbytes(1000)

@@ -4,10 +4,11 @@ ArduPilot-like rover in another process (lock-step), tracking the paper's aperio
 from pathlib import Path
 
 import pytest
+from rover_driver.app.simulation import SimulationSetup, simulate, simulate_over_link
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.trajectories import PaperAperiodic
-from rover_driver.links.mavlink import MavlinkLink, MavlinkLinkParams
-from rover_driver.simulation import SimulationSetup, simulate, simulate_over_link
+from rover_driver.links.mavlink import MavlinkLinkParams
+from rover_driver.links.mavlink_link import MavlinkLink
 from rover_driver.tracking import summarize
 from sim_bridge.process import mavlink_sim
 

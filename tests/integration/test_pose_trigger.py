@@ -3,10 +3,11 @@
 import itertools
 
 import pytest
-from rover_driver.config import load_config
+from rover_driver.app.config import load_config
+from rover_driver.app.stack import build_stack
+from rover_driver.control.cycle import ControlRow
 from rover_driver.errors import ConfigError
-from rover_driver.service import ExitReason, NullRecorder, Period
-from rover_driver.stack import build_stack
+from rover_driver.service import ExitReason, NullRecorder
 
 _channels = itertools.count()
 
@@ -15,9 +16,9 @@ class PoseTimes(NullRecorder):
     def __init__(self) -> None:
         self.pose_times: list[float] = []
 
-    def record(self, period: Period) -> None:
-        if period.pose is not None:
-            self.pose_times.append(period.pose.t)
+    def record(self, row: ControlRow) -> None:
+        if row.pose_t is not None:
+            self.pose_times.append(row.pose_t)
 
 
 def test_a_pose_triggered_run_steps_once_per_pose_and_finishes() -> None:

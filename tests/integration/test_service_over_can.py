@@ -4,10 +4,10 @@ import itertools
 import math
 
 import pytest
-from rover_driver.config import load_config
+from rover_driver.app.config import load_config
+from rover_driver.app.simulation import SimulationSetup, simulate
+from rover_driver.app.stack import build_stack
 from rover_driver.service import ExitReason, NullRecorder
-from rover_driver.simulation import SimulationSetup, simulate
-from rover_driver.stack import build_stack
 from rover_driver.tracking import summarize
 from rover_driver.types import DriverState
 

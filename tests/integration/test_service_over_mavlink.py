@@ -10,10 +10,10 @@ import threading
 import time
 from pathlib import Path
 
+from rover_driver.app.config import load_config
+from rover_driver.app.stack import build_stack
 from rover_driver.cli import main
-from rover_driver.config import load_config
 from rover_driver.service import ExitReason
-from rover_driver.stack import build_stack
 from rover_driver.types import DriverState
 from sim_bridge.process import mavlink_sim
 

@@ -3,7 +3,7 @@ the 30-minute one."""
 
 from pathlib import Path
 
-from sim_bridge.soak import run_soak
+from benchmarks.soak_harness import run_soak
 
 
 def test_two_minutes_of_random_faults_in_lock_step(tmp_path: Path) -> None:

@@ -12,14 +12,23 @@ from dataclasses import replace
 import can
 import pytest
 from rover_driver.errors import ConfigError, LinkError
-from rover_driver.links.base import LINK_KINDS, link_class, make_link
-from rover_driver.links.can import CanLink, CanLinkParams, message_from_frame
+from rover_driver.links.base import LINK_KINDS, LinkSetup, link_class, make_link
+from rover_driver.links.can import CanLinkParams
 from rover_driver.links.can_codec import CanFrame, FrameKind, RoverCanCodec
+from rover_driver.links.can_link import CanLink
 from rover_driver.types import DriverState, Pose2D, Twist, WheelSpeeds
-from sim_bridge.can_node import CanNodeParams, CanSimNode
+from sim_bridge.can_node import CanSimNode
+from sim_bridge.config import CanNodeParams
 from sim_bridge.plant import PlantParams, SimulatedRover
 
 TIMEOUT_S = 2.0
+
+
+def as_message(frame: CanFrame) -> can.Message:
+    """A codec frame as python-can's own message, for the raw test bus."""
+    return can.Message(
+        arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=frame.is_extended_id
+    )
 
 
 @pytest.fixture
@@ -97,7 +106,7 @@ def test_garbage_on_the_bus_is_counted_by_reason_and_the_pose_still_comes(
         CanFrame(good.arbitration_id, good.data[:7] + bytes([good.data[7] ^ 0xFF])),  # checksum
         CanFrame(0x120, bytes(8)),  # a driver frame: not ours to receive
     ):
-        raw_bus.send(message_from_frame(frame))
+        raw_bus.send(as_message(frame))
     assert wait_until(lambda: link.health().frames_rejected == 4)
     assert link.health().rejected == {"unknown_id": 2, "wrong_length": 1, "bad_checksum": 1}
     node.publish_pose()
@@ -110,7 +119,7 @@ def test_repeated_and_stale_counters_are_rejected(link, raw_bus, wait_until) -> 
         codec.encode(FrameKind.WHEEL_FEEDBACK, {"Left": 1.0, "Right": 1.0}, c) for c in (4, 4, 12)
     ]
     for frame in frames:
-        raw_bus.send(message_from_frame(frame))
+        raw_bus.send(as_message(frame))
     assert wait_until(lambda: sum(link.health().rejected.values()) == 2)
     assert link.health().rejected == {"repeated_counter": 1, "stale_counter": 1}
 
@@ -119,8 +128,8 @@ def test_a_pose_half_without_its_partner_is_counted_and_not_used(
     link, node, raw_bus, wait_until
 ) -> None:
     codec = RoverCanCodec()
-    raw_bus.send(message_from_frame(codec.encode(FrameKind.POSE_POSITION, {"X": 9, "Y": 9}, 7)))
-    raw_bus.send(message_from_frame(codec.encode(FrameKind.POSE_POSITION, {"X": 1, "Y": 1}, 8)))
+    raw_bus.send(as_message(codec.encode(FrameKind.POSE_POSITION, {"X": 9, "Y": 9}, 7)))
+    raw_bus.send(as_message(codec.encode(FrameKind.POSE_POSITION, {"X": 1, "Y": 1}, 8)))
     assert wait_until(lambda: link.health().rejected.get("unpaired_pose") == 1)
     assert link.latest_pose() is None
 
@@ -132,7 +141,7 @@ def test_measurement_time_is_unwrapped_across_the_32_bit_microsecond_wrap(link, 
             (FrameKind.POSE_POSITION, {"X": 0.0, "Y": 0.0}),
             (FrameKind.POSE_HEADING, {"Heading": 0.0, "MeasTime": raw_us}),
         ):
-            raw_bus.send(message_from_frame(codec.encode(kind, signals, counter)))
+            raw_bus.send(as_message(codec.encode(kind, signals, counter)))
         link.wait_for_pose(-math.inf if counter == 0 else 4294.0, TIMEOUT_S)
     assert link.latest_pose().pose.t == pytest.approx((2**32 + 500) * 1e-6)
 
@@ -141,7 +150,7 @@ def test_a_failing_bus_is_counted_and_marks_the_link_unhealthy(link, wait_until)
     def broken_recv(timeout=None):
         raise can.CanOperationError("interface went down")
 
-    link._bus.recv = broken_recv  # what python-can raises when a socket dies
+    link._bus._bus.recv = broken_recv  # the python-can bus: what it raises when a socket dies
     assert wait_until(lambda: link.health().bus_errors >= 1)
     health = link.health()
     assert not health.healthy and "interface went down" in health.detail
@@ -174,7 +183,7 @@ def test_the_link_sends_wheel_speeds_only_and_only_while_open(bus_params) -> Non
 
 def test_a_vehicle_faster_than_the_protocol_is_refused_at_start() -> None:
     with pytest.raises(ConfigError, match="carries at most 300 rad/s"):
-        CanLink(CanLinkParams(), max_wheel_speed_radps=400.0)
+        CanLink(CanLinkParams(), LinkSetup(max_wheel_speed_radps=400.0))
 
 
 def test_configured_ids_are_used_by_both_ends(bus_params) -> None:

@@ -3,17 +3,17 @@ UDP on 127.0.0.1 only. Every simulator process is bounded (``--duration``) and s
 the test."""
 
 import math
-import os
 import time
 from pathlib import Path
 
 import pytest
 from rover_driver.errors import LinkError
-from rover_driver.links.mavlink import MavlinkLink, MavlinkLinkParams, open_connection
+from rover_driver.links.mavlink import MavlinkLinkParams
+from rover_driver.links.mavlink_adapter import MavlinkConnection
+from rover_driver.links.mavlink_link import MavlinkLink
 from rover_driver.types import Twist, WheelSpeeds
 from sim_bridge.process import free_udp_port, mavlink_sim
 
-os.environ.setdefault("MAVLINK20", "1")
 TIMEOUT_S = 5.0
 START = [
     "--set",
@@ -146,7 +146,7 @@ def test_messages_from_a_foreign_system_are_ignored_and_counted(tmp_path: Path, 
         mavlink_sim(tmp_path / "sim.log", *START) as sim,
         MavlinkLink(_params(sim.port, pose_rate_hz=10)) as link,
     ):
-        intruder = open_connection(f"udpout:127.0.0.1:{sim.port}", 115200, 77, 1)
+        intruder = MavlinkConnection(f"udpout:127.0.0.1:{sim.port}", 115200, 77, 1)
         try:
             for _ in range(3):
                 intruder.mav.heartbeat_send(10, 3, 129, 15, 4)

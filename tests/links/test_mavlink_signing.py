@@ -4,23 +4,18 @@ guarded."""
 
 import json
 import math
-import os
 from pathlib import Path
 
 import pytest
-from rover_driver.config import config_as_dict, load_config
+from rover_driver.app.config import config_as_dict, load_config
 from rover_driver.errors import ConfigError, LinkError
-from rover_driver.links.mavlink import (
-    MavlinkLink,
-    MavlinkLinkParams,
-    open_connection,
-    setup_signing,
-)
+from rover_driver.links.mavlink import MavlinkLinkParams
+from rover_driver.links.mavlink_adapter import MavlinkConnection
+from rover_driver.links.mavlink_link import MavlinkLink
 from rover_driver.links.signing import load_signing_key
 from rover_driver.types import Twist
 from sim_bridge.process import mavlink_sim
 
-os.environ.setdefault("MAVLINK20", "1")
 TIMEOUT_S = 5.0
 
 
@@ -91,9 +86,9 @@ def test_unsigned_and_replayed_packets_are_rejected_by_the_link(
         )
         with MavlinkLink(params) as link:
             link.wait_for_pose(-math.inf, TIMEOUT_S)
-            impostor = open_connection(f"udpout:127.0.0.1:{sim.port}", 115200, 1, 1)
-            signer = open_connection(f"udpout:127.0.0.1:{sim.port}", 115200, 1, 1)
-            setup_signing(signer, load_signing_key(key_file), require=True, link_id=7)
+            impostor = MavlinkConnection(f"udpout:127.0.0.1:{sim.port}", 115200, 1, 1)
+            signer = MavlinkConnection(f"udpout:127.0.0.1:{sim.port}", 115200, 1, 1)
+            signer.setup_signing(load_signing_key(key_file), require=True, link_id=7)
             try:
                 impostor.mav.local_position_ned_send(1, 99.0, 99.0, 0, 0, 0, 0)  # unsigned
                 message = signer.mav.local_position_ned_encode(2, 98.0, 98.0, 0, 0, 0, 0)

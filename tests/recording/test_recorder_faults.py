@@ -6,10 +6,11 @@ import time
 from pathlib import Path
 
 import pytest
-from rover_driver.config import load_config
-from rover_driver.recording.recorder import McapRecorder, RecordingParams
+from rover_driver.app.config import load_config
+from rover_driver.app.stack import build_stack
+from rover_driver.recording.params import RecordingParams
+from rover_driver.recording.recorder import McapRecorder
 from rover_driver.service import ExitReason, Status
-from rover_driver.stack import build_stack
 
 _channels = itertools.count()
 

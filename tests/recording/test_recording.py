@@ -10,13 +10,13 @@ import time
 from pathlib import Path
 
 import pytest
+from rover_driver.app.config import load_config
+from rover_driver.app.player import play_can
+from rover_driver.app.stack import build_stack
 from rover_driver.cli import main
-from rover_driver.config import load_config
 from rover_driver.links.can import CanLinkParams
 from rover_driver.recording import topics
-from rover_driver.recording.player import play_can
 from rover_driver.recording.reader import read_log
-from rover_driver.stack import build_stack
 
 _channels = itertools.count()
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -75,13 +75,13 @@ def test_every_topic_is_recorded_with_the_schema_foxglove_expects(recorded) -> N
 def test_the_recorded_values_are_what_the_service_computed(recorded) -> None:
     _, result, contents = recorded
     trace = result.trace
-    tracked = [row for row in contents.control if row["state"] == "TRACKING"]
+    tracked = [row for row in contents.control if row.state == "TRACKING"]
     assert len(tracked) == len(trace.t)
     for row, k in zip(tracked, range(len(trace.t)), strict=True):
-        assert row["x"] == trace.x[k] and row["y"] == trace.y[k]
-        assert row["theta_d"] == trace.theta_d[k] and row["v"] == trace.v[k]
-        assert row["omega"] == trace.omega[k]
-    states = {row["state"] for row in contents.control}
+        assert row.x == trace.x[k] and row.y == trace.y[k]
+        assert row.theta_d == trace.theta_d[k] and row.v == trace.v[k]
+        assert row.omega == trace.omega[k]
+    states = {row.state for row in contents.control}
     assert "TRACKING" in states and states <= {"WAITING_FOR_POSE", "TRACKING", "FINISHED"}
     texts = [text for _, _, text in contents.logs]
     assert "WAITING_FOR_POSE -> TRACKING: first pose at (0.000, 0.000)" in texts
@@ -153,8 +153,8 @@ def test_failsafes_are_in_the_log_and_in_info(tmp_path: Path, capsys) -> None:
 
 RUN_FOREVER = """
 import sys
-from rover_driver.config import load_config
-from rover_driver.stack import build_stack
+from rover_driver.app.config import load_config
+from rover_driver.app.stack import build_stack
 config = load_config(None, ["simulator.in_process=true", "trajectory.duration_s=600",
     'link.can.channel="killed"', 'recording.directory="{directory}"'])
 with build_stack(config) as stack:
@@ -223,23 +223,23 @@ def test_replaying_the_recorded_can_traffic_drives_a_fresh_service_the_same_way(
     # second pose, so the run is repeated (at most 3 times) until it starts on the first.
     original_path, _ = _record_run(tmp_path / "original", "trajectory.duration_s=3")
     original = read_log(original_path, wire=True)
-    tracked = [row for row in original.control if row["state"] == "TRACKING"]
+    tracked = [row for row in original.control if row.state == "TRACKING"]
     for attempt in range(3):
         result, fresh = _drive_fresh_service_from(original, tmp_path, attempt)
-        fresh_tracked = [row for row in fresh.control if row["state"] == "TRACKING"]
-        if fresh_tracked and fresh_tracked[0]["pose_t"] == tracked[0]["pose_t"]:
+        fresh_tracked = [row for row in fresh.control if row.state == "TRACKING"]
+        if fresh_tracked and fresh_tracked[0].pose_t == tracked[0].pose_t:
             break
     else:
         pytest.fail("the fresh service never started on the first replayed pose")
-    by_pose_time = {row["pose_t"]: row for row in tracked}
+    by_pose_time = {row.pose_t: row for row in tracked}
     matched = [
-        (row, by_pose_time[row["pose_t"]]) for row in fresh_tracked if row["pose_t"] in by_pose_time
+        (row, by_pose_time[row.pose_t]) for row in fresh_tracked if row.pose_t in by_pose_time
     ]
     assert result.tracking.samples > 100 and len(matched) > 0.9 * len(fresh_tracked)
     for new, old in matched:  # same pose, same reference: the controller says the same
-        assert new["x_ref"] == old["x_ref"] and new["y_ref"] == old["y_ref"]
-        assert new["v_desired"] == pytest.approx(old["v_desired"], abs=1e-3)
-        assert new["omega_desired"] == pytest.approx(old["omega_desired"], abs=0.05)
+        assert new.x_ref == old.x_ref and new.y_ref == old.y_ref
+        assert new.v_desired == pytest.approx(old.v_desired, abs=1e-3)
+        assert new.omega_desired == pytest.approx(old.omega_desired, abs=0.05)
 
 
 def test_to_bus_from_the_command_line(recorded, capsys) -> None:

@@ -19,10 +19,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rover_driver.config import load_config
+from rover_driver.app.config import load_config
+from rover_driver.app.stack import LockStepCanHooks, build_stack
+from rover_driver.control.cycle import ControlRow
 from rover_driver.recording.reader import read_log
 from rover_driver.recording.recorder import McapRecorder
-from rover_driver.stack import LockStepCanHooks, build_stack
 from rover_driver.types import WheelSpeeds
 
 FAULT_KINDS = ("pose_dropout", "corrupt_burst", "status_loss", "dead_bus")
@@ -140,26 +141,25 @@ def run_soak(
     return report
 
 
-def _analyse(rows: list[dict[str, Any]], report: SoakReport) -> None:
+def _analyse(rows: list[ControlRow], report: SoakReport) -> None:
     """Times to stop and errors after recovery, from the recorded periods."""
     last_fresh_pose_s = math.nan
     in_failsafe = reached_zero = False
     resumed_at: float | None = None
     for row in rows:
-        t, state = float(row["t"]), row["state"]
-        age = row.get("pose_age_s")
+        t, state, age = row.t, row.state, row.pose_age_s
         if state == "TRACKING" and age is not None and age < 0.05:
-            last_fresh_pose_s = t - float(age)
+            last_fresh_pose_s = t - age
         if state == "FAILSAFE" and not in_failsafe:  # a new episode: the stop command
             in_failsafe, reached_zero = True, False
             report.time_to_stop_command_s.append(t - last_fresh_pose_s)
-        if in_failsafe and not reached_zero and row["v"] == 0.0 and row["omega"] == 0.0:
+        if in_failsafe and not reached_zero and row.v == 0.0 and row.omega == 0.0:
             reached_zero = True
             report.time_to_zero_s.append(t - last_fresh_pose_s)
         if in_failsafe and state == "TRACKING":  # resumed
             in_failsafe, resumed_at = False, t
-        if resumed_at is not None and t - resumed_at >= 5.0 and row.get("x_ref") is not None:
-            dx = float(row["x"]) - float(row["x_ref"])
-            dy = float(row["y"]) - float(row["y_ref"])
-            report.error_after_recovery_m.append(math.hypot(dx, dy))
+        if resumed_at is not None and t - resumed_at >= 5.0 and row.tracked:
+            assert row.x is not None and row.y is not None
+            assert row.x_ref is not None and row.y_ref is not None
+            report.error_after_recovery_m.append(math.hypot(row.x - row.x_ref, row.y - row.y_ref))
             resumed_at = None

@@ -1,6 +1,6 @@
 """The config reference as Markdown, made from the parameter schema itself.
 
-``python -m rover_driver.config_reference`` prints it; the README holds a copy between
+``python -m rover_driver.app.config_reference`` prints it; the README holds a copy between
 ``<!-- config-reference:start -->`` and ``<!-- config-reference:end -->`` and a test checks
 that the copy is current, so the documented keys, defaults and ranges cannot drift.
 """
@@ -10,9 +10,10 @@ from __future__ import annotations
 import dataclasses
 import typing
 
-from rover_driver.config import LINK_PARAMS, SECTIONS, LinkOptions, TrajectoryOptions
+from rover_driver.app.config import SECTIONS, LinkOptions, TrajectoryOptions
+from rover_driver.app.trajectory_catalog import TRAJECTORY_KINDS
+from rover_driver.links.base import LINK_KINDS, params_class
 from rover_driver.params import describe_bounds
-from rover_driver.trajectory_catalog import TRAJECTORY_KINDS
 
 
 def _cell(text: str) -> str:
@@ -60,7 +61,7 @@ def markdown() -> str:
         if dataclasses.fields(cls)
     ]
     parts.append(section_markdown(LinkOptions, "link"))
-    parts += [section_markdown(cls, f"link.{name}") for name, cls in LINK_PARAMS.items()]
+    parts += [section_markdown(params_class(name), f"link.{name}") for name in LINK_KINDS]
     return "\n".join(parts)
 
 

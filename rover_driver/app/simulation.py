@@ -12,14 +12,15 @@ import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from rover_driver.control.double_loop import ControllerParams, DoubleLoopController
-from rover_driver.control.kinematics import CommandLimiter, VehicleParams
+from rover_driver.control import unicycle
+from rover_driver.control.cycle import ControlCycle, ControlRow
+from rover_driver.control.double_loop import ControllerParams
+from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import Trajectory
 from rover_driver.errors import LinkError
 from rover_driver.links.base import LinkBase
-from rover_driver.tracking import TraceBuilder, TrackingTrace
-from rover_driver.types import Pose2D, WheelSpeeds
-from sim_bridge import plant
+from rover_driver.tracking import TrackingTrace
+from rover_driver.types import Pose2D, Twist, WheelSpeeds
 
 
 @dataclass(frozen=True)
@@ -37,26 +38,30 @@ class SimulationSetup:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0.0):
             raise ValueError(f"rate_hz must be finite and > 0, got {self.rate_hz!r}")
 
+    def cycle(self) -> ControlCycle:
+        return ControlCycle(self.trajectory, self.controller, self.vehicle, 1.0 / self.rate_hz)
 
-def simulate(setup: SimulationSetup) -> TrackingTrace:
-    """Run the closed loop for ``duration_s`` and return one sample per period (+ the end)."""
+
+def simulate_rows(setup: SimulationSetup) -> list[ControlRow]:
+    """Run the closed loop for ``duration_s``: one row per period (+ the end)."""
     dt = 1.0 / setup.rate_hz
     steps = round(setup.duration_s * setup.rate_hz)
-    controller = DoubleLoopController(setup.controller)
-    limiter = CommandLimiter(setup.vehicle)
+    cycle = setup.cycle()
     start = setup.initial_pose
-    state = plant.PlantState(0.0, start.x, start.y, start.theta)
-    trace = TraceBuilder()
+    state = unicycle.PlantState(0.0, start.x, start.y, start.theta)
+    rows = []
     for k in range(steps + 1):
         t = k * dt
-        state = plant.PlantState(t, state.x, state.y, state.theta)  # no float drift in t
-        pose = plant.measure(state)
-        reference = setup.trajectory.sample(t)
-        output = controller.step(pose, reference, dt)
-        command = limiter.limit(output.twist, dt).twist
-        trace.add(t, pose, reference, output, command.v, command.omega)
-        state = plant.step(state, command, dt)
-    return trace.build()
+        state = unicycle.PlantState(t, state.x, state.y, state.theta)  # no float drift in t
+        row = cycle.track(t, unicycle.measure(state), 0.0, t, dt)
+        rows.append(row)
+        state = unicycle.step(state, Twist(row.v, row.omega), dt)
+    return rows
+
+
+def simulate(setup: SimulationSetup) -> TrackingTrace:
+    """:func:`simulate_rows` as a trace."""
+    return TrackingTrace.from_rows(simulate_rows(setup))
 
 
 class LockStepVehicle(Protocol):
@@ -80,16 +85,15 @@ def simulate_over_link(
     on every setpoint (``sim-bridge mavlink --lockstep DT``): the loop only waits for each
     new pose.
 
-    The controller's ``dt`` is the difference of the poses' measurement times, and the
-    trajectory is sampled at the pose's measurement time since the first pose: what the
-    service does. ``link`` and ``vehicle`` must be open; a missing pose or setpoint raises
-    :class:`LinkError` after ``timeout_s``.
+    The trajectory is sampled at the pose's measurement time since the first pose and the
+    limiter steps with the elapsed pose time: what the service does (its cycle). ``link``
+    and ``vehicle`` must be open; a missing pose or setpoint raises :class:`LinkError`
+    after ``timeout_s``.
     """
     dt = 1.0 / setup.rate_hz
     steps = round(setup.duration_s * setup.rate_hz)
-    controller = DoubleLoopController(setup.controller)
-    limiter = CommandLimiter(setup.vehicle)
-    trace = TraceBuilder()
+    cycle = setup.cycle()
+    rows = []
     start_t: float | None = None
     previous_t = -math.inf
     for k in range(steps + 1):
@@ -99,13 +103,14 @@ def simulate_over_link(
         step_dt = dt if start_t is None else pose.t - previous_t
         start_t = pose.t if start_t is None else start_t
         previous_t = pose.t
-        reference = setup.trajectory.sample(pose.t - start_t)
-        output = controller.step(pose, reference, step_dt)
-        command = limiter.limit(output.twist, step_dt)
-        link.send(command.wheels if link.command_type is WheelSpeeds else command.twist)
+        row = cycle.track(pose.t - start_t, pose, 0.0, pose.t - start_t, step_dt)
+        wheels = link.command_type is WheelSpeeds
+        link.send(
+            WheelSpeeds(row.wheel_left, row.wheel_right) if wheels else Twist(row.v, row.omega)
+        )
         if vehicle is not None and not vehicle.wait_for_setpoints(k + 1, timeout_s):
             raise LinkError(f"the simulated vehicle got no setpoint {k + 1} within {timeout_s} s")
-        trace.add(pose.t - start_t, pose, reference, output, command.v, command.omega)
+        rows.append(row)
         if vehicle is not None:
             vehicle.advance(dt)
-    return trace.build()
+    return TrackingTrace.from_rows(rows)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from rover_driver.app.waypoints import WaypointFile, load_waypoints
 from rover_driver.control.trajectories import (
     Circle,
     EndVelocity,
@@ -20,7 +21,6 @@ from rover_driver.control.trajectories import (
     Trajectory,
 )
 from rover_driver.errors import TrajectoryError
-from rover_driver.waypoints import WaypointFile, load_waypoints
 
 TRAJECTORY_KINDS: dict[str, type] = {
     "paper_aperiodic": PaperAperiodic,

@@ -1,4 +1,4 @@
-"""Assembling a run from a :class:`~rover_driver.config.Config`: clock, link, trajectory,
+"""Assembling a run from a :class:`~rover_driver.app.config.Config`: clock, link, trajectory,
 the optional in-process simulated rover, and the :class:`~rover_driver.service.Service`.
 
 This is the one place that knows how the pieces fit; ``rover-driver run`` and ``demo`` use
@@ -13,22 +13,25 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from sim_bridge.can_node import CanSimNode
 from sim_bridge.plant import SimulatedRover
 from sim_bridge.runner import RealTimeRunner
 
+from rover_driver.app.config import Config, check_link, config_as_dict
+from rover_driver.app.trajectory_catalog import build_trajectory, resolve_duration_s
 from rover_driver.clock import Clock, LockStepClock, MonotonicClock
-from rover_driver.config import Config, config_as_dict
 from rover_driver.errors import RecordingError
-from rover_driver.links.base import LinkBase, make_link
+from rover_driver.links.base import LinkBase, LinkSetup, make_link
 from rover_driver.links.can import CanLinkParams
 from rover_driver.links.pose_gate import PoseGate
 from rover_driver.recording import topics
-from rover_driver.recording.recorder import McapRecorder, log_file_name
 from rover_driver.service import Recorder, Service, Status
-from rover_driver.trajectory_catalog import build_trajectory, resolve_duration_s
+
+if TYPE_CHECKING:  # both load their libraries (python-can, mcap) only when a run needs them
+    from sim_bridge.can_node import CanSimNode
+
+    from rover_driver.recording.recorder import McapRecorder
 
 log = logging.getLogger(__name__)
 
@@ -47,9 +50,7 @@ class LockStepCanHooks:
         del now_s
         self.node.publish_due(poses=False)
         self.node.publish_pose()  # a fault may keep it off the bus: then no pose this period
-        poll = getattr(self.link, "poll", None)
-        if poll is not None:
-            poll()
+        self.link.poll()
 
     def after_period(self, now_s: float, dt_s: float) -> None:
         del now_s
@@ -69,15 +70,11 @@ class Stack:
     log_path: Path | None = None
 
 
-WIRE_TOPICS = {
-    "can": {"rx": topics.CAN_RX, "tx": topics.CAN_TX},
-    "mavlink": {"rx": topics.MAVLINK_RX, "tx": topics.MAVLINK_TX},
-}
-
-
 def open_recorder(config: Config, clock: Clock, link: LinkBase) -> McapRecorder | None:
     """The run's MCAP recorder per ``[recording]`` (None when disabled), tapped into the
     link's wire traffic."""
+    from rover_driver.recording.recorder import McapRecorder, log_file_name  # noqa: PLC0415
+
     params = config.recording
     if not params.enabled:
         return None
@@ -85,9 +82,12 @@ def open_recorder(config: Config, clock: Clock, link: LinkBase) -> McapRecorder 
     recorder = McapRecorder(
         path, params, clock=clock.now, config=config_as_dict(config), source=config.source
     )  # raises RecordingError when the file cannot be created
-    wire = WIRE_TOPICS.get(link.kind)
-    if wire is not None:
-        link.wire_tap = lambda direction, record: recorder.wire(wire[direction], record)
+    wire = {direction: topics.wire_topic(link.kind, direction) for direction in ("rx", "tx")}
+
+    def tap(direction: str, record: Any) -> None:
+        recorder.wire(wire[direction], record)
+
+    link.wire_tap = tap
     return recorder
 
 
@@ -96,9 +96,9 @@ def _recording(
 ) -> tuple[Recorder | None, Path | None, Callable[[], str] | None]:
     """The run's recorder, where its log goes, and how to ask it what went wrong."""
     if recorder is not None:
-        if isinstance(recorder, McapRecorder):
-            return recorder, recorder.path, lambda: recorder.error
-        return recorder, None, None
+        given = recorder
+        path: Path | None = getattr(given, "path", None)  # an MCAP recorder says where
+        return given, path, lambda: str(getattr(given, "error", ""))
     try:
         mcap = open_recorder(config, clock, link)
     except RecordingError as exc:  # drive on without a log, and keep saying so
@@ -122,14 +122,16 @@ def build_stack(
     for as long as the context does (real time on its own thread, or in lock-step). Without
     an explicit ``recorder`` the ``[recording]`` section decides (an MCAP log in ``logs/``
     by default); ``stack.log_path`` says where."""
+    check_link(config)
     lockstep = config.service.clock == "lockstep"
     clock: Clock = LockStepClock() if lockstep else MonotonicClock()
-    kwargs: dict[str, Any] = {"clock": clock.now}
-    if isinstance(config.link.params, CanLinkParams):
-        kwargs["max_wheel_speed_radps"] = config.vehicle.max_wheel_speed_radps
-        if lockstep:  # the lock-step hooks drain the bus on the service's thread
-            kwargs["receive"] = "poll"
-    link = make_link(config.link.kind, config.link.params, **kwargs)
+    setup = LinkSetup(
+        clock=clock.now,
+        # the lock-step hooks drain the bus on the service's thread
+        receive="poll" if lockstep else "thread",
+        max_wheel_speed_radps=config.vehicle.max_wheel_speed_radps,
+    )
+    link = make_link(config.link.kind, config.link.params, setup)
     options = config.link.options
     link.pose_gate = PoseGate(
         options.max_pose_speed_mps, options.max_pose_yaw_rate_radps, options.max_pose_time_jump_s
@@ -139,9 +141,11 @@ def build_stack(
     recorder, log_path, recording_problem = _recording(config, clock, link, recorder)
     node = runner = hooks = None
     sim = config.simulator
-    if sim.in_process:
-        assert isinstance(config.link.params, CanLinkParams)
-        node = CanSimNode(SimulatedRover(sim.plant, sim.start_pose()), config.link.params, sim.can)
+    if sim.in_process:  # on the link's bus (config checks it is an in-process CAN bus)
+        from sim_bridge.can_node import CanSimNode  # noqa: PLC0415
+
+        bus = config.link.params_as(CanLinkParams)
+        node = CanSimNode(SimulatedRover(sim.plant, sim.start_pose()), bus, sim.can)
         node.open(poll=lockstep)
         if lockstep:
             hooks = LockStepCanHooks(node, link)

@@ -19,61 +19,39 @@ A config file has one table per component; every key has a default, a unit and a
 
 Anything wrong fails at start-up with a :class:`ConfigError` naming the file, the key, the
 value and what is allowed. Components receive only their own section.
+
+This is the one module that knows every section: the sections' parameter classes live
+with the code that uses them, link kinds come from the registry in
+:mod:`rover_driver.links.base`, and the simulator's sections from :mod:`sim_bridge.config`.
+The link's protocol checks (:func:`check_link`) need the link's own tables (the CAN DBC)
+and run when a link is about to be made (``run``, ``link-check``) and in ``check-config``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
-import tomllib
-import typing
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-from sim_bridge.can_node import CanNodeParams
-from sim_bridge.mavlink_node import MavlinkVehicleParams
-from sim_bridge.plant import PlantParams
+from sim_bridge.config import SimulatorParams
 
+from rover_driver.app.trajectory_catalog import TRAJECTORY_KINDS
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import PaperAperiodic
 from rover_driver.errors import ConfigError
+from rover_driver.links.base import LINK_KINDS, LinkNeeds, LinkParams, params_class
 from rover_driver.links.can import CanLinkParams
-from rover_driver.links.mavlink import MavlinkLinkParams
-from rover_driver.params import coordinate, describe_bounds, param
-from rover_driver.recording.recorder import RecordingParams
+from rover_driver.params import apply_overrides, load_toml, param, parse_section, subtable
+from rover_driver.recording.params import RecordingParams
 from rover_driver.service import ServiceParams
-from rover_driver.trajectory_catalog import TRAJECTORY_KINDS
-from rover_driver.types import Pose2D
 
 T = TypeVar("T")
 
-#: the transports' parameter classes by kind: the keys of [link.<kind>]
-LINK_PARAMS: dict[str, type] = {"can": CanLinkParams, "mavlink": MavlinkLinkParams}
-
-
-@dataclass(frozen=True, slots=True)
-class SimulatorParams:
-    """``[simulator]``: the simulated rover (in-process or ``sim-bridge``)."""
-
-    initial_x_m: float = coordinate(0.0, description="start pose of the simulated rover, x")
-    initial_y_m: float = coordinate(0.0, description="start pose of the simulated rover, y")
-    initial_theta_rad: float = param(
-        0.0, unit="rad", ge=-math.pi, le=math.pi, description="start heading of the simulated rover"
-    )
-    in_process: bool = param(
-        False, description="rover-driver run starts the simulated rover on its own virtual CAN bus"
-    )
-    plant: PlantParams = param(default_factory=PlantParams, description="the simulated rover")
-    can: CanNodeParams = param(default_factory=CanNodeParams, description="its CAN node")
-    mavlink: MavlinkVehicleParams = param(
-        default_factory=MavlinkVehicleParams, description="it as a MAVLink vehicle"
-    )
-
-    def start_pose(self) -> Pose2D:
-        return Pose2D(0.0, self.initial_x_m, self.initial_y_m, self.initial_theta_rad)
+#: the link kind the in-process simulated rover sits on
+IN_PROCESS_LINK_KIND = "can"
 
 
 @dataclass(frozen=True, slots=True)
@@ -101,7 +79,7 @@ class TrajectoryOptions:
 class LinkOptions:
     """The scalar keys of ``[link]``."""
 
-    kind: str = param("can", choices=tuple(LINK_PARAMS), description="which transport")
+    kind: str = param("can", choices=tuple(LINK_KINDS), description="which transport")
     max_pose_speed_mps: float = param(
         20.0,
         unit="m/s",
@@ -140,8 +118,14 @@ class LinkConfig:
     """``[link]``: which transport, and its parameters from ``[link.<kind>]``."""
 
     kind: str = "can"
-    params: object = field(default_factory=CanLinkParams)
+    params: LinkParams = field(default_factory=CanLinkParams)
     options: LinkOptions = field(default_factory=LinkOptions)
+
+    def params_as(self, cls: type[T]) -> T:
+        """The parameters as ``cls`` (the in-process simulator needs the CAN bus's)."""
+        if not isinstance(self.params, cls):
+            raise ConfigError(f"[link] kind = {self.kind!r}: needs [link.{self.kind}] as {cls}")
+        return self.params
 
 
 @dataclass(frozen=True)
@@ -171,42 +155,8 @@ def load_config(path: Path | str | None, overrides: Sequence[str] = ()) -> Confi
     if path is None:
         return parse_config(apply_overrides({}, overrides, "<defaults>"), "<defaults>", Path.cwd())
     path = Path(path)
-    try:
-        with path.open("rb") as handle:
-            table = tomllib.load(handle)
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{path}: config file not found") from exc
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read config file: {exc}") from exc
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
-    table = apply_overrides(table, overrides, str(path))
+    table = apply_overrides(load_toml(path), overrides, str(path))
     return parse_config(table, str(path), path.resolve().parent)
-
-
-def apply_overrides(
-    table: Mapping[str, Any], overrides: Sequence[str], source: str
-) -> dict[str, Any]:
-    """A copy of ``table`` with ``dotted.key=value`` overrides; values are TOML, and a bare
-    word that is not TOML is taken as a string (``trajectory.name=circle``)."""
-    result: dict[str, Any] = _deep_copy(table)
-    for item in overrides:
-        key, sep, text = item.partition("=")
-        parts = [p.strip() for p in key.strip().split(".")]
-        if not sep or len(parts) < 2 or not all(parts):
-            raise ConfigError(f"override {item!r}: expected section.key=value")
-        try:
-            value = tomllib.loads(f"value = {text.strip()}")["value"]
-        except tomllib.TOMLDecodeError:
-            value = text.strip()
-        node = result
-        for part in parts[:-1]:
-            child = node.setdefault(part, {})
-            if not isinstance(child, dict):
-                raise ConfigError(f"{source}: override {item!r}: {part} is not a table")
-            node = child
-        node[parts[-1]] = value
-    return result
 
 
 def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Config:
@@ -217,9 +167,9 @@ def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Confi
             raise ConfigError(f"{source}: unknown section [{key}]; allowed: {', '.join(allowed)}")
     sections: dict[str, Any] = {}
     for name, cls in SECTIONS.items():
-        sections[name] = parse_section(cls, _table(table, name, source), source, name)
+        sections[name] = parse_section(cls, subtable(table, name, source), source, name)
     trajectory, trajectory_params = _parse_kinds(
-        _table(table, "trajectory", source),
+        subtable(table, "trajectory", source),
         source,
         "trajectory",
         options_cls=TrajectoryOptions,
@@ -227,18 +177,18 @@ def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Confi
         kinds=TRAJECTORY_KINDS,
     )
     link, link_params = _parse_kinds(
-        _table(table, "link", source),
+        subtable(table, "link", source),
         source,
         "link",
         options_cls=LinkOptions,
         selector="kind",
-        kinds=LINK_PARAMS,
+        kinds={kind: params_class(kind) for kind in LINK_KINDS},
     )
     config = Config(
         trajectory=TrajectoryConfig(
             trajectory.name, trajectory.duration_s, trajectory_params, trajectory.anchor
         ),
-        link=LinkConfig(link.kind, link_params, link),
+        link=LinkConfig(link.kind, link_params, link),  # type: ignore[arg-type]
         source=source,
         base_dir=base_dir,
         **sections,
@@ -262,24 +212,15 @@ def check_combination(config: Config) -> None:
             "(simulated time only exists with the simulated rover in the same process)"
         )
     if sim.in_process:
-        params = link.params
-        if not (isinstance(params, CanLinkParams) and params.interface == "virtual"):
+        if not (link.kind == IN_PROCESS_LINK_KIND and link.params.in_process_bus):
             raise ConfigError(
                 f"{where}: [simulator] in_process = true needs [link] kind = 'can' with "
                 "[link.can] interface = 'virtual'; for MAVLink run `sim-bridge mavlink` instead"
             )
-        pose_rate_hz = sim.can.pose_rate_hz
-    elif isinstance(link.params, MavlinkLinkParams):
-        pose_rate_hz = link.params.pose_rate_hz
+        pose_rate_hz: float | None = sim.can.pose_rate_hz
     else:
-        pose_rate_hz = None
-    if isinstance(link.params, CanLinkParams) and config.vehicle.max_wheel_speed_radps > 300.0:
-        raise ConfigError(
-            f"{where}: [vehicle] max_wheel_speed_radps = {config.vehicle.max_wheel_speed_radps:g}:"
-            " must be <= 300 (rad/s) on CAN, the most the protocol carries"
-        )
+        pose_rate_hz = link.params.expected_pose_rate_hz
     _check_vehicle_can_do_it(config)
-    _check_link_can_carry_it(config)
     if pose_rate_hz is not None and service.clock == "realtime":
         shortest_s = 2.0 / pose_rate_hz
         if service.pose_timeout_s < shortest_s:
@@ -288,6 +229,19 @@ def check_combination(config: Config) -> None:
                 f"{shortest_s:g} (s), two pose periods at {pose_rate_hz:g} Hz, or every "
                 "late pose is a failsafe"
             )
+
+
+def link_needs(config: Config) -> LinkNeeds:
+    """What the service will ask of the link."""
+    return LinkNeeds(config.service.rate_hz, config.vehicle.max_wheel_speed_radps)
+
+
+def check_link(config: Config) -> None:
+    """The link's own protocol checks (bandwidth, the ranges its protocol carries) against
+    what the service will ask of it; the first problem is a ConfigError."""
+    problems = config.link.params.problems(link_needs(config))
+    if problems:
+        raise ConfigError(f"{config.source}: {problems[0]}")
 
 
 def _parse_kinds(
@@ -312,83 +266,11 @@ def _parse_kinds(
     options = parse_section(options_cls, scalars, source, section)
     selected = getattr(options, selector)
     params: dict[str, object] = {
-        kind: parse_section(cls, _table(table, kind, source), source, f"{section}.{kind}")
+        kind: parse_section(cls, subtable(table, kind, source), source, f"{section}.{kind}")
         for kind, cls in kinds.items()
         if kind in table or kind == selected
     }
     return options, params[selected]
-
-
-def parse_section(cls: type[T], table: Mapping[str, Any], source: str, section: str) -> T:
-    """Build the parameter dataclass ``cls`` from a TOML table, checking every key's type,
-    range and choices against its :func:`~rover_driver.params.param` schema."""
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}  # type: ignore[arg-type]
-    hints = typing.get_type_hints(cls)
-    for key in table:
-        if key not in fields:
-            allowed = ", ".join(fields) or "(no keys)"
-            raise ConfigError(f"{source}: [{section}] unknown key {key!r}; allowed: {allowed}")
-    values: dict[str, Any] = {}
-    for name, f in fields.items():
-        if name not in table:
-            continue
-        kind = hints[name]
-        raw = table[name]
-        where = f"{source}: [{section}] {name} = {raw!r}"
-        if isinstance(kind, type) and dataclasses.is_dataclass(kind):
-            subsection = f"{section}.{name}"
-            nested = _table(table, name, source, where=f"[{section}] {name}")
-            values[name] = parse_section(kind, nested, source, subsection)
-            continue
-        values[name] = _check_value(kind, raw, f, where)
-    return cls(**values)
-
-
-def _check_value(kind: Any, raw: Any, f: dataclasses.Field[Any], where: str) -> Any:
-    meta = f.metadata
-    if kind is bool:
-        if not isinstance(raw, bool):
-            raise ConfigError(f"{where}: must be true or false")
-        return raw
-    if kind is float or kind is int:
-        if isinstance(raw, bool) or not isinstance(raw, int | float):
-            raise ConfigError(f"{where}: must be a number, {describe_bounds(f)}")
-        if kind is int and not isinstance(raw, int):
-            raise ConfigError(f"{where}: must be a whole number, {describe_bounds(f)}")
-        number = float(raw)
-        if not math.isfinite(number) or not _within(number, meta):
-            raise ConfigError(f"{where}: must be {describe_bounds(f)}")
-        return int(raw) if kind is int else number
-    if kind is str:
-        if not isinstance(raw, str):
-            raise ConfigError(f"{where}: must be a string, {describe_bounds(f)}")
-        if meta.get("choices") and raw not in meta["choices"]:
-            raise ConfigError(f"{where}: must be {describe_bounds(f)}")
-        return raw
-    raise ConfigError(f"{where}: unsupported parameter type {kind!r}")  # a programming error
-
-
-def _within(number: float, meta: Mapping[str, Any]) -> bool:
-    ge, gt, le, lt = (meta.get(key) for key in ("ge", "gt", "le", "lt"))
-    return (
-        (ge is None or number >= ge)
-        and (gt is None or number > gt)
-        and (le is None or number <= le)
-        and (lt is None or number < lt)
-    )
-
-
-def _table(
-    table: Mapping[str, Any], key: str, source: str, *, where: str | None = None
-) -> Mapping[str, Any]:
-    value = table.get(key, {})
-    if not isinstance(value, dict):
-        raise ConfigError(f"{source}: {where or key} = {value!r}: must be a table")
-    return value
-
-
-def _deep_copy(table: Mapping[str, Any]) -> dict[str, Any]:
-    return {k: _deep_copy(v) if isinstance(v, Mapping) else v for k, v in table.items()}
 
 
 def config_as_dict(config: Config) -> dict[str, Any]:
@@ -398,12 +280,6 @@ def config_as_dict(config: Config) -> dict[str, Any]:
     data["trajectory"]["params_type"] = type(config.trajectory.params).__name__
     data["link"]["params_type"] = type(config.link.params).__name__
     return data
-
-
-#: bits of a classic CAN frame with 8 data bytes, including stuffing (worst case ≈ 135)
-_CAN_FRAME_BITS = 135
-#: bytes of a MAVLink 2 SET_POSITION_TARGET_LOCAL_NED on the wire (51 payload + 12 framing)
-_MAVLINK_SETPOINT_BYTES = 63
 
 
 def _check_vehicle_can_do_it(config: Config) -> None:
@@ -422,26 +298,3 @@ def _check_vehicle_can_do_it(config: Config) -> None:
             f"{where}: [vehicle] max_yaw_rate_radps = {v.max_yaw_rate_radps:g}: must be <= "
             f"{top_turn:g} (rad/s), spinning on the spot at the wheels' top speed"
         )
-
-
-def _check_link_can_carry_it(config: Config) -> None:
-    """A loop rate the link's bandwidth cannot carry is refused."""
-    params, rate, where = config.link.params, config.service.rate_hz, config.source
-    if isinstance(params, CanLinkParams) and params.bitrate > 0:
-        capacity = params.bitrate / _CAN_FRAME_BITS
-        # per period: a setpoint from us and, from the vehicle, a pose (two frames); plus
-        # feedback, status and our heartbeat at up to 60 frames/s
-        needed = 3.0 * rate + 60.0
-        if needed > 0.7 * capacity:
-            raise ConfigError(
-                f"{where}: [service] rate_hz = {rate:g}: needs about {needed:.0f} CAN frames/s,"
-                f" more than 70 % of what [link.can] bitrate = {params.bitrate} carries"
-                f" (≈ {capacity:.0f} frames/s)"
-            )
-    if isinstance(params, MavlinkLinkParams) and not params.connect.startswith(("udp", "tcp")):
-        needed_bps = rate * _MAVLINK_SETPOINT_BYTES * 10 + 200  # 8N1; heartbeat and commands
-        if needed_bps > 0.8 * params.baud:
-            raise ConfigError(
-                f"{where}: [service] rate_hz = {rate:g}: setpoints need about "
-                f"{needed_bps:.0f} bit/s, more than 80 % of [link.mavlink] baud = {params.baud}"
-            )

@@ -13,11 +13,13 @@ from collections.abc import Callable
 from typing import Any
 
 from rover_driver.errors import LinkError
-from rover_driver.links.can import CanLinkParams, message_from_frame, open_bus
-from rover_driver.links.can_codec import CanFrame
-from rover_driver.links.mavlink import open_connection
+from rover_driver.links.can import CanLinkParams
+from rover_driver.links.can_bus import CanBus
+from rover_driver.links.can_codec import CanFrameRecord
+from rover_driver.links.mavlink_adapter import MavlinkConnection
 from rover_driver.recording import topics
 from rover_driver.recording.reader import LogContents
+from rover_driver.recording.schema import from_json
 
 
 def play_can(
@@ -32,11 +34,13 @@ def play_can(
     frames = [(ns, record) for ns, topic, record in contents.wire if topic == topics.CAN_RX]
     if not frames:
         raise LinkError(f"{contents.path}: no {topics.CAN_RX} frames to play")
-    bus = open_bus(params)
+    bus = CanBus(params)
+
+    def send(record: dict[str, Any]) -> None:
+        bus.send(from_json(CanFrameRecord, record).frame(), timeout_s=0.01)
+
     try:
-        return _play(
-            frames, lambda r: bus.send(message_from_frame(_frame(r))), speed, should_stop, progress
-        )
+        return _play(frames, send, speed, should_stop, progress)
     finally:
         bus.shutdown()
 
@@ -55,17 +59,13 @@ def play_mavlink(
     ]
     if not packets:
         raise LinkError(f"{contents.path}: no {topics.MAVLINK_RX} messages to play")
-    conn = open_connection(connect, 115200, 1, 1)
+    conn = MavlinkConnection(connect, 115200, 1, 1)
     try:
         return _play(
             packets, lambda r: conn.write(bytes.fromhex(r["bytes"])), speed, should_stop, progress
         )
     finally:
         conn.close()
-
-
-def _frame(record: dict[str, Any]) -> CanFrame:
-    return CanFrame(int(record["id"]), bytes.fromhex(record["data"]), bool(record["extended"]))
 
 
 def _play(

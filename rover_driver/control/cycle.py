@@ -1,0 +1,182 @@
+"""One control period, written once: reference at the pose's time → controller → limiter →
+command + one typed :class:`ControlRow`.
+
+The service, the offline simulation, the simulation over a link and the replay of a log
+all run their periods through :class:`ControlCycle`, so "replay equals the service" holds
+by construction: fed the recorded poses, references and loop times, the cycle computes the
+recorded commands bit for bit. The batch simulator (:mod:`rover_driver.control.batch`) is
+its vectorised twin, tested equal step for step.
+
+Time: the controller steps with the elapsed *measurement* time of the poses (the first
+step after :meth:`ControlCycle.restart` with ``period_s``); the limiter with the elapsed
+*loop* time ``loop_dt_s`` the caller measured.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from rover_driver.control.double_loop import ControllerParams, ControlOutput, DoubleLoopController
+from rover_driver.control.kinematics import VehicleParams
+from rover_driver.control.limiter import CommandLimiter, LimitedCommand
+from rover_driver.control.trajectories import Trajectory
+from rover_driver.types import Pose2D, Reference
+
+
+class ControlRow(NamedTuple):
+    """One control period as the service ran it and the log records it (``/rover/control``).
+
+    SI units; None where the period did not get that far (no pose yet, not tracking). The
+    JSON schema of the log topic is generated from these fields and their types.
+    """
+
+    t: float  # service clock, s since the run started
+    state: str  # the driver's state at the end of the period (DriverState name)
+    loop_dt_s: float  # loop time since the previous period (what the limiter used)
+    trajectory_t: float | None  # trajectory time of the pose (tracking periods only)
+    pose_t: float | None  # the pose's measurement time (vehicle clock)
+    x: float | None
+    y: float | None
+    theta: float | None
+    pose_age_s: float | None  # local time since the pose arrived
+    x_ref: float | None
+    y_ref: float | None
+    vx_ref: float | None
+    vy_ref: float | None
+    ax_ref: float | None
+    ay_ref: float | None
+    x_e: float | None
+    y_e: float | None
+    theta_e: float | None
+    theta_d: float | None
+    theta_d_dot: float | None
+    u1: float | None
+    u2: float | None
+    s3: float | None
+    valid: bool | None  # the controller accepted pose and reference
+    v_desired: float | None  # the controller's (v, ω), before the limits
+    omega_desired: float | None
+    v: float  # the command sent, after the limits
+    omega: float
+    wheel_left: float  # the same command as wheel speeds, rad/s
+    wheel_right: float
+    saturated: bool  # a speed or wheel limit cut the request
+    rate_limited: bool  # an acceleration limit held the command back
+
+    @property
+    def pose(self) -> Pose2D | None:
+        if self.pose_t is None or self.x is None or self.y is None or self.theta is None:
+            return None
+        return Pose2D(self.pose_t, self.x, self.y, self.theta)
+
+    @property
+    def reference(self) -> Reference | None:
+        t, x, y = self.trajectory_t, self.x_ref, self.y_ref
+        vx, vy, ax, ay = self.vx_ref, self.vy_ref, self.ax_ref, self.ay_ref
+        if t is None or x is None or y is None or vx is None or vy is None:
+            return None
+        if ax is None or ay is None:
+            return None
+        return Reference(t, x, y, vx, vy, ax, ay)
+
+    @property
+    def tracked(self) -> bool:
+        """The controller ran on this period's pose (``ControlCycle.track``)."""
+        return self.trajectory_t is not None
+
+
+_NO_POSE: tuple[float | None, ...] = (None,) * 4
+_NO_REFERENCE: tuple[float | None, ...] = (None,) * 6
+_NO_OUTPUT: tuple[float | bool | None, ...] = (None,) * 11
+
+
+class ControlCycle:
+    """The controller and limiter of one run, and the reference they follow."""
+
+    def __init__(
+        self,
+        trajectory: Trajectory,
+        controller: ControllerParams,
+        vehicle: VehicleParams,
+        period_s: float,
+    ) -> None:
+        self.trajectory = trajectory
+        self.period_s = period_s
+        self._controller = DoubleLoopController(controller)
+        self._limiter = CommandLimiter(vehicle)
+        self._last_pose_t: float | None = None
+
+    def restart(self, trajectory: Trajectory | None = None) -> None:
+        """Tracking starts or resumes: forget the controller's history (and follow
+        ``trajectory`` from now on, if given). The limiter keeps the last command."""
+        if trajectory is not None:
+            self.trajectory = trajectory
+        self._controller.reset()
+        self._last_pose_t = None
+
+    def track(
+        self,
+        t: float,
+        pose: Pose2D,
+        pose_age_s: float | None,
+        trajectory_t: float,
+        loop_dt_s: float,
+        state: str = "TRACKING",
+    ) -> ControlRow:
+        """A tracking period: the reference at ``trajectory_t``, the controller on ``pose``,
+        the limiter over ``loop_dt_s``. An invalid controller output (``row.valid`` False)
+        commands a stop within the limits."""
+        reference = self.trajectory.sample(trajectory_t)
+        last = self._last_pose_t
+        dt = self.period_s if last is None else pose.t - last
+        self._last_pose_t = pose.t
+        output = self._controller.step(pose, reference, dt)
+        if output.valid:
+            command = self._limiter.limit_values(output.v, output.omega, loop_dt_s)
+        else:
+            command = self._limiter.limit_values(0.0, 0.0, loop_dt_s)
+        return _row(t, state, loop_dt_s, trajectory_t, pose, pose_age_s, reference, output, command)
+
+    def hold(
+        self, t: float, state: str, pose: Pose2D | None, pose_age_s: float | None, loop_dt_s: float
+    ) -> ControlRow:
+        """A period that does not track: brake to zero within the limits."""
+        command = self._limiter.limit_values(0.0, 0.0, loop_dt_s)
+        return _row(t, state, loop_dt_s, None, pose, pose_age_s, None, None, command)
+
+
+def _row(
+    t: float,
+    state: str,
+    loop_dt_s: float,
+    trajectory_t: float | None,
+    pose: Pose2D | None,
+    pose_age_s: float | None,
+    reference: Reference | None,
+    output: ControlOutput | None,
+    command: LimitedCommand,
+) -> ControlRow:
+    p: tuple[float | None, ...] = _NO_POSE if pose is None else (pose.t, pose.x, pose.y, pose.theta)
+    r: tuple[float | None, ...] = (
+        _NO_REFERENCE
+        if reference is None
+        else (reference.x, reference.y, reference.vx, reference.vy, reference.ax, reference.ay)
+    )
+    o: tuple[float | bool | None, ...] = (
+        _NO_OUTPUT
+        if output is None
+        else (
+            output.x_e,
+            output.y_e,
+            output.theta_e,
+            output.theta_d,
+            output.theta_d_dot,
+            output.u1,
+            output.u2,
+            output.s3,
+            output.valid,
+            output.v,
+            output.omega,
+        )
+    )
+    return ControlRow(t, state, loop_dt_s, trajectory_t, *p, pose_age_s, *r, *o, *command)  # type: ignore[call-arg, arg-type]

@@ -1,0 +1,76 @@
+"""The python-can edge: a bus opened from ``[link.can]``, frames in and out as
+:class:`~rover_driver.links.can_codec.CanFrame`.
+
+The one module of the driver that imports python-can; the CAN link, the simulator's CAN
+node and the bus player use it, so ``can.Message`` and python-can's exceptions never
+leave it (they become :class:`~rover_driver.errors.LinkError`).
+
+python-can's own configuration (``~/.canrc``, ``/etc/can.conf``, ``CAN_INTERFACE`` /
+``CAN_CHANNEL`` / ``CAN_BITRATE``) fills every parameter left empty, so ``virtual``,
+``socketcan`` (``vcan0``, ``can0``), ``slcan``, ``pcan``, ... all work.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import can
+
+from rover_driver.errors import LinkError
+from rover_driver.links.can import CanLinkParams
+from rover_driver.links.can_codec import CanFrame
+
+
+def _frame(msg: can.Message) -> CanFrame:
+    return CanFrame(
+        arbitration_id=int(msg.arbitration_id),
+        data=bytes(msg.data),
+        is_extended_id=bool(msg.is_extended_id),
+        is_error_frame=bool(msg.is_error_frame),
+        is_remote_frame=bool(msg.is_remote_frame),
+    )
+
+
+class CanBus:
+    """A python-can bus that sends and receives :class:`CanFrame` s."""
+
+    def __init__(self, params: CanLinkParams) -> None:
+        kwargs: dict[str, Any] = {}
+        if params.interface:
+            kwargs["interface"] = params.interface
+        if params.channel:
+            kwargs["channel"] = params.channel
+        if params.bitrate:
+            kwargs["bitrate"] = params.bitrate
+        if params.config_context:
+            kwargs["config_context"] = params.config_context
+        try:
+            self._bus = can.Bus(**kwargs)
+        except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
+            raise LinkError(f"cannot open CAN bus {kwargs}: {exc}") from exc
+
+    @property
+    def channel_info(self) -> str:
+        return str(self._bus.channel_info)
+
+    def send(self, frame: CanFrame, timeout_s: float) -> None:
+        message = can.Message(
+            arbitration_id=frame.arbitration_id,
+            data=frame.data,
+            is_extended_id=frame.is_extended_id,
+        )
+        try:
+            self._bus.send(message, timeout=timeout_s)
+        except (can.CanError, OSError) as exc:
+            raise LinkError(f"send failed: {exc}") from exc
+
+    def receive(self, timeout_s: float) -> CanFrame | None:
+        """The next frame, waiting up to ``timeout_s``; None when none came."""
+        try:
+            msg = self._bus.recv(timeout=timeout_s)
+        except (can.CanError, OSError, ValueError) as exc:
+            raise LinkError(f"bus error: {exc}") from exc
+        return None if msg is None else _frame(msg)
+
+    def shutdown(self) -> None:
+        self._bus.shutdown()

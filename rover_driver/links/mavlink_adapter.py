@@ -1,0 +1,157 @@
+"""The pymavlink edge: the one class that touches pymavlink's internals.
+
+:class:`MavlinkConnection` opens a pymavlink connection (``mavutil.mavlink_connection``)
+and makes it speak MAVLink 2 with the ``ardupilotmega`` dialect *explicitly*, on this
+connection only: pymavlink picks its wire protocol from the ``MAVLINK20`` environment
+variable at import time, so instead of setting that variable (a process-wide side effect)
+the connection's ``mav`` packer/parser is replaced with the MAVLink 2 dialect's. Other
+internals it handles: pinning a ``udpin`` connection to the vehicle's address (pymavlink's
+receive path adds every sender to ``clients`` while our thread sends to them all), and
+signing set-up.
+
+Everything else uses the documented surface: ``connection.mav.<message>_send(...)`` and
+the received message objects (``get_type()``, fields), and :data:`mavlink` for constants.
+The driver's link (:mod:`rover_driver.links.mavlink_link`), the simulated vehicle
+(:mod:`sim_bridge.mavlink_node`) and the bus player use it.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from rover_driver.errors import LinkError
+
+__all__ = ["ROVER_MODES", "MavlinkConnection", "MavlinkRecord", "mavlink", "rover_mode_name"]
+
+#: ArduPilot Rover's custom modes by name (mavutil.mode_mapping_rover, reversed)
+ROVER_MODES: dict[str, int] = {name: number for number, name in mavutil.mode_mapping_rover.items()}
+
+
+def rover_mode_name(number: int) -> str:
+    return str(mavutil.mode_mapping_rover.get(number, f"mode {number}"))
+
+
+@dataclass(frozen=True, slots=True)
+class MavlinkRecord:
+    """A MAVLink message as the log records it (``/mavlink/rx``, ``/mavlink/tx``)."""
+
+    schema_title: ClassVar[str] = "rover_driver.MavlinkMessage"
+
+    msgid: int
+    type: str
+    sysid: int
+    compid: int
+    bytes: str  # the packet as hex
+
+    @classmethod
+    def of(cls, msg: Any) -> MavlinkRecord:
+        try:
+            raw = bytes(msg.get_msgbuf())
+        except (TypeError, ValueError):  # BAD_DATA and the like
+            raw = b""
+        return cls(
+            int(msg.get_msgId()),
+            str(msg.get_type()),
+            int(msg.get_srcSystem()),
+            int(msg.get_srcComponent()),
+            raw.hex(),
+        )
+
+
+class _UdpClients(set[Any]):
+    """The peer addresses of a ``udpin`` connection, safe to change while it is iterated,
+    and pinned to one address once asked: nothing sent then goes to anybody else."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._guard = threading.Lock()
+        self.pinned: Any = None
+        self.last: Any = None  # the sender of the datagram being parsed now
+
+    def add(self, address: Any) -> None:
+        self.last = address
+        with self._guard:
+            if self.pinned is None or address == self.pinned:
+                super().add(address)
+
+    def pin(self) -> None:
+        with self._guard:
+            if self.last is not None:
+                self.pinned = self.last
+                self.clear()
+                super().add(self.pinned)
+
+    def __iter__(self) -> Any:
+        with self._guard:
+            return iter(list(super().__iter__()))
+
+
+class MavlinkConnection:
+    """A MAVLink 2 connection (any pymavlink connection string); errors are LinkError."""
+
+    def __init__(self, connect: str, baud: int, system_id: int, component_id: int) -> None:
+        try:
+            conn = mavutil.mavlink_connection(
+                connect, baud=baud, source_system=system_id, source_component=component_id
+            )
+        except (OSError, ValueError, OverflowError) as exc:
+            raise LinkError(f"cannot open MAVLink connection {connect!r}: {exc}") from exc
+        # MAVLink 2 on this connection, whatever the environment says (see the module doc)
+        conn.mav = mavlink.MAVLink(conn, srcSystem=system_id, srcComponent=component_id)
+        conn.mav.robust_parsing = True
+        conn.WIRE_PROTOCOL_VERSION = mavlink.WIRE_PROTOCOL_VERSION
+        self._udp_clients: _UdpClients | None = None
+        if isinstance(conn, mavutil.mavudp) and conn.udp_server:
+            self._udp_clients = conn.clients = _UdpClients()
+        self._conn = conn
+
+    @property
+    def mav(self) -> Any:
+        """pymavlink's ``MAVLink`` object: ``mav.<message>_send(...)``."""
+        return self._conn.mav
+
+    def on_sent(self, callback: Callable[[Any], None]) -> None:
+        """Call ``callback(message)`` for every message sent."""
+        self._conn.mav.set_send_callback(callback)
+
+    def setup_signing(self, key: bytes, *, require: bool, link_id: int) -> None:
+        """Sign what we send; with ``require`` accept only correctly signed messages
+        (pymavlink also rejects a signed packet whose timestamp is not newer than the last
+        of its stream, i.e. a replay)."""
+
+        def allow_unsigned(mav: Any, message_id: int) -> bool:
+            del mav, message_id
+            return not require
+
+        self._conn.setup_signing(
+            key, sign_outgoing=True, allow_unsigned_callback=allow_unsigned, link_id=link_id
+        )
+
+    def receive(self, timeout_s: float) -> Any:
+        """The next message (waiting up to ``timeout_s``; 0: only what is there), or None."""
+        try:
+            if timeout_s > 0.0:
+                return self._conn.recv_match(blocking=True, timeout=timeout_s)
+            return self._conn.recv_match(blocking=False)
+        except (OSError, ValueError) as exc:
+            raise LinkError(f"receive failed: {exc}") from exc
+
+    def pin_to_last_sender(self) -> None:
+        """On a ``udpin`` connection: from now on answer only who sent the last datagram."""
+        if self._udp_clients is not None:
+            self._udp_clients.pin()
+
+    def write(self, packet: bytes) -> None:
+        try:
+            self._conn.write(packet)
+        except OSError as exc:
+            raise LinkError(f"MAVLink write failed: {exc}") from exc
+
+    def close(self) -> None:
+        self._conn.close()

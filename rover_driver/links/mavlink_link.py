@@ -1,0 +1,454 @@
+"""The driver's MAVLink link: a companion computer driving ArduPilot Rover in GUIDED mode.
+
+Any pymavlink connection string works (``udpin:127.0.0.1:14550``, ``udpout:...``,
+``tcp:127.0.0.1:5760``, ``/dev/ttyACM0`` with ``baud``); MAVLink 2 is used. On
+:meth:`open` the link
+
+1. waits for a HEARTBEAT from the configured ``target_system`` / ``target_component``
+   and from then on ignores (and counts) every other sender;
+2. sends its own HEARTBEAT at 1 Hz as ``MAV_TYPE_ONBOARD_CONTROLLER`` with its own ids;
+3. asks for the pose messages at ``pose_rate_hz`` with MAV_CMD_SET_MESSAGE_INTERVAL and
+   checks each COMMAND_ACK; when the vehicle refuses (ArduPilot refuses intervals shorter
+   than its loop allows) it asks for half the rate, down to 1 Hz, and keeps what is
+   granted (``granted_rates_hz`` in :meth:`stream_rates`);
+4. optionally sets GUIDED (MAV_CMD_DO_SET_MODE) and arms (MAV_CMD_COMPONENT_ARM_DISARM),
+   waiting for the ACK *and* for the HEARTBEAT to show the new mode and armed state; a
+   refusal raises :class:`LinkError` with the vehicle's STATUSTEXT.
+
+Poses come from LOCAL_POSITION_NED paired with ATTITUDE (the attitude closest in time
+within ``pair_window_s``, its yaw carried to the position's time with its yaw rate), or
+from ODOMETRY; their time is the vehicle's (``time_boot_ms`` / ``time_usec``). LOCAL_NED
+maps onto the driver's frame as x = north, y = east, θ = yaw: no sign flip. Setpoints go
+out as SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_BODY_NED with type_mask 1511 (vx and
+yaw_rate used; ArduPilot Rover turns that into "desired turn rate and speed", negative vx
+meaning reverse). The service sends one every control period (≥ 10 Hz), far inside
+ArduPilot's 3 s guided timeout. pymavlink itself stays behind
+:class:`~rover_driver.links.mavlink_adapter.MavlinkConnection`; its message objects never
+leave the MAVLink modules. The link always receives on its own thread (it must hear the
+vehicle while :meth:`open` waits for it).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Any, ClassVar, Self
+
+from rover_driver.control.angles import wrap_to_pi
+from rover_driver.errors import LinkError
+from rover_driver.links.base import Command, LinkBase, LinkParams, LinkSetup
+from rover_driver.links.mavlink import MavlinkLinkParams
+from rover_driver.links.mavlink_adapter import (
+    ROVER_MODES,
+    MavlinkConnection,
+    MavlinkRecord,
+    mavlink,
+    rover_mode_name,
+)
+from rover_driver.links.signing import load_signing_key
+from rover_driver.types import DriverState, Pose2D, Twist
+
+log = logging.getLogger(__name__)
+
+#: SET_POSITION_TARGET_LOCAL_NED: ignore position, vz, acceleration and yaw; use vx, vy, yaw_rate
+TYPE_MASK_SPEED_AND_TURN_RATE = 1511
+_POSE_MESSAGES = {
+    "local_position": (
+        mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+        mavlink.MAVLINK_MSG_ID_ATTITUDE,
+    ),
+    "odometry": (mavlink.MAVLINK_MSG_ID_ODOMETRY,),
+}
+_MIN_STREAM_RATE_HZ = 1.0
+_STATUSTEXT_KEPT = 20
+_DRIVER_TO_MAV_STATE = {
+    DriverState.IDLE: mavlink.MAV_STATE_STANDBY,
+    DriverState.WAITING_FOR_LINK: mavlink.MAV_STATE_STANDBY,
+    DriverState.WAITING_FOR_POSE: mavlink.MAV_STATE_STANDBY,
+    DriverState.TRACKING: mavlink.MAV_STATE_ACTIVE,
+    DriverState.FINISHED: mavlink.MAV_STATE_STANDBY,
+    DriverState.FAILSAFE: mavlink.MAV_STATE_CRITICAL,
+}
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def yaw_from_quaternion(w: float, x: float, y: float, z: float) -> float:
+    """Yaw (rotation about down) of a NED attitude quaternion."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+class MavlinkLink(LinkBase):
+    kind = "mavlink"
+    command_type = Twist
+    wire_record = MavlinkRecord
+
+    @classmethod
+    def create(cls, params: LinkParams, setup: LinkSetup) -> Self:
+        if not isinstance(params, MavlinkLinkParams):
+            raise LinkError(f"a MAVLink link needs MavlinkLinkParams, not {type(params).__name__}")
+        if setup.receive != "thread":
+            raise LinkError("the MAVLink link receives on its own thread (receive = 'thread')")
+        return cls(params, setup)
+
+    def __init__(
+        self, params: MavlinkLinkParams | None = None, setup: LinkSetup | None = None
+    ) -> None:
+        super().__init__(setup)
+        self.params = params or MavlinkLinkParams()
+        self._conn: MavlinkConnection | None = None
+        self._send_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._events = threading.Condition()
+        self._acks: dict[int, int] = {}
+        self._heartbeat: tuple[float, int, bool] | None = None  # (received_s, mode, armed)
+        self._driver_state = DriverState.IDLE
+        self._position: tuple[float, float, float] | None = None  # (t, x, y)
+        self._attitude: tuple[float, float, float] | None = None  # (t, yaw, yaw rate)
+        self._statustext: deque[str] = deque(maxlen=_STATUSTEXT_KEPT)
+        self._granted_hz: dict[str, float] = {}
+        self._started_s = time.monotonic()
+
+    # --- LinkBase ---------------------------------------------------------------------
+
+    def _open(self) -> None:
+        p = self.params
+        self._conn = MavlinkConnection(p.connect, p.baud, p.system_id, p.component_id)
+        self._conn.on_sent(self._on_sent)
+        if p.signing_key_file:
+            self._conn.setup_signing(
+                load_signing_key(p.signing_key_file),
+                require=p.require_signing,
+                link_id=p.signing_link_id,
+            )
+        self._stop.clear()
+        self._started_s = time.monotonic()
+        thread = threading.Thread(
+            target=self._heartbeat_loop, name="mavlink heartbeat", daemon=True
+        )
+        thread.start()
+        self._threads.append(thread)
+        self._receiver.start()  # the vehicle's answers are needed before open() returns
+        try:
+            self._wait_for_vehicle()
+            self._request_pose_streams()
+            if p.set_guided:
+                self.set_mode("GUIDED")
+            if p.arm:
+                self.set_armed(True)
+        except BaseException:
+            self._receiver.stop()
+            self._close()
+            raise
+
+    def _close(self) -> None:
+        self._stop.set()
+        for thread in self._threads:
+            thread.join(timeout=2.0)
+        self._threads.clear()
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+
+    def _send_command(self, command: Command) -> None:
+        assert isinstance(command, Twist)
+        v, omega = command.v, command.omega
+        if not _finite(v, omega):
+            log.error("refusing non-finite setpoint %s: sending zero", command)
+            self._count_sent(ok=False)
+            v = omega = 0.0
+        p = self.params
+        self._send(
+            lambda mav: mav.set_position_target_local_ned_send(
+                self._time_boot_ms(),
+                p.target_system,
+                p.target_component,
+                mavlink.MAV_FRAME_BODY_NED,
+                TYPE_MASK_SPEED_AND_TURN_RATE,
+                0.0,
+                0.0,
+                0.0,  # position: ignored
+                v,
+                0.0,
+                0.0,  # vx forward (negative: reverse), vy = 0, vz ignored
+                0.0,
+                0.0,
+                0.0,  # acceleration: ignored
+                0.0,  # yaw: ignored
+                omega,  # yaw rate, rad/s, positive turning right (= +θ)
+            )
+        )
+
+    def _send_status(self, state: DriverState) -> None:
+        self._driver_state = state  # the heartbeat thread reports it within a second
+
+    def _condition(self, now: float) -> str:
+        with self._events:
+            heartbeat = self._heartbeat
+        if heartbeat is None:
+            return "no vehicle heartbeat yet"
+        age = now - heartbeat[0]
+        if age > self.params.heartbeat_timeout_s:
+            return f"vehicle heartbeat lost ({age:.1f} s old)"
+        return ""
+
+    def describe(self) -> str:
+        p = self.params
+        return (
+            f"{p.connect} as {p.system_id}/{p.component_id}, vehicle "
+            f"{p.target_system}/{p.target_component}"
+        )
+
+    def report(self) -> list[str]:
+        mode = self.vehicle_mode()
+        heartbeat = f"{mode[0]} {'armed' if mode[1] else 'disarmed'}" if mode else "none"
+        return [f"vehicle heartbeat: {heartbeat}", f"stream rates granted: {self.stream_rates()}"]
+
+    # --- vehicle control (blocking; before the control loop starts) --------------------
+
+    def command_long(self, command: int, *params: float) -> int:
+        """Send COMMAND_LONG and wait for its COMMAND_ACK; the MAV_RESULT, or LinkError
+        when no ACK comes after ``command_retries`` attempts."""
+        p = self.params
+        values = [*params, *([0.0] * (7 - len(params)))]
+        for attempt in range(p.command_retries):
+            with self._events:
+                self._acks.pop(command, None)
+
+            def send(mav: Any, confirmation: int = attempt) -> None:
+                mav.command_long_send(
+                    p.target_system, p.target_component, command, confirmation, *values
+                )
+
+            self._send(send)
+            with self._events:
+                if self._events.wait_for(lambda: command in self._acks, p.command_timeout_s):
+                    return self._acks.pop(command)
+        raise LinkError(
+            f"MAVLink: no COMMAND_ACK for command {command} after {p.command_retries} attempts"
+        )
+
+    def set_mode(self, mode: str) -> None:
+        """Switch to an ArduPilot Rover mode by name and wait until the heartbeat shows it."""
+        number = ROVER_MODES.get(mode)
+        if number is None:
+            raise LinkError(f"unknown Rover mode {mode!r}; known: {', '.join(ROVER_MODES)}")
+        result = self.command_long(
+            mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number
+        )
+        self._require_accepted(result, f"mode change to {mode}")
+        self._wait_for_heartbeat(lambda mode_now, armed: mode_now == number, f"mode {mode}")
+
+    def set_armed(self, armed: bool) -> None:
+        """Arm or disarm and wait until the heartbeat shows it."""
+        result = self.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if armed else 0.0)
+        what = "arming" if armed else "disarming"
+        self._require_accepted(result, what)
+        self._wait_for_heartbeat(lambda mode, now_armed: now_armed == armed, what)
+
+    def stream_rates(self) -> dict[str, float]:
+        """The pose message rates the vehicle granted (Hz), by message name."""
+        return dict(self._granted_hz)
+
+    def statustexts(self) -> list[str]:
+        """The vehicle's last STATUSTEXT messages, oldest first."""
+        with self._events:
+            return list(self._statustext)
+
+    def vehicle_mode(self) -> tuple[str, bool] | None:
+        """(mode name, armed) from the last heartbeat, if any."""
+        with self._events:
+            heartbeat = self._heartbeat
+        if heartbeat is None:
+            return None
+        return rover_mode_name(heartbeat[1]), heartbeat[2]
+
+    def _require_accepted(self, result: int, what: str) -> None:
+        if result == mavlink.MAV_RESULT_ACCEPTED:
+            return
+        names = mavlink.enums["MAV_RESULT"]
+        name = names[result].name if result in names else str(result)
+        said = "; ".join(self.statustexts()[-3:])
+        raise LinkError(f"the vehicle refused {what}: {name}" + (f" ({said})" if said else ""))
+
+    def _wait_for_vehicle(self) -> None:
+        with self._events:
+            if not self._events.wait_for(
+                lambda: self._heartbeat is not None, self.params.connect_timeout_s
+            ):
+                p = self.params
+                raise LinkError(
+                    f"no HEARTBEAT from system {p.target_system} component "
+                    f"{p.target_component} on {p.connect} within {p.connect_timeout_s:g} s"
+                )
+
+    def _wait_for_heartbeat(self, test: Callable[[int, bool], bool], what: str) -> None:
+        timeout_s = self.params.command_timeout_s * self.params.command_retries + 1.0
+        with self._events:
+            ok = self._events.wait_for(
+                lambda: (
+                    self._heartbeat is not None and test(self._heartbeat[1], self._heartbeat[2])
+                ),
+                timeout_s,
+            )
+        if not ok:
+            raise LinkError(f"the vehicle acknowledged {what} but its heartbeat never showed it")
+
+    def _request_pose_streams(self) -> None:
+        for message_id in _POSE_MESSAGES[self.params.pose_source]:
+            name = mavlink.mavlink_map[message_id].msgname
+            rate = self.params.pose_rate_hz
+            while True:
+                result = self.command_long(
+                    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, 1e6 / rate
+                )
+                if result == mavlink.MAV_RESULT_ACCEPTED:
+                    self._granted_hz[name] = rate
+                    break
+                if rate / 2.0 < _MIN_STREAM_RATE_HZ:
+                    raise LinkError(f"the vehicle refused to stream {name} even at {rate:g} Hz")
+                log.warning("vehicle refused %s at %g Hz; asking for %g Hz", name, rate, rate / 2)
+                rate /= 2.0
+            log.info("streaming %s at %g Hz", name, rate)
+
+    # --- threads ------------------------------------------------------------------------
+
+    def _time_boot_ms(self) -> int:
+        return int((time.monotonic() - self._started_s) * 1000.0) & 0xFFFFFFFF
+
+    def _send(self, send: Callable[[Any], None]) -> None:
+        conn = self._conn
+        if conn is None:
+            raise LinkError("MAVLink link is not open")
+        try:
+            with self._send_lock:
+                send(conn.mav)
+        except (OSError, ValueError, TypeError, RuntimeError) as exc:
+            self._count_sent(ok=False)
+            self._set_failure(f"send failed: {exc}")
+            log.warning("MAVLink send failed: %s", exc)
+            return
+        self._count_sent(ok=True)
+
+    def _on_sent(self, msg: Any) -> None:
+        if self.wire_tap is not None:
+            self.wire_tap("tx", MavlinkRecord.of(msg))
+
+    def _heartbeat_loop(self) -> None:
+        while not self._stop.is_set():
+            state = _DRIVER_TO_MAV_STATE[self._driver_state]
+
+            def send(mav: Any, status: int = state) -> None:
+                mav.heartbeat_send(
+                    mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, status
+                )
+
+            self._send(send)
+            self._stop.wait(1.0)
+
+    def _receive_one(self, timeout_s: float) -> bool:
+        conn = self._conn
+        if conn is None:
+            return False
+        msg = conn.receive(timeout_s)
+        if msg is None:
+            return False
+        self._on_message(msg)
+        return True
+
+    def _on_message(self, msg: Any) -> None:
+        self._count_received()
+        kind = msg.get_type()
+        if self.wire_tap is not None:
+            self.wire_tap("rx", MavlinkRecord.of(msg))
+        if kind == "BAD_DATA" or kind.startswith("UNKNOWN"):
+            if kind.startswith("UNKNOWN"):
+                self._reject("unknown_message")
+            elif "signature" in str(getattr(msg, "reason", "")):
+                self._reject("bad_signature")  # unsigned, wrong key, or replayed
+            else:
+                self._reject("bad_data")
+            return
+        p = self.params
+        if msg.get_srcSystem() != p.target_system or msg.get_srcComponent() != p.target_component:
+            self._reject("foreign_sender")
+            return
+        if self._failure:
+            self._set_failure("")
+        handler = self._HANDLERS.get(kind)
+        if handler is not None:
+            handler(self, msg)
+
+    def _on_heartbeat(self, msg: Any) -> None:
+        armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        now = self._clock()
+        if self._heartbeat is None and self._conn is not None:
+            self._conn.pin_to_last_sender()  # from now on we answer the vehicle only
+        with self._events:
+            self._heartbeat = (now, int(msg.custom_mode), armed)
+            self._events.notify_all()
+        name = rover_mode_name(int(msg.custom_mode))
+        self._set_vehicle_state(f"{name} {'armed' if armed else 'disarmed'}")
+
+    def _on_command_ack(self, msg: Any) -> None:
+        with self._events:
+            self._acks[int(msg.command)] = int(msg.result)
+            self._events.notify_all()
+
+    def _on_statustext(self, msg: Any) -> None:
+        text = str(msg.text).rstrip("\x00")
+        log.info("vehicle says: %s", text)
+        with self._events:
+            self._statustext.append(text)
+
+    def _on_local_position(self, msg: Any) -> None:
+        if not _finite(msg.x, msg.y):
+            self._reject("non_finite")
+            return
+        self._position = (msg.time_boot_ms * 1e-3, float(msg.x), float(msg.y))
+        self._pair()
+
+    def _on_attitude(self, msg: Any) -> None:
+        if not _finite(msg.yaw, msg.yawspeed):
+            self._reject("non_finite")
+            return
+        self._attitude = (msg.time_boot_ms * 1e-3, float(msg.yaw), float(msg.yawspeed))
+        self._pair()
+
+    def _pair(self) -> None:
+        position, attitude = self._position, self._attitude
+        if position is None or attitude is None:
+            return
+        gap_s = position[0] - attitude[0]
+        if abs(gap_s) > self.params.pair_window_s:
+            return
+        self._position = None  # each position sample makes one pose
+        yaw = attitude[1] + attitude[2] * gap_s
+        self._deliver_pose(Pose2D(position[0], position[1], position[2], wrap_to_pi(yaw)))
+
+    def _on_odometry(self, msg: Any) -> None:
+        if msg.frame_id not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_FRD):
+            self._reject("unsupported_frame")
+            return
+        q = msg.q
+        if not _finite(msg.x, msg.y, *q):
+            self._reject("non_finite")
+            return
+        yaw = yaw_from_quaternion(q[0], q[1], q[2], q[3])
+        self._deliver_pose(Pose2D(msg.time_usec * 1e-6, float(msg.x), float(msg.y), yaw))
+
+    _HANDLERS: ClassVar[dict[str, Callable[[MavlinkLink, Any], None]]] = {
+        "HEARTBEAT": _on_heartbeat,
+        "COMMAND_ACK": _on_command_ack,
+        "STATUSTEXT": _on_statustext,
+        "LOCAL_POSITION_NED": _on_local_position,
+        "ATTITUDE": _on_attitude,
+        "ODOMETRY": _on_odometry,
+    }

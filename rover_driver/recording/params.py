@@ -1,0 +1,26 @@
+"""``[recording]``: where and how runs are logged (no MCAP import: config loads this)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rover_driver.params import param
+
+#: chunk compressions the writer offers
+COMPRESSIONS = ("zstd", "lz4", "none")
+
+
+@dataclass(frozen=True, slots=True)
+class RecordingParams:
+    """``[recording]``: where and how runs are logged."""
+
+    enabled: bool = param(True, description="write an MCAP log of every run")
+    directory: str = param("logs", description="folder for the logs; relative: from the cwd")
+    compression: str = param("zstd", choices=COMPRESSIONS, description="chunk compression")
+    queue_size: int = param(
+        20_000, ge=100, le=10_000_000, description="items waiting for the writer; more drop"
+    )
+    flush_interval_s: float = param(
+        1.0, unit="s", gt=0.0, le=10.0, description="close the open chunk at least this often"
+    )
+    raw_wire: bool = param(True, description="record every CAN frame / MAVLink message")

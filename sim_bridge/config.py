@@ -1,0 +1,149 @@
+"""The simulated rover's parameters, and how ``sim-bridge`` loads them from a config file.
+
+The simulator reads the same TOML file as the driver but only its own sections:
+``[simulator]`` (start pose, ``in_process``) with ``[simulator.plant]``, ``[simulator.can]``
+(its CAN node, ``[simulator.can.faults]``) and ``[simulator.mavlink]`` (it as an
+ArduPilot-Rover-like vehicle), and ``[link.can]`` for the bus and ids, so both ends of a
+bus agree. Other sections are the driver's and are not read here. Importing this module
+loads no bus library.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from rover_driver.links.can import CanLinkParams
+from rover_driver.params import (
+    apply_overrides,
+    coordinate,
+    load_toml,
+    param,
+    parse_section,
+    subtable,
+)
+from rover_driver.types import Pose2D
+
+from sim_bridge.plant import PlantParams
+
+#: the Rover modes the simulated vehicle supports
+SUPPORTED_MODES = ("MANUAL", "HOLD", "GUIDED")
+
+
+@dataclass(frozen=True, slots=True)
+class FaultParams:
+    """``[simulator.can.faults]``: faults the simulated rover injects (simulation time)."""
+
+    pose_dropout_start_s: float = param(
+        -1.0, unit="s", ge=-1.0, le=1e6, description="stop publishing poses here; -1: never"
+    )
+    pose_dropout_s: float = param(0.0, unit="s", ge=0.0, le=1e6, description="for this long")
+    status_stop_s: float = param(
+        -1.0, unit="s", ge=-1.0, le=1e6, description="stop the status frames here; -1: never"
+    )
+    silent_from_s: float = param(
+        -1.0, unit="s", ge=-1.0, le=1e6, description="the bus goes dead here; -1: never"
+    )
+    corrupt_probability: float = param(
+        0.0, ge=0.0, le=1.0, description="chance that a sent frame has one bit flipped"
+    )
+    seed: int = param(0, ge=0, le=2**32 - 1, description="seed of the corruption")
+
+
+@dataclass(frozen=True, slots=True)
+class CanNodeParams:
+    """``[simulator.can]``: what the simulated rover publishes and its watchdog."""
+
+    pose_rate_hz: float = param(100.0, unit="Hz", ge=1.0, le=1000.0, description="pose frames")
+    feedback_rate_hz: float = param(
+        50.0, unit="Hz", ge=1.0, le=1000.0, description="wheel feedback frames"
+    )
+    status_rate_hz: float = param(10.0, unit="Hz", ge=0.5, le=100.0, description="status frames")
+    setpoint_timeout_s: float = param(
+        0.3, unit="s", gt=0.0, le=10.0, description="watchdog: stop the wheels after this silence"
+    )
+    faults: FaultParams = param(default_factory=FaultParams, description="injected faults")
+
+
+@dataclass(frozen=True, slots=True)
+class MavlinkVehicleParams:
+    """``[simulator.mavlink]``: the simulated ArduPilot Rover."""
+
+    system_id: int = param(1, ge=1, le=255, description="the vehicle's system id")
+    component_id: int = param(1, ge=1, le=255, description="the autopilot's component id")
+    initial_mode: str = param("HOLD", choices=SUPPORTED_MODES, description="mode at boot")
+    max_stream_rate_hz: float = param(
+        50.0, unit="Hz", ge=1.0, le=1000.0, description="faster stream requests are refused"
+    )
+    guided_timeout_s: float = param(
+        3.0, unit="s", gt=0.0, le=60.0, description="stop when setpoints stop this long"
+    )
+    max_speed_mps: float = param(2.0, unit="m/s", gt=0.0, le=50.0, description="speed clamp")
+    max_turn_rate_radps: float = param(
+        3.0, unit="rad/s", gt=0.0, le=50.0, description="turn rate clamp"
+    )
+    arming_refused_reason: str = param(
+        "", description="non-empty: refuse to arm with 'PreArm: <this>'"
+    )
+    signing_key_file: str = param(
+        "", description="MAVLink 2 signing key file (mode 600); empty: no signing"
+    )
+    require_signing: bool = param(True, description="with a key: ignore unsigned messages")
+    heartbeat_stop_s: float = param(
+        -1.0, unit="s", ge=-1.0, le=1e6, description="fault: no heartbeat from here on; -1: never"
+    )
+    pose_dropout_start_s: float = param(
+        -1.0, unit="s", ge=-1.0, le=1e6, description="fault: stop the pose streams here"
+    )
+    pose_dropout_s: float = param(0.0, unit="s", ge=0.0, le=1e6, description="for this long")
+
+
+@dataclass(frozen=True, slots=True)
+class SimulatorParams:
+    """``[simulator]``: the simulated rover (in-process or ``sim-bridge``)."""
+
+    initial_x_m: float = coordinate(0.0, description="start pose of the simulated rover, x")
+    initial_y_m: float = coordinate(0.0, description="start pose of the simulated rover, y")
+    initial_theta_rad: float = param(
+        0.0, unit="rad", ge=-math.pi, le=math.pi, description="start heading of the simulated rover"
+    )
+    in_process: bool = param(
+        False, description="rover-driver run starts the simulated rover on its own virtual CAN bus"
+    )
+    plant: PlantParams = param(default_factory=PlantParams, description="the simulated rover")
+    can: CanNodeParams = param(default_factory=CanNodeParams, description="its CAN node")
+    mavlink: MavlinkVehicleParams = param(
+        default_factory=MavlinkVehicleParams, description="it as a MAVLink vehicle"
+    )
+
+    def start_pose(self) -> Pose2D:
+        return Pose2D(0.0, self.initial_x_m, self.initial_y_m, self.initial_theta_rad)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """What ``sim-bridge`` reads from a config file."""
+
+    simulator: SimulatorParams = field(default_factory=SimulatorParams)
+    can_bus: CanLinkParams = field(default_factory=CanLinkParams)
+    source: str = "<defaults>"
+
+
+def load_sim_config(path: Path | str | None, overrides: Sequence[str] = ()) -> SimConfig:
+    """``[simulator]`` and ``[link.can]`` of a config file (None: defaults), with
+    ``section.key=value`` overrides; other sections are left to the driver."""
+    source = "<defaults>" if path is None else str(path)
+    table = {} if path is None else load_toml(Path(path))
+    table = apply_overrides(table, overrides, source)
+    link = subtable(table, "link", source)
+    return SimConfig(
+        simulator=parse_section(
+            SimulatorParams, subtable(table, "simulator", source), source, "simulator"
+        ),
+        can_bus=parse_section(
+            CanLinkParams, subtable(link, "can", source, where="[link] can"), source, "link.can"
+        ),
+        source=source,
+    )
