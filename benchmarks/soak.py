@@ -1,6 +1,6 @@
 """The soak test: ``python -m benchmarks.soak [MINUTES]`` (default 30 simulated minutes).
 
-See :mod:`sim_bridge.soak` for what runs; prints the report as the benchmarks' table.
+See :mod:`benchmarks.soak_harness` for what runs; prints the report as the benchmarks' table.
 """
 
 from __future__ import annotations

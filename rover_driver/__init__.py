@@ -1,9 +1,12 @@
 """rover-driver: double-loop trajectory tracking for differential-drive rovers.
 
-The package is laid out as in ``DESIGN.md``: pure maths in :mod:`rover_driver.control`,
-transports in :mod:`rover_driver.links`, the control service in :mod:`rover_driver.service`,
-MCAP logs in :mod:`rover_driver.recording` and one module per subcommand in
-:mod:`rover_driver.cli`.
+Layers, top to bottom (imports only point down; ``lint-imports`` checks it in CI):
+:mod:`rover_driver.cli` (one module per subcommand) → :mod:`rover_driver.app` (the
+assembly layer: whole config, stacks, simulations, replay, plots) →
+:mod:`rover_driver.service`, :mod:`rover_driver.recording` and :mod:`sim_bridge` →
+:mod:`rover_driver.links` and :mod:`rover_driver.tracking` → :mod:`rover_driver.control`
+(pure maths) → :mod:`rover_driver.types`, ``errors``, ``params``, ``clock``. The README's
+module map says what each module does.
 """
 
 from importlib.metadata import PackageNotFoundError, version

@@ -1,6 +1,6 @@
 """The service's clocks: wall-clock monotonic time, or simulated lock-step time.
 
-The service owns time (DESIGN.md): it asks its clock for ``now()`` and sleeps with
+The service owns time (README, "Frames and units"): it asks its clock for ``now()`` and sleeps with
 ``sleep_until(deadline)``. A lock-step clock jumps to the deadline at once, so a run
 against an in-process simulator goes as fast as the CPU allows and is deterministic.
 """

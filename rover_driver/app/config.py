@@ -55,7 +55,7 @@ IN_PROCESS_LINK_KIND = "can"
 
 
 @dataclass(frozen=True, slots=True)
-class TrajectoryOptions:
+class TrajectorySectionParams:
     """The scalar keys of ``[trajectory]``."""
 
     name: str = param(
@@ -76,7 +76,7 @@ class TrajectoryOptions:
 
 
 @dataclass(frozen=True, slots=True)
-class LinkOptions:
+class LinkSectionParams:
     """The scalar keys of ``[link]``."""
 
     kind: str = param("can", choices=tuple(LINK_KINDS), description="which transport")
@@ -119,7 +119,7 @@ class LinkConfig:
 
     kind: str = "can"
     params: LinkParams = field(default_factory=CanLinkParams)
-    options: LinkOptions = field(default_factory=LinkOptions)
+    options: LinkSectionParams = field(default_factory=LinkSectionParams)
 
     def params_as(self, cls: type[T]) -> T:
         """The parameters as ``cls`` (the in-process simulator needs the CAN bus's)."""
@@ -172,7 +172,7 @@ def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Confi
         subtable(table, "trajectory", source),
         source,
         "trajectory",
-        options_cls=TrajectoryOptions,
+        options_cls=TrajectorySectionParams,
         selector="name",
         kinds=TRAJECTORY_KINDS,
     )
@@ -180,7 +180,7 @@ def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Confi
         subtable(table, "link", source),
         source,
         "link",
-        options_cls=LinkOptions,
+        options_cls=LinkSectionParams,
         selector="kind",
         kinds={kind: params_class(kind) for kind in LINK_KINDS},
     )

@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import typing
 
-from rover_driver.app.config import SECTIONS, LinkOptions, TrajectoryOptions
+from rover_driver.app.config import SECTIONS, LinkSectionParams, TrajectorySectionParams
 from rover_driver.app.trajectory_catalog import TRAJECTORY_KINDS
 from rover_driver.links.base import LINK_KINDS, params_class
 from rover_driver.params import describe_bounds
@@ -54,13 +54,13 @@ def section_markdown(cls: type, section: str) -> str:
 
 def markdown() -> str:
     parts = [section_markdown(cls, name) for name, cls in SECTIONS.items()]
-    parts.append(section_markdown(TrajectoryOptions, "trajectory"))
+    parts.append(section_markdown(TrajectorySectionParams, "trajectory"))
     parts += [
         section_markdown(cls, f"trajectory.{name}")
         for name, cls in TRAJECTORY_KINDS.items()
         if dataclasses.fields(cls)
     ]
-    parts.append(section_markdown(LinkOptions, "link"))
+    parts.append(section_markdown(LinkSectionParams, "link"))
     parts += [section_markdown(params_class(name), f"link.{name}") for name in LINK_KINDS]
     return "\n".join(parts)
 

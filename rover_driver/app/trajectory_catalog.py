@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from rover_driver.app.waypoints import WaypointFile, load_waypoints
+from rover_driver.app.waypoints import WaypointFileParams, load_waypoints
 from rover_driver.control.trajectories import (
     Circle,
     EndVelocity,
@@ -28,7 +28,7 @@ TRAJECTORY_KINDS: dict[str, type] = {
     "line": Line,
     "circle": Circle,
     "figure_eight": FigureEight,
-    "waypoints": WaypointFile,
+    "waypoints": WaypointFileParams,
 }
 
 #: the length of a run on an endless shape when ``duration_s`` is left at 0 (auto)
@@ -37,7 +37,7 @@ DEFAULT_DURATION_S = 20.0
 
 def build_trajectory(params: object, base_dir: Path) -> Trajectory:
     """The trajectory for validated parameters (an instance of a ``TRAJECTORY_KINDS`` type)."""
-    if isinstance(params, WaypointFile):
+    if isinstance(params, WaypointFileParams):
         if not params.file:
             raise TrajectoryError("[trajectory.waypoints] file: a waypoint CSV must be given")
         path = Path(params.file)

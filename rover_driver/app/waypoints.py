@@ -25,7 +25,7 @@ _HEADERS = ({"t", "x", "y"}, {"t_s", "x_m", "y_m"})
 
 
 @dataclass(frozen=True, slots=True)
-class WaypointFile:
+class WaypointFileParams:
     """Parameters of the ``waypoints`` trajectory: which file, and how its ends behave."""
 
     file: str = param("", description="CSV of t, x, y; relative paths from the config file")

@@ -195,7 +195,7 @@ def run_replay(args: argparse.Namespace) -> int:
         return 0
     print(f"{args.log}: {_not_clean(contents)}; {result.periods} periods, {result.tracked} tracked")
     if result.identical:
-        print(f"commands: identical to the recorded ones (within {result.tolerance:g})")
+        print("commands: identical to the recorded ones, bit for bit")
     else:
         dv, domega = result.max_abs_dv_mps, result.max_abs_domega_radps
         print(

@@ -96,6 +96,7 @@ class BatchResult:
     saturated_s: Array  # time a speed, wheel or acceleration limit was holding the command
     steps: int = 0
     errors: list[Array] = field(default_factory=list)  # per step, when kept
+    commands: list[tuple[Array, Array]] = field(default_factory=list)  # (v, ω) per step, kept
 
 
 def _step_towards(current: Array, target: Array, max_step: Array) -> Array:
@@ -105,7 +106,7 @@ def _step_towards(current: Array, target: Array, max_step: Array) -> Array:
     return result
 
 
-def simulate_batch(  # noqa: PLR0915 - one pass mirrors the scalar code line by line
+def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line by line
     trajectory: Trajectory,
     duration_s: float,
     rate_hz: float,
@@ -147,6 +148,7 @@ def simulate_batch(  # noqa: PLR0915 - one pass mirrors the scalar code line by 
     max_omega = np.zeros(n)
     saturated = np.zeros(n)
     errors: list[Array] = []
+    commands: list[tuple[Array, Array]] = []
     r, track, w_max = vehicle.wheel_radius_m, vehicle.track_width_m, vehicle.max_wheel_speed_radps
     half_track = 0.5 * track
     err = np.zeros(n)
@@ -231,6 +233,8 @@ def simulate_batch(  # noqa: PLR0915 - one pass mirrors the scalar code line by 
         limited = (tv != v) | (tw != omega) | (new_v != tv) | (new_w != tw)
         saturated += np.where(limited, dt, 0.0)
         last_v, last_omega = new_v, new_w
+        if keep_errors:
+            commands.append((new_v, new_w))
         np.maximum(max_omega, np.abs(new_w), out=max_omega)
         if k == steps:
             break
@@ -259,6 +263,7 @@ def simulate_batch(  # noqa: PLR0915 - one pass mirrors the scalar code line by 
         saturated_s=saturated,
         steps=samples,
         errors=errors,
+        commands=commands,
     )
 
 

@@ -21,7 +21,7 @@ IN_PROCESS_INTERFACE = "virtual"
 
 
 @dataclass(frozen=True, slots=True)
-class CanIds:
+class CanIdParams:
     """The 11-bit CAN ids of the protocol's frames. 0 means ``base_id`` + the DBC offset."""
 
     base_id: int = param(
@@ -67,7 +67,7 @@ class CanLinkParams:
         le=60.0,
         description="vehicle status older than this (once seen): the link is unhealthy",
     )
-    ids: CanIds = param(default_factory=CanIds, description="CAN ids of the frames")
+    ids: CanIdParams = param(default_factory=CanIdParams, description="CAN ids of the frames")
 
     @property
     def expected_pose_rate_hz(self) -> float | None:

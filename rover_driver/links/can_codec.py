@@ -29,7 +29,7 @@ import cantools
 import cantools.database
 
 from rover_driver.errors import ConfigError, LinkError
-from rover_driver.links.can import DBC_BASE_ID, CanIds
+from rover_driver.links.can import DBC_BASE_ID, CanIdParams
 
 FRAME_LENGTH = 8
 COUNTER_MODULO = 16
@@ -147,10 +147,10 @@ def load_database() -> Any:
 
 
 class RoverCanCodec:
-    """Encodes and checks the protocol's frames for one set of :class:`CanIds`."""
+    """Encodes and checks the protocol's frames for one set of :class:`CanIdParams`."""
 
-    def __init__(self, ids: CanIds | None = None) -> None:
-        self.ids = ids or CanIds()
+    def __init__(self, ids: CanIdParams | None = None) -> None:
+        self.ids = ids or CanIdParams()
         self._db = load_database()
         self._messages: dict[FrameKind, Any] = {}
         for kind, name in _DBC_NAMES.items():

@@ -1,8 +1,8 @@
-"""The vectorised simulator equals the scalar controller, limiter and plant step for step."""
+"""The vectorised simulator equals the control cycle against the exact plant, step for step."""
 
 import numpy as np
 import pytest
-from rover_driver.app.simulation import SimulationSetup, simulate
+from rover_driver.app.simulation import SimulationSetup, simulate, simulate_rows
 from rover_driver.control.angles import wrap_to_pi
 from rover_driver.control.batch import BatchDisturbance, BatchGains, simulate_batch, wrap
 from rover_driver.control.differentiator import DifferentiatorParams
@@ -38,15 +38,22 @@ CASES = [
     CASES,
     ids=["paper-aperiodic", "full-periodic", "paper-limited", "analytic", "zoh"],
 )
-def test_batch_equals_the_scalar_simulation_step_for_step(trajectory, params, vehicle) -> None:
+def test_batch_equals_the_control_cycle_step_for_step(trajectory, params, vehicle) -> None:
+    rows = simulate_rows(SimulationSetup(trajectory, 8.0, 100.0, params, vehicle))
     scalar = simulate(SimulationSetup(trajectory, 8.0, 100.0, params, vehicle))
     batch = simulate_batch(
         trajectory, 8.0, 100.0, BatchGains.uniform(params, 4), vehicle, keep_errors=True
     )
     errors = np.array(batch.errors)  # (steps, rovers)
-    assert errors.shape == (len(scalar.t), 4)
+    assert errors.shape == (len(rows), 4)
+    v = np.array([row.v for row in rows])
+    omega = np.array([row.omega for row in rows])
+    batch_v = np.array([step[0] for step in batch.commands])
+    batch_omega = np.array([step[1] for step in batch.commands])
     for rover in range(4):
         np.testing.assert_allclose(errors[:, rover], scalar.position_error_m, atol=1e-9, rtol=0)
+        np.testing.assert_allclose(batch_v[:, rover], v, atol=1e-9, rtol=0)
+        np.testing.assert_allclose(batch_omega[:, rover], omega, atol=1e-9, rtol=0)
     assert batch.max_abs_omega_radps[0] == pytest.approx(np.max(np.abs(scalar.omega)), abs=1e-9)
 
 

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from rover_driver.errors import ConfigError, LinkError
 from rover_driver.links.can_codec import (
     CanFrame,
-    CanIds,
+    CanIdParams,
     CounterCheck,
     CounterSource,
     FrameKind,
@@ -137,7 +137,7 @@ def test_encoding_a_value_outside_the_protocol_raises_link_error(bad) -> None:
 
 
 def test_ids_follow_the_base_id_and_can_be_set_one_by_one() -> None:
-    codec = RoverCanCodec(CanIds(base_id=0x300, wheel_setpoint_id=0x555))
+    codec = RoverCanCodec(CanIdParams(base_id=0x300, wheel_setpoint_id=0x555))
     ids = codec.frame_ids()
     assert ids["pose_position"] == 0x310 and ids["driver_heartbeat"] == 0x321
     assert ids["wheel_setpoint"] == 0x555
@@ -149,7 +149,7 @@ def test_ids_follow_the_base_id_and_can_be_set_one_by_one() -> None:
 
 def test_two_frames_on_one_id_are_refused() -> None:
     with pytest.raises(ConfigError, match="CAN ids must be distinct"):
-        RoverCanCodec(CanIds(pose_position_id=0x111))  # = the default pose_heading id
+        RoverCanCodec(CanIdParams(pose_position_id=0x111))  # = the default pose_heading id
 
 
 def test_counter_check_accepts_steps_and_small_gaps_and_rejects_repeats() -> None:
