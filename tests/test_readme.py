@@ -33,7 +33,7 @@ def test_the_readme_demo_command_sets_up_and_runs_the_demo() -> None:
 
 def test_the_config_reference_in_the_readme_is_current() -> None:
     assert _generated("config-reference") == markdown(), (
-        "README config reference is stale: paste `python -m rover_driver.config_reference`"
+        "README config reference is stale: paste `python -m rover_driver.app.config_reference`"
     )
 
 

@@ -1,20 +1,17 @@
-"""The command limiter: a desired (v, ω) → one the vehicle may execute, in stages.
+"""The command limiter: a desired (v, ω) → one the vehicle may execute, in three stages.
 
 As ros2_control's ``speed_limiter`` composes ``limit_velocity``, ``limit_acceleration`` and
-``limit_jerk``, :class:`CommandLimiter` runs these stages in order, each a small pure
-function of plain floats:
+``limit_jerk``, :class:`CommandLimiter` runs three small pure functions of plain floats:
 
-1. :func:`brake_if_not_finite` — a non-finite request becomes (0, 0);
-2. :func:`clamp_speeds` — |v| ≤ ``max_speed_mps`` and |ω| ≤ ``max_yaw_rate_radps``, each
-   on its own;
-3. :func:`scale_to_wheel_limit` — both wheels within ``max_wheel_speed_radps``: v and ω
-   are scaled down *together*, so the commanded curvature ω/v is kept;
-4. :func:`limit_acceleration` — v moves towards the request by at most
+1. :func:`limit_speed` — a non-finite request becomes (0, 0) (brake); then
+   |v| ≤ ``max_speed_mps`` and |ω| ≤ ``max_yaw_rate_radps``, each clamped on its own;
+2. :func:`limit_wheels` — both wheels within ``max_wheel_speed_radps``: v and ω are scaled
+   down *together*, so the commanded curvature ω/v is kept;
+3. :func:`limit_acceleration` — v moves towards the request by at most
    ``max_accel_mps2``·dt (``max_decel_mps2``·dt when the request is slower than the last
-   command), ω by at most ``max_yaw_accel_radps2``·dt;
-5. :func:`pull_back_to_wheel_limit` — a rate-limited point that breaks a wheel limit (it
-   can, at a corner of the box) is pulled back along the straight line from the last
-   command, which satisfied every limit.
+   command), ω by at most ``max_yaw_accel_radps2``·dt; a rate-limited point that breaks a
+   wheel limit (it can, at a corner of the box) is pulled back along the straight line from
+   the last command, which satisfied every limit.
 
 So every output satisfies every limit, whatever the input (NaN, ±inf, 1e308, any dt). A
 ``dt`` that is not positive and finite counts as no time passed: the last command holds.
@@ -39,7 +36,7 @@ class LimitedCommand(NamedTuple):
     omega: float
     left: float  # wheel angular speeds, rad/s
     right: float
-    saturated: bool  # a speed or wheel limit cut the request
+    saturated: bool  # a speed or wheel limit (or the brake, for a non-finite one) cut the request
     rate_limited: bool  # an acceleration limit held the command back
 
     @property
@@ -51,13 +48,10 @@ class LimitedCommand(NamedTuple):
         return WheelSpeeds(self.left, self.right)
 
 
-def brake_if_not_finite(v: float, omega: float) -> tuple[float, float]:
-    """Stage 1: a NaN or ±inf anywhere brakes."""
-    return (v, omega) if math.isfinite(v + omega) else (0.0, 0.0)
-
-
-def clamp_speeds(v: float, omega: float, p: VehicleParams) -> tuple[float, float]:
-    """Stage 2: |v| and |ω| clamped, each on its own."""
+def limit_speed(v: float, omega: float, p: VehicleParams) -> tuple[float, float]:
+    """Stage 1: a NaN or ±inf anywhere brakes; |v| and |ω| are clamped, each on its own."""
+    if not math.isfinite(v + omega):
+        return 0.0, 0.0
     v_max, omega_max = p.max_speed_mps, p.max_yaw_rate_radps
     return (
         -v_max if v < -v_max else (v_max if v > v_max else v),
@@ -65,8 +59,8 @@ def clamp_speeds(v: float, omega: float, p: VehicleParams) -> tuple[float, float
     )
 
 
-def scale_to_wheel_limit(v: float, omega: float, p: VehicleParams) -> tuple[float, float]:
-    """Stage 3: v and ω scaled together until the faster wheel is within its limit."""
+def limit_wheels(v: float, omega: float, p: VehicleParams) -> tuple[float, float]:
+    """Stage 2: v and ω scaled together until the faster wheel is within its limit."""
     fastest = (abs(v) + abs(omega * 0.5 * p.track_width_m)) / p.wheel_radius_m
     if fastest > p.max_wheel_speed_radps:
         scale = p.max_wheel_speed_radps / fastest
@@ -76,9 +70,10 @@ def scale_to_wheel_limit(v: float, omega: float, p: VehicleParams) -> tuple[floa
 
 def limit_acceleration(
     v: float, omega: float, last_v: float, last_omega: float, dt: float, p: VehicleParams
-) -> tuple[float, float]:
-    """Stage 4: at most ``max_accel_mps2``·dt (``max_decel_mps2``·dt when slowing down) and
-    ``max_yaw_accel_radps2``·dt from the last command. With an infinite limit and dt = 0
+) -> tuple[float, float, float, float]:
+    """Stage 3: (v, ω, ω_left, ω_right) at most ``max_accel_mps2``·dt (``max_decel_mps2``·dt
+    when slowing down) and ``max_yaw_accel_radps2``·dt from the last command, pulled back
+    towards it until both wheels are within their limit. With an infinite limit and dt = 0
     the step is NaN, every comparison is False and the target passes: "no limit" stays no
     limit."""
     v_step = (p.max_decel_mps2 if abs(v) < abs(last_v) else p.max_accel_mps2) * dt
@@ -91,18 +86,12 @@ def limit_acceleration(
         omega = last_omega + omega_step
     elif omega < last_omega - omega_step:
         omega = last_omega - omega_step
-    return v, omega
-
-
-def pull_back_to_wheel_limit(
-    v: float, omega: float, last_v: float, last_omega: float, p: VehicleParams
-) -> tuple[float, float, float, float]:
-    """Stage 5: (v, ω, ω_left, ω_right) with both wheels within their limit, moving (v, ω)
-    back along the line from the last command (which kept every limit) if it must."""
     r, b, w_max = p.wheel_radius_m, p.track_width_m, p.max_wheel_speed_radps
     left, right = wheel_speeds(v, omega, r, b)
     if abs(left) <= w_max and abs(right) <= w_max:
         return v, omega, left, right
+    # the rate-limited corner of the box broke a wheel limit: pull it back along the line
+    # from the last command (which kept every limit) to the furthest point that keeps them all
     last_left, last_right = wheel_speeds(last_v, last_omega, r, b)
     fraction = min(
         _fraction_within(last_left, left, w_max), _fraction_within(last_right, right, w_max)
@@ -139,9 +128,8 @@ class CommandLimiter:
         """Set the command the next acceleration limit starts from (default: at rest)."""
         self._last_v = self._last_omega = 0.0
         if twist is not None:
-            v, omega = brake_if_not_finite(twist.v, twist.omega)
-            v, omega = clamp_speeds(v, omega, self.params)
-            self._last_v, self._last_omega = scale_to_wheel_limit(v, omega, self.params)
+            v, omega = limit_speed(twist.v, twist.omega, self.params)
+            self._last_v, self._last_omega = limit_wheels(v, omega, self.params)
 
     def limit(self, desired: Twist, dt: float) -> LimitedCommand:
         """The command to send ``dt`` seconds after the previous one."""
@@ -150,16 +138,14 @@ class CommandLimiter:
     def limit_values(self, v: float, omega: float, dt: float) -> LimitedCommand:
         """:meth:`limit` for a desired (v, ω) given as numbers (the hot path)."""
         p = self.params
-        v, omega = brake_if_not_finite(v, omega)
-        target_v, target_omega = scale_to_wheel_limit(*clamp_speeds(v, omega, p), p)
-        saturated = target_v != v or target_omega != omega
+        speed_v, speed_omega = limit_speed(v, omega, p)
+        target_v, target_omega = limit_wheels(speed_v, speed_omega, p)
+        saturated = target_v != v or target_omega != omega  # NaN ≠ anything: braked counts
         if not (dt > 0.0 and math.isfinite(dt)):  # no (believable) time passed: hold
             dt = 0.0
-        last_v, last_omega = self._last_v, self._last_omega
-        new_v, new_omega = limit_acceleration(target_v, target_omega, last_v, last_omega, dt, p)
-        rate_limited = new_v != target_v or new_omega != target_omega
-        new_v, new_omega, left, right = pull_back_to_wheel_limit(
-            new_v, new_omega, last_v, last_omega, p
+        new_v, new_omega, left, right = limit_acceleration(
+            target_v, target_omega, self._last_v, self._last_omega, dt, p
         )
         self._last_v, self._last_omega = new_v, new_omega
+        rate_limited = new_v != target_v or new_omega != target_omega
         return LimitedCommand(new_v, new_omega, left, right, saturated, rate_limited)
