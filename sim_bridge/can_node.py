@@ -81,7 +81,7 @@ class CanSimNode:
         low, high = self.codec.signal_range(FrameKind.WHEEL_FEEDBACK, "Left")
         self._feedback_limit = min(-low, high)
         self._bus: CanBus | None = None
-        self._receiver: ReceiveLoop | None = None
+        self._receiver: ReceiveLoop[CanFrame] | None = None
 
     # --- lifecycle --------------------------------------------------------------------
 
@@ -89,7 +89,8 @@ class CanSimNode:
         """Open the bus; ``poll``: no receive thread, the caller drains it with poll()."""
         self._bus = CanBus(self.bus_params)
         self._receiver = ReceiveLoop(
-            self._receive_one,
+            self._receive,
+            self._on_frame,
             self._on_error,
             name="sim CAN node rx",
             mode="poll" if poll else "thread",
@@ -226,13 +227,9 @@ class CanSimNode:
     def _on_error(self, exc: LinkError) -> None:
         log.warning("sim CAN node: %s", exc)
 
-    def _receive_one(self, timeout_s: float) -> bool:
+    def _receive(self, timeout_s: float) -> CanFrame | None:
         bus = self._bus
-        frame = None if bus is None else bus.receive(timeout_s)
-        if frame is None:
-            return False
-        self._on_frame(frame)
-        return True
+        return None if bus is None else bus.receive(timeout_s)
 
     def _on_frame(self, frame: CanFrame) -> None:
         decoded = self.codec.decode(frame, accept=DRIVER_FRAMES)

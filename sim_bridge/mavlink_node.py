@@ -91,7 +91,9 @@ class MavlinkSimVehicle:
         self._last_heartbeat_wall = -math.inf
         self._last_statustext: dict[str, float] = {}
         self._lock = threading.Condition()
-        self._receiver = ReceiveLoop(self._receive_one, self._on_error, name="sim mavlink rx")
+        self._receiver: ReceiveLoop[Any] = ReceiveLoop(
+            self._receive, self._on_message, self._on_error, name="sim mavlink rx"
+        )
         self._conn: MavlinkConnection | None = None
 
     # --- lifecycle --------------------------------------------------------------------
@@ -247,13 +249,14 @@ class MavlinkSimVehicle:
     def _on_error(self, exc: LinkError) -> None:
         log.warning("sim MAVLink: %s", exc)
 
-    def _receive_one(self, timeout_s: float) -> bool:
+    def _receive(self, timeout_s: float) -> Any:
         conn = self._conn
         msg = None if conn is None else conn.receive(timeout_s)
         if self.lockstep_dt_s is not None:
             self.publish_due()  # heartbeats and the start-up pose repeat
-        if msg is None:
-            return False
+        return msg
+
+    def _on_message(self, msg: Any) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA":
             self.rejected += 1  # garbage, or unsigned / wrongly signed when signing is on
@@ -261,7 +264,6 @@ class MavlinkSimVehicle:
             self._on_command(msg)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             self._on_setpoint(msg)
-        return True
 
     def _addressed_to_us(self, msg: Any) -> bool:
         return msg.target_system in (0, self.params.system_id) and msg.target_component in (

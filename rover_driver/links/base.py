@@ -9,9 +9,9 @@ type: wheel speeds on CAN, a twist on MAVLink), :meth:`~LinkBase.send_status`,
 
 Shaped like python-can's ``BusABC``: the base class owns the receive loop
 (:class:`ReceiveLoop`: on its own thread, or drained by :meth:`LinkBase.poll` in lock-step
-runs) and each transport implements only ``_open``, ``_close``, ``_receive_one`` (take one
-frame or message off the wire, hand what it means to ``_deliver_pose`` / ``_reject``),
-``_send_command`` and ``_send_status``. The simulator's bus nodes reuse the same
+runs) and each transport implements only ``_open``, ``_close``, ``_receive`` (take one
+frame or message off the wire), ``_handle`` (hand what it means to ``_deliver_pose`` /
+``_reject``), ``_send_command`` and ``_send_status``. The simulator's bus nodes reuse the same
 :class:`ReceiveLoop`.
 
 Link kinds are a literal registry (:data:`LINK_KINDS`, loaded lazily as python-can's
@@ -29,13 +29,14 @@ from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Any, ClassVar, Literal, Protocol, Self
+from typing import Any, ClassVar, Generic, Literal, Protocol, Self, TypeVar
 
 from rover_driver.errors import LinkError
 from rover_driver.links.pose_gate import PoseGate
 from rover_driver.types import DriverState, Pose2D, Twist, WheelSpeeds
 
 log = logging.getLogger(__name__)
+T = TypeVar("T")
 
 Command = Twist | WheelSpeeds
 #: "thread": a receive thread per link; "poll": the caller drains the wire with poll()
@@ -129,13 +130,13 @@ def make_link(kind: str, params: LinkParams, setup: LinkSetup | None = None) -> 
     return link_class(kind).create(params, setup or LinkSetup())
 
 
-class ReceiveLoop:
-    """Calls ``receive_one(timeout_s)`` over and over: on a daemon thread (``"thread"``),
-    or until nothing is waiting each time :meth:`poll` is called (``"poll"``).
+class ReceiveLoop(Generic[T]):
+    """Takes items off a wire with ``receive(timeout_s)`` (None: nothing came) and hands
+    each to ``handle``: over and over on a daemon thread (``"thread"``), or until nothing is
+    waiting each time :meth:`poll` is called (``"poll"``).
 
-    ``receive_one`` returns True when it took something off the wire; a
-    :class:`LinkError` it raises goes to ``on_error`` and the thread waits one
-    ``timeout_s`` before trying again (a dead bus fails at once on every call: no spin).
+    A :class:`LinkError` that ``receive`` raises goes to ``on_error`` and the thread waits
+    one ``timeout_s`` before trying again (a dead bus fails at once on every call: no spin).
     """
 
     #: at most this many items per poll(), so a flooded bus cannot hold the caller forever
@@ -143,7 +144,8 @@ class ReceiveLoop:
 
     def __init__(
         self,
-        receive_one: Callable[[float], bool],
+        receive: Callable[[float], T | None],
+        handle: Callable[[T], None],
         on_error: Callable[[LinkError], None],
         *,
         name: str,
@@ -151,7 +153,8 @@ class ReceiveLoop:
         timeout_s: float = RECEIVE_POLL_S,
     ) -> None:
         self.mode = mode
-        self._receive_one = receive_one
+        self._receive = receive
+        self._handle = handle
         self._on_error = on_error
         self._name = name
         self._timeout_s = timeout_s
@@ -176,21 +179,26 @@ class ReceiveLoop:
         count = 0
         while count < self.MAX_PER_POLL:
             try:
-                if not self._receive_one(0.0):
-                    break
+                item = self._receive(0.0)
             except LinkError as exc:
                 self._on_error(exc)
                 break
+            if item is None:
+                break
+            self._handle(item)
             count += 1
         return count
 
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
-                self._receive_one(self._timeout_s)
+                item = self._receive(self._timeout_s)
             except LinkError as exc:
                 self._on_error(exc)
                 self._stop.wait(self._timeout_s)
+                continue
+            if item is not None:
+                self._handle(item)
 
 
 @dataclass(frozen=True, slots=True)
@@ -239,8 +247,12 @@ class LinkBase:
         setup = setup or LinkSetup()
         self._clock = setup.clock
         self.receive_mode: ReceiveMode = setup.receive
-        self._receiver = ReceiveLoop(
-            self._receive_one, self._on_receive_error, name=f"{self.kind} rx", mode=setup.receive
+        self._receiver: ReceiveLoop[Any] = ReceiveLoop(
+            self._receive,
+            self._handle,
+            self._on_receive_error,
+            name=f"{self.kind} rx",
+            mode=setup.receive,
         )
         self._lock = threading.Lock()
         self._pose_arrived = threading.Condition(self._lock)
@@ -433,9 +445,13 @@ class LinkBase:
     def _open(self) -> None:
         raise NotImplementedError
 
-    def _receive_one(self, timeout_s: float) -> bool:
-        """Take one frame or message off the wire (waiting up to ``timeout_s``) and act on
-        it; True if there was one. Raises LinkError when the transport fails."""
+    def _receive(self, timeout_s: float) -> Any:
+        """One frame or message off the wire (waiting up to ``timeout_s``), or None.
+        Raises LinkError when the transport fails."""
+        raise NotImplementedError
+
+    def _handle(self, item: Any) -> None:
+        """Act on one received frame or message."""
         raise NotImplementedError
 
     def _send_command(self, command: Command) -> None:

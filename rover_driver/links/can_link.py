@@ -2,7 +2,7 @@
 
 The bus is opened through :mod:`rover_driver.links.can_bus` (python-can's usual options,
 its own config filling the blanks). The base class's receive loop takes frames off it one
-at a time (:meth:`CanLink._receive_one`): each is checked with
+at a time (:meth:`CanLink._handle`): each is checked with
 :class:`~rover_driver.links.can_codec.RoverCanCodec` and
 :class:`~rover_driver.links.can_codec.CounterCheck`, the two pose halves are paired, and the
 latest valid pose (with the vehicle's measurement time) goes to the slot; rejected frames
@@ -111,15 +111,9 @@ class CanLink(LinkBase):
             self._bus.shutdown()
             self._bus = None
 
-    def _receive_one(self, timeout_s: float) -> bool:
+    def _receive(self, timeout_s: float) -> CanFrame | None:
         bus = self._bus
-        if bus is None:
-            return False
-        frame = bus.receive(timeout_s)
-        if frame is None:
-            return False
-        self._on_frame(frame)
-        return True
+        return None if bus is None else bus.receive(timeout_s)
 
     def _send_command(self, command: Command) -> None:
         assert isinstance(command, WheelSpeeds)
@@ -173,7 +167,7 @@ class CanLink(LinkBase):
                 return
         self._count_sent(ok=True)
 
-    def _on_frame(self, frame: CanFrame) -> None:
+    def _handle(self, frame: CanFrame) -> None:
         self._count_received()
         if self.wire_tap is not None:
             self.wire_tap("rx", CanFrameRecord.of(frame))

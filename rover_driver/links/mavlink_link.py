@@ -353,17 +353,11 @@ class MavlinkLink(LinkBase):
             self._send(send)
             self._stop.wait(1.0)
 
-    def _receive_one(self, timeout_s: float) -> bool:
+    def _receive(self, timeout_s: float) -> Any:
         conn = self._conn
-        if conn is None:
-            return False
-        msg = conn.receive(timeout_s)
-        if msg is None:
-            return False
-        self._on_message(msg)
-        return True
+        return None if conn is None else conn.receive(timeout_s)
 
-    def _on_message(self, msg: Any) -> None:
+    def _handle(self, msg: Any) -> None:
         self._count_received()
         kind = msg.get_type()
         if self.wire_tap is not None:
