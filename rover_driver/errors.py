@@ -2,12 +2,21 @@
 
 Every error the driver raises on purpose is a :class:`RoverError`; library exceptions
 (``can.CanError``, ``OSError`` from sockets, ...) are wrapped with ``raise ... from`` at the
-edge where they happen, so callers only ever catch these.
+edge where they happen, so callers only ever catch these. Each class carries the exit code
+the commands use for it (README, "Exit codes").
 """
 
 
 class RoverError(Exception):
     """Base class of every error raised by rover-driver on purpose."""
+
+    exit_code = 1
+
+
+class UsageError(RoverError):
+    """A command-line value is invalid (a flag's value out of range, a bad spec)."""
+
+    exit_code = 2
 
 
 class ConfigError(RoverError):
@@ -22,7 +31,10 @@ class TrajectoryError(ConfigError):
 
 
 class LinkError(RoverError):
-    """A transport to the vehicle (CAN, MAVLink) failed or cannot be opened."""
+    """A transport to the vehicle (CAN, MAVLink) failed or cannot be opened, or the vehicle
+    never answered (no heartbeat, no pose)."""
+
+    exit_code = 3
 
 
 class RecordingError(RoverError):

@@ -12,10 +12,11 @@ parses only the sections it knows with it.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import tomllib
 import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import MISSING, Field, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -131,7 +132,10 @@ def parse_section(cls: type[T], table: Mapping[str, Any], source: str, section: 
     for key in table:
         if key not in fields:
             allowed = ", ".join(fields) or "(no keys)"
-            raise ConfigError(f"{source}: [{section}] unknown key {key!r}; allowed: {allowed}")
+            raise ConfigError(
+                f"{source}: [{section}] unknown key {key!r}{did_you_mean(key, fields)}; "
+                f"allowed: {allowed}"
+            )
     values: dict[str, Any] = {}
     for name, f in fields.items():
         if name not in table:
@@ -145,6 +149,12 @@ def parse_section(cls: type[T], table: Mapping[str, Any], source: str, section: 
             continue
         values[name] = _check_value(kind, raw, f, where)
     return cls(**values)
+
+
+def did_you_mean(word: str, known: Iterable[str]) -> str:
+    """``" (did you mean 'k1'?)"`` for a close known word, else ``""``."""
+    close = difflib.get_close_matches(word, list(known), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def subtable(

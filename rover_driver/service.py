@@ -57,6 +57,8 @@ log = logging.getLogger(__name__)
 _STATUS_PERIOD_S = 0.1
 #: periods of zero setpoints sent after braking, before the link is closed
 _FINAL_ZERO_PERIODS = 3
+#: states in which a late period is not an overrun: nothing is being controlled yet
+_NOT_YET_RUNNING = (DriverState.WAITING_FOR_LINK, DriverState.WAITING_FOR_POSE)
 
 
 @dataclass(frozen=True, slots=True)
@@ -181,7 +183,7 @@ class Status:
     duration_s: float
     position_error_m: float | None
     pose_age_s: float | None
-    loop_rate_hz: float
+    loop_rate_hz: float | None  # periods per second since the last status line (None: first)
     overruns: int
     recording_problem: str = ""
 
@@ -189,9 +191,10 @@ class Status:
         t = "-" if self.trajectory_t is None else f"{self.trajectory_t:7.2f}"
         err = "-" if self.position_error_m is None else f"{self.position_error_m:.3f} m"
         age = "-" if self.pose_age_s is None else f"{self.pose_age_s * 1000:.0f} ms"
+        rate = "-" if self.loop_rate_hz is None else f"{self.loop_rate_hz:.1f} Hz"
         line = (
             f"{self.state.name:<16} t {t}/{self.duration_s:g} s  error {err}  pose age {age}  "
-            f"loop {self.loop_rate_hz:.1f} Hz  overruns {self.overruns}"
+            f"loop {rate}  overruns {self.overruns}"
         )
         return line + (f"  RECORDING: {self.recording_problem}" if self.recording_problem else "")
 
@@ -301,6 +304,7 @@ class Service:
         k = 0
         last_send_s = start - self._period_s
         last_status_s = -math.inf
+        last_status_periods = 0
         last_status_sent_s = -math.inf
         zero_periods_left = _FINAL_ZERO_PERIODS
         while True:
@@ -322,10 +326,14 @@ class Service:
             if self.hooks is not None:
                 self.hooks.after_period(now, self._period_s)
             if now - last_status_s >= self.status_interval_s:
-                last_status_s = now
+                rate_hz = (
+                    (stats.periods - last_status_periods) / (now - last_status_s)
+                    if math.isfinite(last_status_s) and now > last_status_s
+                    else None
+                )
+                last_status_s, last_status_periods = now, stats.periods
                 self.recorder.health(now, self.link.health())
-                if self.on_status is not None:
-                    self.on_status(self._status(now, row))
+                self._report_status(self._status(now, row, rate_hz))
             if self._done(row):
                 zero_periods_left -= 1
                 if zero_periods_left <= 0:
@@ -342,7 +350,8 @@ class Service:
             after = self.clock.now()
             if after > deadline:
                 missed = math.floor((after - start) / self._period_s) + 1 - k
-                stats.overruns += 1
+                if self._state not in _NOT_YET_RUNNING:  # waiting costs the vehicle nothing
+                    stats.overruns += 1
                 k += missed
                 deadline = start + k * self._period_s
             self.clock.sleep_until(deadline)
@@ -445,7 +454,8 @@ class Service:
         if state is self._state:
             return
         now = self.clock.now()
-        log.info("%s → %s: %s", self._state.name, state.name, reason)
+        level_no = logging.WARNING if state is DriverState.FAILSAFE else logging.INFO
+        log.log(level_no, "%s → %s: %s", self._state.name, state.name, reason)
         self._result.transitions.append((now, state, reason))
         level = "warning" if state is DriverState.FAILSAFE else "info"
         self.recorder.event(now, f"{self._state.name} -> {state.name}: {reason}", level)
@@ -501,20 +511,30 @@ class Service:
             log.warning("setpoint not sent: %s", exc)
             self.recorder.event(self.clock.now(), f"setpoint not sent: {exc}", "warning")
 
-    def _status(self, now: float, row: ControlRow) -> Status:
+    def _report_status(self, status: Status) -> None:
+        """Hand the status line on; a status reader that fails (a closed pipe) is dropped,
+        never allowed to stop the loop."""
+        if self.on_status is None:
+            return
+        try:
+            self.on_status(status)
+        except (OSError, ValueError) as exc:
+            log.warning("status output failed (%s); no more status lines", exc)
+            self.on_status = None
+
+    def _status(self, now: float, row: ControlRow, loop_rate_hz: float | None) -> Status:
         error = None
         if row.x is not None and row.y is not None and row.x_ref is not None:
             assert row.y_ref is not None
             error = math.hypot(row.x - row.x_ref, row.y - row.y_ref)
         stats = self._result.stats
-        elapsed = now - stats.started_s
         return Status(
             state=self._state,
             trajectory_t=row.trajectory_t,
             duration_s=self.duration_s,
             position_error_m=error,
             pose_age_s=row.pose_age_s,
-            loop_rate_hz=stats.periods / elapsed if elapsed > 0 else math.nan,
+            loop_rate_hz=loop_rate_hz,
             overruns=stats.overruns,
             recording_problem=self.recording_problem(),
         )

@@ -21,14 +21,16 @@ import json
 import logging
 import math
 import signal
-import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
 
+from rover_driver import __version__
+from rover_driver.console import add_logging_arguments, run_command
 from rover_driver.control import unicycle
-from rover_driver.errors import RoverError
+from rover_driver.errors import UsageError
+from rover_driver.links.mavlink import connection_problem
 from rover_driver.types import Twist
 
 from sim_bridge import plant
@@ -40,11 +42,15 @@ log = logging.getLogger("sim_bridge")
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sim-bridge", description="The simulated rover.")
-    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    add_logging_arguments(parser, top=True)
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    defaults = argparse.ArgumentDefaultsHelpFormatter
 
     can_cmd = commands.add_parser(
-        "can", help="run the simulated rover on a CAN bus in real time (until Ctrl-C)"
+        "can",
+        help="run the simulated rover on a CAN bus in real time (until Ctrl-C)",
+        formatter_class=defaults,
     )
     can_cmd.add_argument("--config", type=Path, help="driver config: [link.can] and [simulator]")
     can_cmd.add_argument("--interface", help="python-can interface (overrides the config)")
@@ -59,7 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     mav_cmd = commands.add_parser(
-        "mavlink", help="run the simulated rover as an ArduPilot-Rover-like MAVLink vehicle"
+        "mavlink",
+        help="run the simulated rover as an ArduPilot-Rover-like MAVLink vehicle",
+        formatter_class=defaults,
     )
     mav_cmd.add_argument(
         "--connect",
@@ -82,31 +90,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     open_loop = commands.add_parser(
-        "open-loop", help="drive the plant with a constant (v, ω) and print t,x,y,theta as CSV"
+        "open-loop",
+        help="drive the plant with a constant (v, ω) and print t,x,y,theta as CSV",
+        formatter_class=defaults,
     )
     open_loop.add_argument("--v", type=float, default=0.5, help="forward speed (m/s)")
     open_loop.add_argument("--omega", type=float, default=0.0, help="yaw rate (rad/s)")
     open_loop.add_argument("--duration", type=float, default=10.0, help="seconds")
     open_loop.add_argument("--rate", type=float, default=10.0, help="output rows per second")
+    for sub in (can_cmd, mav_cmd, open_loop):
+        add_logging_arguments(sub, top=False)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(
-        level=logging.DEBUG if args.debug else logging.WARNING,
-        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
-        stream=sys.stderr,
-    )
-    logging.getLogger("sim_bridge").setLevel(logging.DEBUG if args.debug else logging.INFO)
-    try:
-        runners = {"can": run_can, "mavlink": run_mavlink, "open-loop": run_open_loop}
-        return runners[args.command](args)
-    except RoverError as exc:
-        if args.debug:
-            raise
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+    runners = {"can": run_can, "mavlink": run_mavlink, "open-loop": run_open_loop}
+    return run_command(lambda: runners[args.command](args), args, ("sim_bridge", "rover_driver"))
 
 
 def run_can(args: argparse.Namespace) -> int:
@@ -142,6 +142,11 @@ def run_can(args: argparse.Namespace) -> int:
 
 
 def run_mavlink(args: argparse.Namespace) -> int:
+    problem = connection_problem(args.connect)
+    if problem:
+        raise UsageError(f"--connect {problem}")
+    from rover_driver.links.mavlink_adapter import rover_mode_name  # noqa: PLC0415
+
     from sim_bridge.mavlink_node import MavlinkSimVehicle  # noqa: PLC0415 - loads pymavlink
 
     config = load_sim_config(args.config, args.set)
@@ -149,7 +154,7 @@ def run_mavlink(args: argparse.Namespace) -> int:
     if args.lockstep is not None and not (
         math.isfinite(args.lockstep) and 1e-4 <= args.lockstep <= 1.0
     ):
-        raise RoverError(f"--lockstep must be within 0.0001..1 s, got {args.lockstep}")
+        raise UsageError(f"--lockstep must be within 0.0001..1 s, got {args.lockstep}")
     sim = config.simulator
     rover = plant.SimulatedRover(sim.plant, sim.start_pose())
     vehicle = MavlinkSimVehicle(rover, args.connect, sim.mavlink, lockstep_dt_s=args.lockstep)
@@ -168,7 +173,7 @@ def run_mavlink(args: argparse.Namespace) -> int:
     print(
         f"simulated {rover.state.t:.3f} s: {vehicle.setpoints_received} setpoints "
         f"({vehicle.setpoints_refused} refused, {vehicle.rejected} bad or unsigned messages), "
-        f"mode {vehicle.mode}, "
+        f"mode {rover_mode_name(vehicle.mode)}, "
         f"{'armed' if vehicle.armed else 'disarmed'}, last setpoint "
         f"v = {last.v:.3f} m/s, ω = {last.omega:.3f} rad/s",
         flush=True,
@@ -192,9 +197,9 @@ class _Idle:
 
 def _check_timing(args: argparse.Namespace) -> None:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        raise RoverError(f"--duration must be > 0, got {args.duration}")
+        raise UsageError(f"--duration must be > 0, got {args.duration}")
     if not (math.isfinite(args.step) and 1e-4 <= args.step <= 0.1):
-        raise RoverError(f"--step must be within 0.0001..0.1 s, got {args.step}")
+        raise UsageError(f"--step must be within 0.0001..0.1 s, got {args.step}")
 
 
 def _run_until_stopped(runner: RealTimeRunner | _Idle, duration_s: float | None) -> None:
@@ -215,10 +220,10 @@ def _run_until_stopped(runner: RealTimeRunner | _Idle, duration_s: float | None)
 def run_open_loop(args: argparse.Namespace) -> int:
     values = (args.v, args.omega, args.duration, args.rate)
     if not all(math.isfinite(v) for v in values) or args.duration <= 0 or args.rate <= 0:
-        raise RoverError("--v and --omega must be finite; --duration and --rate must be > 0")
+        raise UsageError("--v and --omega must be finite; --duration and --rate must be > 0")
     rows = round(args.duration * args.rate)
     if rows > 1_000_000:
-        raise RoverError("more than 1,000,000 rows requested")
+        raise UsageError("more than 1,000,000 rows requested")
     dt = 1.0 / args.rate
     state = unicycle.PlantState(0.0, 0.0, 0.0, 0.0)
     command = Twist(args.v, args.omega)

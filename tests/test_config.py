@@ -92,9 +92,30 @@ def test_a_file_sets_each_section(tmp_path: Path) -> None:
         ),
         (
             "[service]\nrate_hz = 200\n[link]\nkind = 'mavlink'\n"
-            "[link.mavlink]\nconnect = '/dev/ttyUSB0'\nbaud = 57600",
+            "[link.mavlink]\nconnect = '/dev/null'\nbaud = 57600",  # a device that exists
             r"setpoints need about 126200 bit/s, more than 80 % of \[link.mavlink\] baud = 57600",
         ),
+        (
+            "[link]\nkind = 'mavlink'\n[link.mavlink]\nconnect = 'udp:127.0.0.1'",
+            r"connect = 'udp:127.0.0.1': udp: needs HOST:PORT",
+        ),
+        (
+            "[link]\nkind = 'mavlink'\n[link.mavlink]\nconnect = 'udpin:127.0.0.1:70000'",
+            r"port '70000' must be a number in 1..65535",
+        ),
+        (
+            "[link]\nkind = 'mavlink'\n[link.mavlink]\nconnect = 'foo:bar'",
+            r"'foo:bar' is not a connection pymavlink can open; expected udpin:HOST:PORT",
+        ),
+        (
+            "[link]\nkind = 'mavlink'\n[link.mavlink]\nconnect = '/dev/ttyACM-not-there'",
+            r"'/dev/ttyACM-not-there': no such serial device",
+        ),
+        (
+            "[controller]\nboundary_layer = 0.1",
+            r"unknown key 'boundary_layer' \(did you mean 'boundary_layer_rad'\?\)",
+        ),
+        ("[controler]\nk1 = 1.0", r"unknown section \[controler\] \(did you mean 'controller'\?\)"),
         ("[link]\nkind = 'serial'", r"\[link\] kind = 'serial': must be one of 'can'"),
         ("[link.can]\nbitrate = -5", r"\[link.can\] bitrate = -5: must be >= 0"),
         ("[link.can.ids]\nbase_id = 4096", r"\[link.can.ids\] base_id = 4096: must be >= 0"),

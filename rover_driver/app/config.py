@@ -44,7 +44,14 @@ from rover_driver.control.trajectories import PaperAperiodic
 from rover_driver.errors import ConfigError
 from rover_driver.links.base import LINK_KINDS, LinkNeeds, LinkParams, params_class
 from rover_driver.links.can import CanLinkParams
-from rover_driver.params import apply_overrides, load_toml, param, parse_section, subtable
+from rover_driver.params import (
+    apply_overrides,
+    did_you_mean,
+    load_toml,
+    param,
+    parse_section,
+    subtable,
+)
 from rover_driver.recording.params import RecordingParams
 from rover_driver.service import ServiceParams
 
@@ -150,13 +157,48 @@ SECTIONS: dict[str, type] = {
 }
 
 
-def load_config(path: Path | str | None, overrides: Sequence[str] = ()) -> Config:
-    """Read, override (``section.key=value``) and validate a config file (None: defaults)."""
+def load_config(
+    path: Path | str | None,
+    overrides: Sequence[str] = (),
+    labels: Mapping[str, str] | None = None,
+) -> Config:
+    """Read, override (``section.key=value``) and validate a config file (None: defaults).
+
+    An error that an override causes names the override (``labels`` maps each to the flag
+    the user typed, e.g. ``--rate 5``), not the file."""
     if path is None:
-        return parse_config(apply_overrides({}, overrides, "<defaults>"), "<defaults>", Path.cwd())
-    path = Path(path)
-    table = apply_overrides(load_toml(path), overrides, str(path))
-    return parse_config(table, str(path), path.resolve().parent)
+        table: dict[str, Any] = {}
+        source, base_dir = "<defaults>", Path.cwd()
+    else:
+        path = Path(path)
+        table, source, base_dir = load_toml(path), str(path), path.resolve().parent
+    try:
+        return parse_config(apply_overrides(table, overrides, source), source, base_dir)
+    except ConfigError:
+        if overrides:
+            _blame_override(table, overrides, source, base_dir, labels or {})
+        raise
+
+
+def _blame_override(
+    table: Mapping[str, Any],
+    overrides: Sequence[str],
+    source: str,
+    base_dir: Path,
+    labels: Mapping[str, str],
+) -> None:
+    """Re-raise the error as the first override's whose addition makes the config invalid
+    (returns when the file is invalid without any)."""
+    try:
+        parse_config(table, source, base_dir)
+    except ConfigError:
+        return  # the file itself is at fault: its error stands
+    for count, item in enumerate(overrides, start=1):
+        label = labels.get(item, f"--set {item}")
+        try:
+            parse_config(apply_overrides(table, overrides[:count], label), label, base_dir)
+        except ConfigError as exc:
+            raise ConfigError(str(exc)) from None
 
 
 def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Config:
@@ -164,7 +206,10 @@ def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Confi
     allowed = (*SECTIONS, "trajectory", "link")
     for key in table:
         if key not in allowed:
-            raise ConfigError(f"{source}: unknown section [{key}]; allowed: {', '.join(allowed)}")
+            raise ConfigError(
+                f"{source}: unknown section [{key}]{did_you_mean(key, allowed)}; allowed: "
+                + ", ".join(allowed)
+            )
     sections: dict[str, Any] = {}
     for name, cls in SECTIONS.items():
         sections[name] = parse_section(cls, subtable(table, name, source), source, name)
@@ -184,6 +229,8 @@ def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Confi
         selector="kind",
         kinds={kind: params_class(kind) for kind in LINK_KINDS},
     )
+    if sections["simulator"].in_process and isinstance(link_params, CanLinkParams):
+        link_params = _in_process_bus(link_params)
     config = Config(
         trajectory=TrajectoryConfig(
             trajectory.name, trajectory.duration_s, trajectory_params, trajectory.anchor
@@ -231,6 +278,31 @@ def check_combination(config: Config) -> None:
             )
 
 
+def _in_process_bus(params: CanLinkParams) -> CanLinkParams:
+    """The in-process simulated rover sits on a virtual bus: an interface and channel left
+    empty become ``virtual`` / ``rover``, so python-can's own config does not pull the
+    link elsewhere (one that names another interface is refused by check_combination)."""
+    if params.interface:
+        return params
+    return dataclasses.replace(params, interface="virtual", channel=params.channel or "rover")
+
+
+def vehicle_problem(config: Config) -> str:
+    """Why no vehicle can ever answer on this config's link ("" when one can): a bus that
+    only reaches this process with no simulated rover in it."""
+    link = config.link
+    if link.params.in_process_bus and not config.simulator.in_process:
+        return (
+            f"{config.source}: [link.{link.kind}] is python-can's 'virtual' bus, which only "
+            "reaches buses of this same process, and [simulator] in_process = false: nothing "
+            "can answer. Set [simulator] in_process = true for the simulated rover in this "
+            "process; for `sim-bridge can` in another process use a real bus or vcan0 "
+            "(interface = 'socketcan'), or python-can's network interface on 127.0.0.1 "
+            "(python-can-remote) where SocketCAN is missing"
+        )
+    return ""
+
+
 def link_needs(config: Config) -> LinkNeeds:
     """What the service will ask of the link."""
     return LinkNeeds(config.service.rate_hz, config.vehicle.max_wheel_speed_radps)
@@ -260,7 +332,8 @@ def _parse_kinds(
     for key, value in scalars.items():
         if isinstance(value, dict):
             raise ConfigError(
-                f"{source}: [{section}.{key}] is not a known table; allowed: "
+                f"{source}: [{section}.{key}] is not a known table"
+                f"{did_you_mean(key, kinds)}; allowed: "
                 + ", ".join(f"[{section}.{k}]" for k in kinds)
             )
     options = parse_section(options_cls, scalars, source, section)

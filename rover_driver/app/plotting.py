@@ -1,8 +1,10 @@
 """The paper's four panels (Fig. 3 and 4) for any :class:`~rover_driver.tracking.TrackingTrace`.
 
 (a) the x–y path against the reference, (b) θ against θ_d, (c) the position errors
-x_e and y_e, (d) v and ω over time. matplotlib is imported lazily with the Agg backend,
-so importing this module costs nothing and no display is needed.
+x_e and y_e, (d) v (left axis, m/s) and ω (right axis, rad/s) over time. A MAVLink run's
+frame is LOCAL_NED, so its axes read x = north and y = east (``north_east=True``).
+matplotlib is imported lazily with the Agg backend, so importing this module costs
+nothing and no display is needed.
 """
 
 from __future__ import annotations
@@ -15,7 +17,9 @@ from rover_driver.errors import RoverError
 from rover_driver.tracking import TrackingTrace
 
 
-def plot_tracking(trace: TrackingTrace, path: Path, title: str = "") -> Path:
+def plot_tracking(
+    trace: TrackingTrace, path: Path, title: str = "", *, north_east: bool = False
+) -> Path:
     """Write the four-panel figure as a PNG to ``path`` (parent folders are created)."""
     import matplotlib  # noqa: PLC0415 - lazy: matplotlib costs ~0.5 s to import
 
@@ -28,7 +32,8 @@ def plot_tracking(trace: TrackingTrace, path: Path, title: str = "") -> Path:
     path_ax.plot(trace.x_ref, trace.y_ref, "r--", label="reference")
     path_ax.plot(trace.x, trace.y, "b-", label="rover")
     path_ax.plot(trace.x[:1], trace.y[:1], "bo", label="start")
-    path_ax.set(xlabel="x (m)", ylabel="y (m)", title="(a) path")
+    x_name, y_name = ("x = north", "y = east") if north_east else ("x", "y")
+    path_ax.set(xlabel=f"{x_name} (m)", ylabel=f"{y_name} (m)", title="(a) path")
     path_ax.axis("equal")
 
     heading_ax.plot(trace.t, trace.theta_d, "r--", label="θd")
@@ -39,13 +44,20 @@ def plot_tracking(trace: TrackingTrace, path: Path, title: str = "") -> Path:
     error_ax.plot(trace.t, trace.y - trace.y_ref, label="y_e")
     error_ax.set(xlabel="t (s)", ylabel="error (m)", title="(c) position error")
 
-    command_ax.plot(trace.t, trace.v, label="v (m/s)")
-    command_ax.plot(trace.t, trace.omega, label="ω (rad/s)")
-    command_ax.set(xlabel="t (s)", ylabel="command", title="(d) v and ω")
+    command_ax.plot(trace.t, trace.v, "C0-", label="v")
+    command_ax.set(xlabel="t (s)", ylabel="v (m/s)", title="(d) v and ω")
+    command_ax.tick_params(axis="y", colors="C0")
+    omega_ax = command_ax.twinx()
+    omega_ax.plot(trace.t, trace.omega, "C1-", label="ω")
+    omega_ax.set_ylabel("ω (rad/s)")
+    omega_ax.tick_params(axis="y", colors="C1")
 
     for ax in axes.ravel():
         ax.grid(True, alpha=0.3)
+    for ax in (path_ax, heading_ax, error_ax):
         ax.legend(loc="best")
+    lines = command_ax.get_lines() + omega_ax.get_lines()
+    command_ax.legend(lines, [line.get_label() for line in lines], loc="best")
     if title:
         fig.suptitle(title)
     try:

@@ -3,23 +3,23 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from rover_driver.app.config import check_link, load_config
+from rover_driver.app.config import check_link
 from rover_driver.app.trajectory_catalog import build_trajectory, resolve_duration_s
+from rover_driver.cli.output import add_config_argument, config_from_args
 
 HELP = "validate a config file (every section, key, value and cross-check); sends nothing"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", type=Path, help="TOML config file")
+    add_config_argument(parser, required=True, help="TOML config file")
     parser.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key"
     )
 
 
 def run(args: argparse.Namespace) -> int:
-    config = load_config(args.file, args.set)
+    config = config_from_args(args)
     check_link(config)
     trajectory = build_trajectory(config.trajectory.params, config.base_dir)
     duration = resolve_duration_s(config.trajectory.duration_s, trajectory)

@@ -59,25 +59,30 @@ def run(args: argparse.Namespace) -> int:
         overrides.append("service.clock=realtime")
     config = load_config(None, overrides)
     progress = StatusPrinter() if args.realtime else ProgressBar()
-    with build_stack(config, on_status=progress, keep_trace=True) as stack:
-        stack.service.status_interval_s = 1.0 if args.realtime else 0.25
-        result = stack.service.run()
-    if isinstance(progress, ProgressBar):
-        progress.finish()
+    try:
+        with build_stack(config, on_status=progress, keep_trace=True) as stack:
+            stack.service.status_interval_s = 1.0 if args.realtime else 0.25
+            result = stack.service.run()
+    finally:
+        if isinstance(progress, ProgressBar):
+            progress.finish()
     mode = "real time" if args.realtime else "lock-step"
     heading = (
         "rover-driver demo: the paper's aperiodic trajectory, simulated rover on virtual CAN, "
         f"{stack.duration_s:g} s at {config.service.rate_hz:g} Hz in {mode}, "
         f"{config.controller.mode} mode"
     )
-    print_run_result(result, as_json=args.json, heading=heading)
+    figure_path = None
     if result.trace is not None:
         stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-        plot_path = plot_tracking(
+        figure_path = plot_tracking(
             result.trace, args.output_dir / f"demo-{stamp}.png", title=heading
         )
-        if not args.json:
-            print(f"figure written to {plot_path}")
-    if stack.log_path is not None and not args.json:
-        print(f"MCAP log written to {stack.log_path} (open it in Foxglove: see the README)")
+    print_run_result(
+        result,
+        as_json=args.json,
+        heading=heading,
+        log_path=stack.log_path,
+        figure_path=figure_path,
+    )
     return int(result.reason)

@@ -12,17 +12,17 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from pathlib import Path
 
-from rover_driver.app.config import check_link, load_config
-from rover_driver.errors import LinkError
+from rover_driver.app.config import check_link, load_config, vehicle_problem
+from rover_driver.cli.output import add_config_argument, config_path
+from rover_driver.errors import LinkError, UsageError
 from rover_driver.links.base import LinkSetup, make_link
 
 HELP = "connect to the configured vehicle, listen, and report poses, state and rejections"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", type=Path, help="TOML config file with a [link] section")
+    add_config_argument(parser, required=False, help="TOML config file with a [link] section")
     parser.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key"
     )
@@ -35,14 +35,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.duration) and 0.0 < args.duration <= 3600.0):
-        raise LinkError(f"--duration must be within 0..3600 s, got {args.duration}")
+        raise UsageError(f"--duration must be within 0..3600 s, got {args.duration}")
     overrides = list(args.set)
-    overrides += [f"link.mavlink.set_guided={str(args.guided).lower()}"] if args.guided else []
-    overrides += [f"link.mavlink.arm={str(args.arm).lower()}"] if args.arm else []
-    config = load_config(args.config, overrides)
+    overrides += ["link.mavlink.set_guided=true"] if args.guided else []
+    overrides += ["link.mavlink.arm=true"] if args.arm else []
+    labels = {"link.mavlink.set_guided=true": "--guided", "link.mavlink.arm=true": "--arm"}
+    config = load_config(config_path(args), overrides, labels)
     if (args.guided or args.arm) and config.link.kind != "mavlink":
-        raise LinkError("--guided and --arm need [link] kind = 'mavlink'")
+        raise UsageError("--guided and --arm need [link] kind = 'mavlink'")
     check_link(config)
+    problem = vehicle_problem(config)
+    if problem:
+        raise LinkError(problem)
     setup = LinkSetup(max_wheel_speed_radps=config.vehicle.max_wheel_speed_radps)
     link = make_link(config.link.kind, config.link.params, setup)
     print(f"link {config.link.kind}: {link.describe()}")
@@ -61,8 +65,7 @@ def run(args: argparse.Namespace) -> int:
     poses = health.poses_received - poses_before
     print(f"poses: {poses} in {elapsed:.1f} s ({poses / elapsed:.1f} Hz)")
     if sample is None:
-        print("error: no pose arrived", flush=True)
-        return 1
+        raise LinkError(f"no pose arrived in {elapsed:.1f} s")
     pose = sample.pose
     print(
         f"last pose: t = {pose.t:.3f} s, x = {pose.x:.3f} m, y = {pose.y:.3f} m, "

@@ -13,7 +13,7 @@ from rover_driver.app.replay import replay_rows
 from rover_driver.cli.output import ProgressBar, print_summary
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
-from rover_driver.errors import RecordingError
+from rover_driver.errors import RecordingError, UsageError
 from rover_driver.links.can import CanLinkParams
 from rover_driver.params import apply_overrides, parse_section
 from rover_driver.recording import topics
@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     from rover_driver.recording.reader import LogContents
 
 
-def _read(path: Path, *, wire: bool = False) -> LogContents:
+def read_with_progress(path: Path, *, wire: bool = False) -> LogContents:
     """Read a log with a progress bar on a terminal (long logs take seconds)."""
     from rover_driver.recording.reader import read_log  # noqa: PLC0415 - loads mcap
 
@@ -51,7 +51,7 @@ def add_info_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_info(args: argparse.Namespace) -> int:
-    contents = _read(args.log)
+    contents = read_with_progress(args.log)
     failsafes = [text for _, _, text in contents.logs if "-> FAILSAFE" in text]
     try:
         summary = summarize(contents.tracking_trace())
@@ -99,9 +99,23 @@ def add_plot_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", type=Path, required=True, help="PNG file to write")
 
 
+def run_title(contents: LogContents) -> str:
+    """What a run was: its trajectory, link and start date (from the log's metadata)."""
+    config = contents.config()
+    trajectory = config.get("trajectory", {}).get("name", "?")
+    link = config.get("link", {}).get("kind", "?")
+    started = contents.metadata.get(topics.METADATA_RUN, {}).get("started_utc", "")
+    date = started[:19].replace("T", " ") + " UTC" if started else "unknown date"
+    mode = config.get("controller", {}).get("mode", "?")
+    return f"trajectory {trajectory}, {mode} mode, link {link}, {date}"
+
+
 def run_plot(args: argparse.Namespace) -> int:
-    contents = _read(args.log)
-    plot_tracking(contents.tracking_trace(), args.output, title=str(args.log.name))
+    contents = read_with_progress(args.log)
+    north_east = contents.config().get("link", {}).get("kind") == "mavlink"
+    plot_tracking(
+        contents.tracking_trace(), args.output, title=run_title(contents), north_east=north_east
+    )
     print(f"plot written to {args.output}")
     return 0
 
@@ -109,6 +123,8 @@ def run_plot(args: argparse.Namespace) -> int:
 # --- replay -----------------------------------------------------------------------------
 
 REPLAY_HELP = "re-run the recorded poses through the controller and compare the commands"
+#: the config keys a replay uses (it re-runs the controller and the limiter only)
+REPLAY_SECTIONS = ("controller.", "vehicle.")
 
 
 def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
@@ -160,11 +176,17 @@ def run_to_bus(args: argparse.Namespace, contents: LogContents) -> int:
 
 
 def run_replay(args: argparse.Namespace) -> int:
-    contents = _read(args.log, wire=args.to_bus)
+    contents = read_with_progress(args.log, wire=args.to_bus)
     if args.to_bus:
         return run_to_bus(args, contents)
     if not contents.control:
         raise RecordingError(f"{args.log}: the log has no {topics.CONTROL} messages")
+    for item in args.set:
+        if not item.strip().startswith(REPLAY_SECTIONS):
+            raise UsageError(
+                f"--set {item}: replay re-runs the controller and the limits only; it takes "
+                "controller.* and vehicle.* keys"
+            )
     if args.config is not None:
         config = load_config(args.config, args.set)
         controller, vehicle, rate_hz = config.controller, config.vehicle, config.service.rate_hz
@@ -203,5 +225,13 @@ def run_replay(args: argparse.Namespace) -> int:
             f"max |Δv| {dv:.6g} m/s, max |Δω| {domega:.6g} rad/s"
         )
     if result.summary is not None:
-        print_summary(result.summary, as_json=False, heading="tracking of the replayed run:")
+        print_summary(
+            result.summary,
+            as_json=False,
+            heading=(
+                "tracking summary of the recorded poses (a replay does not move the rover: the"
+                " errors are the recorded run's; max |v| and max |ω| are the recomputed"
+                " commands'):"
+            ),
+        )
     return 0

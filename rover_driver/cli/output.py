@@ -1,12 +1,20 @@
-"""What the subcommands share: flag overrides, summaries, status lines, a progress bar."""
+"""What the subcommands share: flag overrides, summaries, status lines, a progress bar
+(tqdm)."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
+from pathlib import Path
 from typing import TextIO
 
+from tqdm import tqdm
+from tqdm.contrib.logging import logging_redirect_tqdm
+
+from rover_driver.app.config import Config, load_config
+from rover_driver.errors import UsageError
 from rover_driver.service import RunResult, Status
 from rover_driver.tracking import TrackingSummary, format_summary
 
@@ -19,6 +27,38 @@ FLAG_KEYS = {
 }
 
 
+def add_config_argument(parser: argparse.ArgumentParser, *, required: bool, help: str) -> None:
+    """The config file, as ``FILE`` or ``--config FILE`` (both spellings on every command)."""
+    parser.add_argument("file", type=Path, nargs="?", metavar="FILE", help=help)
+    parser.add_argument("--config", type=Path, dest="config_option", metavar="FILE", help=help)
+    parser.set_defaults(config_required=required)
+
+
+def config_path(args: argparse.Namespace) -> Path | None:
+    """The config file given as FILE or --config FILE (None: the built-in defaults)."""
+    positional, option = args.file, args.config_option
+    if positional is not None and option is not None and positional != option:
+        raise UsageError(f"two config files given: {positional} and --config {option}")
+    path: Path | None = positional if positional is not None else option
+    if path is None and args.config_required:
+        raise UsageError("a config file is needed: give FILE or --config FILE")
+    return path
+
+
+def override_labels(args: argparse.Namespace) -> dict[str, str]:
+    """Each override of :func:`flag_overrides` → the flag the user typed, for errors."""
+    labels = {item: f"--set {item}" for item in getattr(args, "set", [])}
+    for flag, key in FLAG_KEYS.items():
+        value = getattr(args, flag, None)
+        if value is not None:
+            labels[_override(key, value)] = f"--{flag} {value}"
+    return labels
+
+
+def _override(key: str, value: object) -> str:
+    return f"{key}={value!r}" if isinstance(value, float) else f"{key}={value}"
+
+
 def flag_overrides(args: argparse.Namespace) -> list[str]:
     """``--set`` items, then the common flags given (``--trajectory``, ``--mode``,
     ``--duration``, ``--rate``) as overrides of their config keys."""
@@ -26,8 +66,14 @@ def flag_overrides(args: argparse.Namespace) -> list[str]:
     for flag, key in FLAG_KEYS.items():
         value = getattr(args, flag, None)
         if value is not None:
-            overrides.append(f"{key}={value!r}" if isinstance(value, float) else f"{key}={value}")
+            overrides.append(_override(key, value))
     return overrides
+
+
+def config_from_args(args: argparse.Namespace) -> Config:
+    """The config file (FILE or --config) with the command line's overrides on top (flags
+    win over --set); an error names the flag that caused it."""
+    return load_config(config_path(args), flag_overrides(args), override_labels(args))
 
 
 def print_summary(summary: TrackingSummary, *, as_json: bool, heading: str) -> None:
@@ -38,8 +84,16 @@ def print_summary(summary: TrackingSummary, *, as_json: bool, heading: str) -> N
         print(format_summary(summary))
 
 
-def print_run_result(result: RunResult, *, as_json: bool, heading: str) -> None:
-    """The tracking summary of a service run (if it tracked) and its loop figures."""
+def print_run_result(
+    result: RunResult,
+    *,
+    as_json: bool,
+    heading: str,
+    log_path: Path | None = None,
+    figure_path: Path | None = None,
+) -> None:
+    """The tracking summary of a service run (if it tracked), its loop figures, and where
+    its MCAP log (and figure) went."""
     stats = result.stats
     loop = {
         "exit_reason": result.reason.name.lower(),
@@ -51,8 +105,12 @@ def print_run_result(result: RunResult, *, as_json: bool, heading: str) -> None:
         "speed_vs_wall_clock": stats.speed_vs_wall_clock,
     }
     tracked = result.tracking.samples > 0
+    paths = {
+        "log_path": None if log_path is None else str(log_path),
+        "figure_path": None if figure_path is None else str(figure_path),
+    }
     if as_json:
-        payload = {**(result.tracking.summary().as_dict() if tracked else {}), **loop}
+        payload = {**(result.tracking.summary().as_dict() if tracked else {}), **loop, **paths}
         print(json.dumps(payload, sort_keys=True))
         return
     print(heading)
@@ -67,6 +125,10 @@ def print_run_result(result: RunResult, *, as_json: bool, heading: str) -> None:
         f"max pose age {stats.max_pose_age_s * 1000:.1f} ms, "
         f"{speed:.1f}× wall-clock speed; ended: {result.reason.name}"
     )
+    if figure_path is not None:
+        print(f"figure written to {figure_path}")
+    if log_path is not None:
+        print(f"MCAP log written to {log_path} (open it in Foxglove: see the README)")
 
 
 class StatusPrinter:
@@ -80,38 +142,43 @@ class StatusPrinter:
 
 
 class ProgressBar:
-    """``[#####.....]  50 %  t 10.0/20 s`` redrawn in place on a terminal; silent elsewhere
-    (logs and pipes get the summary only)."""
-
-    WIDTH = 30
+    """A tqdm progress bar on ``stream`` while work runs, only when it is a terminal (logs
+    and pipes get the summary only); log lines printed meanwhile go above the bar
+    (``tqdm.contrib.logging.logging_redirect_tqdm``). Call :meth:`finish` at the end."""
 
     def __init__(self, stream: TextIO = sys.stderr) -> None:
         self.stream = stream
         self.enabled = stream.isatty()
-        self._drawn = False
+        if not self.enabled:  # no bar at all: not even tqdm's monitor thread
+            return
+        self._bar = tqdm(
+            total=1.0, file=stream, bar_format="{desc} |{bar}| {percentage:3.0f} %", leave=True
+        )
+        self._redirect = logging_redirect_tqdm(
+            loggers=[logging.getLogger(), logging.getLogger("rover_driver")], tqdm_class=tqdm
+        )
+        self._redirect.__enter__()
 
     def __call__(self, status: Status) -> None:
-        if not self.enabled or status.trajectory_t is None:
+        """A run's progress: trajectory time against its duration (the demo's status hook)."""
+        if status.trajectory_t is None:
             return
-        fraction = min(max(status.trajectory_t / status.duration_s, 0.0), 1.0)
-        filled = round(fraction * self.WIDTH)
-        bar = "#" * filled + "." * (self.WIDTH - filled)
-        t = status.trajectory_t
-        self.stream.write(f"\r[{bar}] {fraction * 100:3.0f} %  t {t:5.1f}/{status.duration_s:g} s")
-        self.stream.flush()
-        self._drawn = True
+        t = min(max(status.trajectory_t, 0.0), status.duration_s)
+        self._show(t / status.duration_s, f"t {t:5.1f}/{status.duration_s:g} s")
 
     def fraction(self, fraction: float, label: str) -> None:
-        """Draw a plain fraction done (for work that is not a run)."""
+        """A plain fraction done (for work that is not a run)."""
+        self._show(min(max(fraction, 0.0), 1.0), label)
+
+    def _show(self, fraction: float, label: str) -> None:
         if not self.enabled:
             return
-        filled = round(min(max(fraction, 0.0), 1.0) * self.WIDTH)
-        bar = "#" * filled + "." * (self.WIDTH - filled)
-        self.stream.write(f"\r[{bar}] {fraction * 100:3.0f} %  {label}")
-        self.stream.flush()
-        self._drawn = True
+        self._bar.n = fraction
+        self._bar.set_description_str(label, refresh=False)
+        self._bar.refresh()
 
     def finish(self) -> None:
-        if self._drawn:
-            self.stream.write("\n")
-            self.stream.flush()
+        if self.enabled:
+            self._bar.close()
+            self._redirect.__exit__(None, None, None)
+            self.enabled = False

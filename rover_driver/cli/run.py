@@ -10,19 +10,24 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
-from pathlib import Path
 from types import FrameType
 
-from rover_driver.app.config import Config, load_config
+from rover_driver.app.config import vehicle_problem
 from rover_driver.app.stack import build_stack
 from rover_driver.app.trajectory_catalog import TRAJECTORY_KINDS
-from rover_driver.cli.output import StatusPrinter, flag_overrides, print_run_result
+from rover_driver.cli.output import (
+    StatusPrinter,
+    add_config_argument,
+    config_from_args,
+    print_run_result,
+)
+from rover_driver.errors import LinkError
 
 HELP = "run the service: connect to the vehicle, track the trajectory, stop safely"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", type=Path, required=True, help="TOML config file")
+    add_config_argument(parser, required=True, help="TOML config file")
     parser.add_argument("--trajectory", choices=tuple(TRAJECTORY_KINDS), help="[trajectory] name")
     parser.add_argument("--duration", type=float, metavar="S", help="[trajectory] duration_s")
     parser.add_argument("--rate", type=float, metavar="HZ", help="[service] rate_hz")
@@ -33,13 +38,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
-def config_from_args(args: argparse.Namespace) -> Config:
-    """The config file with the command line's overrides on top (flags win over --set)."""
-    return load_config(args.config, flag_overrides(args))
-
-
 def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
+    problem = vehicle_problem(config)
+    if problem:
+        raise LinkError(problem)
     on_status = None if args.quiet else StatusPrinter()
     with build_stack(config, on_status=on_status) as stack:
         service = stack.service
@@ -59,5 +62,5 @@ def run(args: argparse.Namespace) -> int:
         f"rover-driver run: {config.source}, trajectory {config.trajectory.name} "
         f"({stack.duration_s:g} s), link {config.link.kind}, {config.service.rate_hz:g} Hz"
     )
-    print_run_result(result, as_json=args.json, heading=heading)
+    print_run_result(result, as_json=args.json, heading=heading, log_path=stack.log_path)
     return int(result.reason)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from rover_driver.app.config import Config, load_config
+from rover_driver.app.config import Config
 from rover_driver.app.plotting import plot_tracking
 from rover_driver.app.simulation import SimulationSetup, simulate
 from rover_driver.app.trajectory_catalog import (
@@ -13,7 +13,7 @@ from rover_driver.app.trajectory_catalog import (
     build_trajectory,
     resolve_duration_s,
 )
-from rover_driver.cli.output import flag_overrides, print_summary
+from rover_driver.cli.output import add_config_argument, config_from_args, print_summary
 from rover_driver.control.double_loop import HeadingMode
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.tracking import summarize
@@ -23,7 +23,9 @@ HELP = "run the controller against the simulated rover offline and print a track
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", type=Path, help="TOML config file (default: built-in defaults)")
+    add_config_argument(
+        parser, required=False, help="TOML config file (default: built-in defaults)"
+    )
     parser.add_argument(
         "--trajectory", choices=tuple(TRAJECTORY_KINDS), help="trajectory name ([trajectory] name)"
     )
@@ -49,11 +51,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--plot", type=Path, metavar="PATH", help="write the four-panel PNG here")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-
-
-def config_from_args(args: argparse.Namespace) -> Config:
-    """The config file with the command line's overrides on top (flags win over --set)."""
-    return load_config(args.config, flag_overrides(args))
 
 
 def setup_from_config(config: Config, *, vehicle_limits: bool) -> SimulationSetup:

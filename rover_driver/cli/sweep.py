@@ -21,9 +21,9 @@ import numpy as np
 
 from rover_driver.app.config import load_config
 from rover_driver.app.trajectory_catalog import build_trajectory, resolve_duration_s
-from rover_driver.cli.output import ProgressBar
+from rover_driver.cli.output import ProgressBar, add_config_argument, config_path
 from rover_driver.control.batch import BatchDisturbance, BatchGains, simulate_batch
-from rover_driver.errors import ConfigError
+from rover_driver.errors import UsageError
 
 HELP = "run a grid of gains on the simulated rover at once; CSV, best combinations, heat map"
 
@@ -43,7 +43,7 @@ CHUNK = 5000  # rovers per vectorised pass
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", type=Path, help="TOML config (trajectory, vehicle, gains)")
+    add_config_argument(parser, required=False, help="TOML config (trajectory, vehicle, gains)")
     parser.add_argument(
         "--grid",
         action="append",
@@ -74,18 +74,18 @@ def parse_grid(specs: list[str]) -> dict[str, np.ndarray]:
         field = GRID_NAMES.get(name.strip())
         parts = values.split(":")
         if field is None:
-            raise ConfigError(f"--grid {spec!r}: unknown gain; use one of {', '.join(GRID_NAMES)}")
+            raise UsageError(f"--grid {spec!r}: unknown gain; use one of {', '.join(GRID_NAMES)}")
         try:
             start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
         except (IndexError, ValueError) as exc:
-            raise ConfigError(f"--grid {spec!r}: expected NAME=START:STOP:COUNT") from exc
+            raise UsageError(f"--grid {spec!r}: expected NAME=START:STOP:COUNT") from exc
         if not (math.isfinite(start) and math.isfinite(stop) and 1 <= count <= 10_000):
-            raise ConfigError(f"--grid {spec!r}: finite bounds and 1..10000 values")
+            raise UsageError(f"--grid {spec!r}: finite bounds and 1..10000 values")
         if min(start, stop) <= 0.0 and field != "eta3":
-            raise ConfigError(f"--grid {spec!r}: {field} must be > 0")
+            raise UsageError(f"--grid {spec!r}: {field} must be > 0")
         grid[field] = np.linspace(start, stop, count)
     if not grid:
-        raise ConfigError("give at least one --grid NAME=START:STOP:COUNT")
+        raise UsageError("give at least one --grid NAME=START:STOP:COUNT")
     return grid
 
 
@@ -93,10 +93,29 @@ def parse_shard(text: str) -> tuple[int, int]:
     try:
         index, count = (int(p) for p in text.split("/"))
     except ValueError as exc:
-        raise ConfigError(f"--shard {text!r}: expected I/N") from exc
+        raise UsageError(f"--shard {text!r}: expected I/N") from exc
     if not (count >= 1 and 0 <= index < count):
-        raise ConfigError(f"--shard {text!r}: need 0 <= I < N")
+        raise UsageError(f"--shard {text!r}: need 0 <= I < N")
     return index, count
+
+
+def parse_disturbances(items: list[str]) -> dict[str, float]:
+    """``--disturbance KEY=VALUE`` items → every disturbance's value (0 where not given)."""
+    values = dict.fromkeys(DISTURBANCES, 0.0)
+    for item in items:
+        key, _, text = item.partition("=")
+        if key not in values:
+            raise UsageError(f"--disturbance {item!r}: use one of {', '.join(DISTURBANCES)}")
+        try:
+            number = float(text)
+        except ValueError:
+            raise UsageError(f"--disturbance {item!r}: {text!r} is not a number") from None
+        if not (math.isfinite(number) and abs(number) <= 10.0):
+            raise UsageError(f"--disturbance {item!r}: must be a finite number within ±10")
+        if "_std_" in key and number < 0.0:
+            raise UsageError(f"--disturbance {item!r}: a standard deviation is >= 0")
+        values[key] = number
+    return values
 
 
 def combinations(
@@ -119,21 +138,21 @@ def run(args: argparse.Namespace) -> int:
         overrides.append(f"trajectory.duration_s={args.duration!r}")
     if args.rate is not None:
         overrides.append(f"service.rate_hz={args.rate!r}")
-    config = load_config(args.config, overrides)
+    config = load_config(config_path(args), overrides)
     grid = parse_grid(args.grid)
     shard = parse_shard(args.shard)
     if not 1 <= args.seeds <= 1000:
-        raise ConfigError(f"--seeds {args.seeds}: must be 1..1000")
-    disturbance_values = dict.fromkeys(DISTURBANCES, 0.0)
-    for item in args.disturbance:
-        key, _, value = item.partition("=")
-        if key not in disturbance_values:
-            raise ConfigError(f"--disturbance {item!r}: use one of {', '.join(DISTURBANCES)}")
-        disturbance_values[key] = float(value)
+        raise UsageError(f"--seeds {args.seeds}: must be 1..1000")
+    disturbance_values = parse_disturbances(args.disturbance)
     trajectory = build_trajectory(config.trajectory.params, config.base_dir)
     duration_s = resolve_duration_s(config.trajectory.duration_s, trajectory)
     points = combinations(grid, shard)
     rows = [(i, values, seed) for i, values in points for seed in range(args.seeds)]
+    if not rows:  # more shards than grid points: this one has nothing to do
+        _write_csv(args.output, [], list(grid))
+        total = math.prod(len(values) for values in grid.values())
+        print(f"shard {shard[0]}/{shard[1]}: no combinations (the grid has {total}); {args.output}")
+        return 0
     results: list[dict[str, float]] = []
     bar = ProgressBar()
     start_pose = config.simulator.start_pose()
@@ -174,7 +193,7 @@ def run(args: argparse.Namespace) -> int:
             )
         bar.fraction((begin + n) / len(rows), f"{begin + n}/{len(rows)} rovers")
     bar.finish()
-    _write_csv(args.output, results)
+    _write_csv(args.output, results, list(grid))
     best = _best(results, list(grid), args.top)
     print(
         f"{len(points)} combinations × {args.seeds} seeds on {config.trajectory.name} "
@@ -190,10 +209,24 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_csv(path: Path, results: list[dict[str, float]]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="", encoding="utf-8") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(results[0]))
+RESULT_COLUMNS = (
+    "rms_error_m",
+    "max_error_m",
+    "final_error_m",
+    "max_abs_omega_radps",
+    "saturated_s",
+)
+
+
+def _write_csv(path: Path, results: list[dict[str, float]], names: list[str]) -> None:
+    fieldnames = ["combination", *names, "seed", *RESULT_COLUMNS]
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle = path.open("w", newline="", encoding="utf-8")
+    except OSError as exc:
+        raise UsageError(f"-o {path}: cannot write the CSV: {exc}") from exc
+    with handle:
+        writer = csv.DictWriter(handle, fieldnames=fieldnames)
         writer.writeheader()
         writer.writerows(results)
 

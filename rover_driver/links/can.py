@@ -43,12 +43,12 @@ class CanLinkParams:
     """``[link.can]``: which bus, which ids, how strict the counter check is."""
 
     interface: str = param(
-        IN_PROCESS_INTERFACE,
-        description="python-can interface (virtual, socketcan, slcan, pcan, ...); "
-        "empty: python-can's config / CAN_INTERFACE",
+        "",
+        description="python-can interface (socketcan, slcan, serial, pcan, virtual, ...); "
+        "empty: python-can's own config (~/.canrc, CAN_INTERFACE)",
     )
     channel: str = param(
-        "rover", description="bus channel (vcan0, can0, ...); empty: python-can's config"
+        "", description="bus channel (vcan0, can0, /dev/ttyACM0, ...); empty: python-can's config"
     )
     bitrate: int = param(
         0, unit="bit/s", ge=0, le=8_000_000, description="0: the interface's or config's own"

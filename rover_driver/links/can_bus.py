@@ -12,11 +12,13 @@ python-can's own configuration (``~/.canrc``, ``/etc/can.conf``, ``CAN_INTERFACE
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from pathlib import Path
 from typing import Any
 
 import can
 
-from rover_driver.errors import LinkError
+from rover_driver.errors import ConfigError, LinkError, UsageError
 from rover_driver.links.can import CanLinkParams
 from rover_driver.links.can_codec import CanFrame
 
@@ -44,6 +46,14 @@ class CanBus:
             kwargs["bitrate"] = params.bitrate
         if params.config_context:
             kwargs["config_context"] = params.config_context
+        if not params.interface:
+            configured = can.util.load_config(context=params.config_context or None)
+            if not configured.get("interface"):
+                raise ConfigError(
+                    "[link.can] interface is empty and python-can has no interface configured "
+                    "(~/.canrc, /etc/can.conf or CAN_INTERFACE): name one, e.g. "
+                    "interface = 'socketcan'"
+                )
         try:
             self._bus = can.Bus(**kwargs)
         except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
@@ -74,3 +84,31 @@ class CanBus:
 
     def shutdown(self) -> None:
         self._bus.shutdown()
+
+
+def write_can_log(path: Path, frames: Iterable[tuple[float, CanFrame, bool]]) -> int:
+    """Write ``(timestamp_s, frame, received)`` to a CAN log file in the format python-can
+    picks from the suffix (``.asc``, ``.blf``, ``.log``, ``.csv``, ``.trc``, ...), so
+    ``python -m can.player``, ``cantools decode`` and ``cantools plot`` read it; how many."""
+    count = 0
+    try:
+        with can.Logger(str(path)) as writer:
+            for timestamp_s, frame, received in frames:
+                writer.on_message_received(
+                    can.Message(
+                        timestamp=timestamp_s,
+                        arbitration_id=frame.arbitration_id,
+                        data=frame.data,
+                        is_extended_id=frame.is_extended_id,
+                        is_error_frame=frame.is_error_frame,
+                        is_remote_frame=frame.is_remote_frame,
+                        is_rx=received,
+                        channel=0,
+                    )
+                )
+                count += 1
+    except ValueError as exc:  # an unknown suffix
+        raise UsageError(f"{path}: python-can cannot write this kind of file: {exc}") from exc
+    except OSError as exc:
+        raise LinkError(f"{path}: cannot write the CAN log: {exc}") from exc
+    return count

@@ -6,6 +6,7 @@ itself is :class:`rover_driver.links.mavlink_link.MavlinkLink`.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 from rover_driver.links.base import LinkNeeds
@@ -15,8 +16,33 @@ from rover_driver.params import param
 POSE_SOURCES = ("local_position", "odometry")
 #: bytes of a MAVLink 2 SET_POSITION_TARGET_LOCAL_NED on the wire (51 payload + 12 framing)
 SETPOINT_BYTES = 63
+#: pymavlink's network connection forms, each followed by HOST:PORT
+NETWORK_FORMS = ("udpin", "udpout", "udpbcast", "udp", "tcpin", "tcp")
 #: connection strings that are network sockets (no baud-rate budget)
 NETWORK_PREFIXES = ("udp", "tcp")
+EXPECTED_FORMS = (
+    "udpin:HOST:PORT, udpout:HOST:PORT, udp:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, "
+    "or a serial device such as /dev/ttyACM0"
+)
+
+
+def connection_problem(connect: str) -> str:
+    """Why pymavlink could never open ``connect`` ("" when it can try): the forms of
+    ``mavutil.mavlink_connection`` this link supports, a port in 1..65535, or a serial
+    device that exists."""
+    form, sep, rest = connect.partition(":")
+    if sep and form in NETWORK_FORMS:
+        host, sep, port = rest.rpartition(":")
+        if not sep or not host:
+            return f"{connect!r}: {form}: needs HOST:PORT"
+        if not port.isdigit() or not 1 <= int(port) <= 65535:
+            return f"{connect!r}: port {port!r} must be a number in 1..65535"
+        return ""
+    if connect.startswith("/") or connect.upper().startswith("COM"):
+        if connect.startswith("/") and not os.path.exists(connect):
+            return f"{connect!r}: no such serial device"
+        return ""
+    return f"{connect!r} is not a connection pymavlink can open; expected {EXPECTED_FORMS}"
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,7 +101,11 @@ class MavlinkLinkParams:
         return False
 
     def problems(self, needs: LinkNeeds) -> list[str]:
-        """On a serial line: the setpoint stream against the baud rate."""
+        """The connection string; on a serial line, the setpoint stream against the baud
+        rate."""
+        problem = connection_problem(self.connect)
+        if problem:
+            return [f"[link.mavlink] connect = {problem}"]
         if self.connect.startswith(NETWORK_PREFIXES):
             return []
         needed_bps = needs.rate_hz * SETPOINT_BYTES * 10 + 200  # 8N1; heartbeat and commands

@@ -3,7 +3,7 @@
 from pathlib import Path
 
 from rover_driver.cli import main
-from sim_bridge.process import mavlink_sim
+from sim_bridge.process import free_udp_port, mavlink_sim
 
 
 def test_link_check_reports_a_mavlink_vehicle(capsys, tmp_path: Path) -> None:
@@ -26,9 +26,23 @@ def test_link_check_reports_a_mavlink_vehicle(capsys, tmp_path: Path) -> None:
     assert "x = 4.000 m" in out and "rejected: none" in out
 
 
-def test_link_check_fails_when_no_pose_comes(capsys) -> None:
-    argv = ["link-check", "--duration", "0.2", "--set", 'link.can.channel="nobody-here"']
-    assert main(argv) == 1
-    out = capsys.readouterr().out
-    assert "link can: virtual nobody-here, base id 0x100" in out
-    assert "error: no pose arrived" in out
+def test_link_check_without_a_vehicle_is_exit_3_as_for_run(capsys) -> None:
+    port = free_udp_port()  # nobody sends there
+    argv = [
+        "link-check",
+        "--set",
+        "link.kind=mavlink",
+        "--set",
+        "link.mavlink.connect_timeout_s=0.3",
+    ]
+    argv += ["--set", f'link.mavlink.connect="udpin:127.0.0.1:{port}"']
+    assert main(argv) == 3
+    err = capsys.readouterr().err
+    assert err.startswith("error: no HEARTBEAT from system 1 component 1") and err.count("\n") == 1
+
+
+def test_link_check_on_a_bus_nothing_else_can_reach_says_so_at_once(capsys) -> None:
+    argv = ["link-check", "--set", 'link.can.interface="virtual"']
+    assert main(argv) == 3
+    err = capsys.readouterr().err
+    assert "only reaches buses of this same process" in err and "python-can-remote" in err

@@ -37,7 +37,7 @@ def test_open_loop_circle_closes_after_one_lap(capsys) -> None:
     "argv", [["--v", "nan"], ["--duration", "0"], ["--rate", "-1"], ["--duration", "1e9"]]
 )
 def test_open_loop_refuses_bad_numbers(capsys, argv) -> None:
-    assert main(["open-loop", *argv]) == 1
+    assert main(["open-loop", *argv]) == 2  # a usage error
     assert capsys.readouterr().err.startswith("error: ")
 
 
@@ -50,5 +50,5 @@ def test_can_node_runs_in_real_time_for_a_bounded_duration(capsys) -> None:
 
 
 def test_can_node_reports_a_bus_it_cannot_open(capsys) -> None:
-    assert main(["can", "--interface", "no-such-interface", "--duration", "0.1"]) == 1
+    assert main(["can", "--interface", "no-such-interface", "--duration", "0.1"]) == 3
     assert "cannot open CAN bus" in capsys.readouterr().err

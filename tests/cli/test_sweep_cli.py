@@ -80,5 +80,5 @@ def test_shards_cover_the_grid_exactly_once(tmp_path: Path, capsys) -> None:
     ],
 )
 def test_bad_sweep_arguments_are_clear_errors(argv, message, capsys) -> None:
-    assert main(["sweep", *argv]) == 1
+    assert main(["sweep", *argv]) == 2  # a usage error
     assert message in capsys.readouterr().err

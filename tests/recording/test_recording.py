@@ -7,8 +7,10 @@ import subprocess
 import sys
 import threading
 import time
+from importlib import resources
 from pathlib import Path
 
+import can
 import pytest
 from rover_driver.app.config import load_config
 from rover_driver.app.player import play_can
@@ -189,6 +191,7 @@ def _drive_fresh_service_from(original, tmp_path: Path, attempt: int):
     config = load_config(
         None,
         [
+            'link.can.interface="virtual"',
             f'link.can.channel="{channel}"',
             "service.rate_hz=100",
             "trajectory.duration_s=2.5",
@@ -247,3 +250,49 @@ def test_to_bus_from_the_command_line(recorded, capsys) -> None:
     argv = ["replay", str(path), "--to-bus", "--channel", "cli-to-bus", "--speed", "20"]
     assert main(argv) == 0
     assert "messages from" in capsys.readouterr().out
+
+
+def test_replay_refuses_keys_it_does_not_use(recorded, capsys) -> None:
+    path, _, _ = recorded
+    assert main(["replay", str(path), "--set", "service.rate_hz=50"]) == 2
+    assert "takes controller.* and vehicle.* keys" in capsys.readouterr().err
+
+
+def test_to_bus_onto_a_bus_that_cannot_open_is_a_link_error(recorded, capsys) -> None:
+    path, _, _ = recorded
+    argv = ["replay", str(path), "--to-bus", "--interface", "no-such-interface"]
+    assert main(argv) == 3
+    err = capsys.readouterr().err
+    assert err.startswith("error: cannot open CAN bus") and "Traceback" not in err
+
+
+@pytest.mark.parametrize("suffix", [".asc", ".blf", ".log"])
+def test_export_writes_a_can_log_that_python_can_and_cantools_read(
+    recorded, tmp_path: Path, suffix: str
+) -> None:
+    path, _, contents = recorded
+    out = tmp_path / f"run{suffix}"
+    assert main(["export", str(path), "--can", str(out)]) == 0
+    frames = list(can.LogReader(str(out)))  # python-can's own reader
+    assert len(frames) == contents.counts[topics.CAN_RX] + contents.counts[topics.CAN_TX] > 400
+    if suffix != ".log":  # candump's format has no direction
+        assert sum(1 for m in frames if m.is_rx) == contents.counts[topics.CAN_RX]
+    assert all(b.timestamp >= a.timestamp for a, b in itertools.pairwise(frames))
+    if suffix == ".log":  # cantools' own decoder on the candump log
+        dbc = resources.files("rover_driver").joinpath("data/rover.dbc")
+        with resources.as_file(dbc) as dbc_path, out.open("rb") as log_file:
+            decoded = subprocess.run(
+                [sys.executable, "-m", "cantools", "decode", "--single-line", str(dbc_path)],
+                stdin=log_file,
+                capture_output=True,
+                text=True,
+                check=True,
+                timeout=60,
+            ).stdout
+        assert "RoverPoseHeading(" in decoded and "DriverWheelSetpoint(" in decoded
+
+
+def test_export_of_an_unknown_file_kind_is_a_usage_error(recorded, tmp_path, capsys) -> None:
+    path, _, _ = recorded
+    assert main(["export", str(path), "--can", str(tmp_path / "run.xyz")]) == 2
+    assert "python-can cannot write this kind of file" in capsys.readouterr().err
