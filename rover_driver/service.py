@@ -25,9 +25,10 @@ rejects it, or the link reports itself unhealthy (bus error, vehicle heartbeat l
 command goes to zero at once, within the deceleration limits. With
 ``resume_after_failsafe`` the run resumes when fresh poses return, the trajectory's clock
 having been paused meanwhile (the rover picks up where it stopped instead of racing to
-catch up); without, it stays stopped until the run's time is up. Every transition is
-logged with its reason. A stop request (SIGINT/SIGTERM) brakes within the limits, sends
-zero setpoints and returns.
+catch up), and ends with exit 4 when none came for ``resume_timeout_s``; without, the run
+ends with exit 4 as soon as the rover is stopped (zero command held ``finish_hold_s``).
+Every transition is logged with its reason (a failsafe at WARNING). A stop request
+(SIGINT/SIGTERM) brakes within the limits, sends zero setpoints and returns.
 """
 
 from __future__ import annotations
@@ -81,7 +82,14 @@ class ServiceParams:
         0.2, unit="s", gt=0.0, le=10.0, description="a pose older than this: failsafe"
     )
     resume_after_failsafe: bool = param(
-        True, description="resume when fresh poses return; false: stay stopped"
+        True, description="resume when fresh poses return; false: stop the run (exit 4)"
+    )
+    resume_timeout_s: float = param(
+        30.0,
+        unit="s",
+        gt=0.0,
+        le=3600.0,
+        description="in failsafe, wait this long for fresh poses, then stop the run (exit 4)",
     )
     link_timeout_s: float = param(
         30.0, unit="s", ge=0.0, le=3600.0, description="keep trying to open the link this long"
@@ -106,7 +114,8 @@ class ExitReason(IntEnum):
 
     FINISHED = 0  # the trajectory is done (or a stop was requested)
     LINK_FAILED = 3  # the link could not be opened, or no pose ever came
-    FAILSAFE_STOP = 4  # stopped in failsafe and not allowed to resume
+    FAILSAFE_STOP = 4  # a failsafe stop that ended the run: not allowed to resume, or the
+    # vehicle did not come back within resume_timeout_s
 
 
 class Recorder(Protocol):
@@ -422,12 +431,19 @@ class Service:
         if pose is not None and self.params.resume_after_failsafe:
             self._resume(pose)
             return
+        if not self.params.resume_after_failsafe:
+            self._result.reason = ExitReason.FAILSAFE_STOP
+            self._enter(DriverState.FINISHED, "failsafe stop (resume_after_failsafe = false)")
+            return
         self._maybe_reconnect(now)
         if self._state is not DriverState.FAILSAFE:
             return
-        if now - self._result.stats.started_s > self._run_time_budget_s():
+        if now - self._state_since > self.params.resume_timeout_s:
             self._result.reason = ExitReason.FAILSAFE_STOP
-            self._enter(DriverState.FINISHED, "run time is up while stopped in failsafe")
+            self._enter(
+                DriverState.FINISHED,
+                f"no fresh poses for {self.params.resume_timeout_s:g} s in failsafe",
+            )
 
     def _maybe_reconnect(self, now: float) -> None:
         """Reopen a link that stayed unhealthy in failsafe, with backoff 1, 2, 4, 8, 10 s.
@@ -494,10 +510,6 @@ class Service:
             0.0 if self._stop_requested else self.params.finish_hold_s
         )
         return stopped and held
-
-    def _run_time_budget_s(self) -> float:
-        """How long a run may last in all before a failsafe stop ends it."""
-        return self.duration_s + self.params.pose_wait_timeout_s
 
     # --- output -------------------------------------------------------------------------
 

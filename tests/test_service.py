@@ -315,3 +315,55 @@ def test_wheel_speed_links_get_wheel_speeds() -> None:
     link.command_type = WheelSpeeds
     service.run()
     assert all(isinstance(cmd, WheelSpeeds) for _, cmd in link.sent)
+
+
+def test_a_failsafe_that_may_not_resume_ends_the_run_once_the_rover_is_stopped() -> None:
+    # poses stop at 0.9 s; the failsafe comes at 1.2 s (0.3 s > 0.25 s); the rover is at
+    # zero by then (1 m/s braked at 2 m/s² ≤ 0.5 s) and holds still finish_hold_s = 0.5 s:
+    # the run ends about 2.2 s in, not when the 10 s trajectory would have
+    service, _, _ = _service(
+        lambda now: on_the_line(now) if now < 1.0 else None,
+        duration_s=10.0,
+        params=ServiceParams(rate_hz=RATE_HZ, pose_timeout_s=0.25, resume_after_failsafe=False),
+    )
+    result = service.run()
+    assert result.reason is ExitReason.FAILSAFE_STOP
+    assert 1.7 <= result.stats.ended_s <= 2.5
+
+
+def test_a_vehicle_that_never_comes_back_ends_the_run_after_resume_timeout_s() -> None:
+    service, _, _ = _service(
+        lambda now: on_the_line(now) if now < 1.0 else None,
+        duration_s=10.0,
+        params=ServiceParams(rate_hz=RATE_HZ, pose_timeout_s=0.25, resume_timeout_s=2.0),
+    )
+    result = service.run()
+    assert result.reason is ExitReason.FAILSAFE_STOP
+    reasons = [reason for _, _, reason in result.transitions]
+    assert "no fresh poses for 2 s in failsafe" in reasons
+    assert 3.2 <= result.stats.ended_s <= 4.0  # failsafe at 1.2 s + 2 s, then the hold
+
+
+def test_a_late_period_while_waiting_for_the_first_pose_is_not_an_overrun() -> None:
+    # no pose until 1.5 s; the period at 1.0 s (waiting) takes 2.5 periods, and so does the
+    # one at 2.0 s (tracking): only the second is an overrun
+    service, _, _ = _service(lambda now: on_the_line(now) if now >= 1.5 else None)
+    clock = service.clock
+
+    class SlowHooks(Hooks):
+        def after_period(self, now_s: float, dt_s: float) -> None:
+            if abs(now_s - 1.0) < 1e-9 or abs(now_s - 2.0) < 1e-9:
+                clock.sleep_until(now_s + 0.25)
+
+    service.hooks = SlowHooks(service.link)
+    result = service.run()
+    assert result.stats.overruns == 1
+
+
+def test_the_first_status_line_has_no_loop_rate_and_later_ones_the_rate_since_the_last() -> None:
+    lines: list[str] = []
+    service, _, _ = _service(on_the_line)
+    service.on_status = lambda status: lines.append(status.line())
+    service.run()
+    assert "loop -  " in lines[0]
+    assert all(f"loop {RATE_HZ:.1f} Hz" in line for line in lines[1:-1]) and len(lines) >= 3

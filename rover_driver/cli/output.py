@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import sys
 from pathlib import Path
 from typing import TextIO
@@ -149,14 +148,14 @@ class ProgressBar:
     def __init__(self, stream: TextIO = sys.stderr) -> None:
         self.stream = stream
         self.enabled = stream.isatty()
-        if not self.enabled:  # no bar at all: not even tqdm's monitor thread
+        if not self.enabled:  # no bar at all
             return
+        tqdm.monitor_interval = 0  # the work redraws the bar: no monitor thread
         self._bar = tqdm(
             total=1.0, file=stream, bar_format="{desc} |{bar}| {percentage:3.0f} %", leave=True
         )
-        self._redirect = logging_redirect_tqdm(
-            loggers=[logging.getLogger(), logging.getLogger("rover_driver")], tqdm_class=tqdm
-        )
+        # the root logger's console handler (setup_logging's) writes through tqdm meanwhile
+        self._redirect = logging_redirect_tqdm(tqdm_class=tqdm)
         self._redirect.__enter__()
 
     def __call__(self, status: Status) -> None:

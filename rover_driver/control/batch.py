@@ -26,7 +26,12 @@ from rover_driver.control.differentiator import (
     Transition,
     transition,
 )
-from rover_driver.control.double_loop import ControllerParams, HeadingMode, ThetaDDotSource
+from rover_driver.control.double_loop import (
+    REST_SPEED_MPS,
+    ControllerParams,
+    HeadingMode,
+    ThetaDDotSource,
+)
 from rover_driver.control.kinematics import VehicleParams, wheel_speeds
 from rover_driver.control.trajectories import Trajectory
 
@@ -166,6 +171,7 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
         u1 = ref.vx - gains.k1 * x_e
         u2 = ref.vy - gains.k2 * y_e
         theta = meas if k == 0 else theta_prev + wrap(meas - theta_prev)
+        hold = np.zeros(n, dtype=bool)
         if mode is HeadingMode.PAPER:
             with np.errstate(divide="ignore", invalid="ignore"):
                 ratio_theta = np.arctan(u2 / u1)
@@ -178,17 +184,21 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
         else:
             speed = np.hypot(u1, u2)
             previous = theta if k == 0 else theta_d_prev
-            theta_d = np.where(
-                speed > 1e-9, previous + wrap(np.arctan2(u2, u1) - previous), previous
-            )
+            at_rest = ref.vx * ref.vx + ref.vy * ref.vy < REST_SPEED_MPS * REST_SPEED_MPS
+            hold = at_rest & (x_e * x_e + y_e * y_e < base.hold_radius_m * base.hold_radius_m)
+            turn = (speed > 1e-9) & ~hold
+            theta_d = np.where(turn, previous + wrap(np.arctan2(u2, u1) - previous), previous)
             theta_e = wrap(theta - theta_d)
             v = speed * np.maximum(np.cos(theta_e), 0.0) if base.project_speed_on_heading else speed
+            v = np.where(hold, u1 * np.cos(theta) + u2 * np.sin(theta), v)
         if analytic:
             norm_sq = u1 * u1 + u2 * u2
             u1_dot = ref.ax - gains.k1 * (v * np.cos(theta) - ref.vx)
             u2_dot = ref.ay - gains.k2 * (v * np.sin(theta) - ref.vy)
             with np.errstate(divide="ignore", invalid="ignore"):
-                theta_d_dot = np.where(norm_sq <= 1e-18, 0.0, (u1 * u2_dot - u2 * u1_dot) / norm_sq)
+                theta_d_dot = np.where(
+                    (norm_sq <= 1e-18) | hold, 0.0, (u1 * u2_dot - u2 * u1_dot) / norm_sq
+                )
         else:
             if k == 0 and initial is InitialState.FIRST_INPUT:
                 x1 = theta_d.copy()

@@ -29,7 +29,11 @@ Heading modes:
     θ_d = atan2(u2, u1), unwrapped so it is continuous through any number of turns; θ_e is
     wrapped to (−π, π]; v = √(u1² + u2²) ≥ 0, by default scaled by max(cos θ_e, 0) so the
     rover does not drive off while it is still turning towards θ_d (at θ_e = 0 this is
-    the paper's v). Where u1 = u2 = 0 (at rest on the reference) θ_d is held.
+    the paper's v). Where u1 = u2 = 0 (at rest on the reference) θ_d is held. θ_d is
+    also held where the reference is at rest (|ṗ_d| < 1 mm/s) and the rover is within
+    ``hold_radius_m`` of it: a millimetre residual behind the rover must not turn it round
+    (θ_d would point at the residual and flip by up to π); v is then the signed projection
+    of u on the heading, u1·cos θ + u2·sin θ, so the rover settles along its heading.
 
 Safety of the numbers: a non-finite or overflowing pose, reference or intermediate gives
 ``valid = False`` with v = ω = 0 and leaves the internal state untouched; ``dt <= 0`` (or
@@ -59,6 +63,9 @@ _PI = math.pi
 _HALF_PI = 0.5 * math.pi
 #: below this |u| (m/s) the desired heading is undefined and held
 _MIN_SPEED_FOR_HEADING_MPS = 1e-9
+#: a reference slower than this (m/s) is at rest (full mode's heading hold)
+REST_SPEED_MPS = 1e-3
+_REST_SPEED_SQ = REST_SPEED_MPS * REST_SPEED_MPS
 
 
 class HeadingMode(StrEnum):
@@ -100,6 +107,13 @@ class ControllerParams:
     )
     project_speed_on_heading: bool = param(
         True, description="full mode: v = |u|·max(cos θ_e, 0) instead of v = |u|"
+    )
+    hold_radius_m: float = param(
+        0.05,
+        unit="m",
+        ge=0.0,
+        le=10.0,
+        description="full mode: hold θd while the reference is at rest this close; 0: off",
     )
     reset_after_s: float = param(
         0.5,
@@ -161,6 +175,7 @@ class DoubleLoopController:
         self._k1, self._k2, self._k3, self._eta3 = p.k1, p.k2, p.k3, p.eta3
         self._phi = p.boundary_layer_rad
         self._project = p.project_speed_on_heading
+        self._hold_radius_sq = p.hold_radius_m * p.hold_radius_m
         self._reset_after_s = p.reset_after_s
         initial = InitialState(p.differentiator.initial_state)
         if initial is InitialState.AUTO:
@@ -179,7 +194,7 @@ class DoubleLoopController:
         self._theta_d: float | None = None
         self._theta: float | None = None
 
-    def step(self, pose: Pose2D, reference: Reference, dt: float) -> ControlOutput:  # noqa: PLR0912
+    def step(self, pose: Pose2D, reference: Reference, dt: float) -> ControlOutput:  # noqa: PLR0912, PLR0915
         """One control period: measured pose and reference at the same time, ``dt`` (s)
         since the previous step.
 
@@ -205,26 +220,33 @@ class DoubleLoopController:
         else:
             d = ptheta - last
             theta = last + (d if -_PI < d <= _PI else wrap_to_pi(d))
+        hold = False
         if self._mode is HeadingMode.PAPER:
             theta_d, v = paper_heading(u1, u2)
             theta_e = theta - theta_d
         else:
             previous = theta if self._theta_d is None else self._theta_d
-            if speed > _MIN_SPEED_FOR_HEADING_MPS:
+            hold = (
+                rvx * rvx + rvy * rvy < _REST_SPEED_SQ
+                and x_e * x_e + y_e * y_e < self._hold_radius_sq
+            )
+            if speed > _MIN_SPEED_FOR_HEADING_MPS and not hold:
                 d = math.atan2(u2, u1) - previous
                 theta_d = previous + (d if -_PI < d <= _PI else wrap_to_pi(d))
             else:
                 theta_d = previous
             d = theta - theta_d
             theta_e = d if -_PI < d <= _PI else wrap_to_pi(d)
-            if self._project:
+            if hold:
+                v = u1 * math.cos(theta) + u2 * math.sin(theta)
+            elif self._project:
                 c = math.cos(theta_e)
                 v = speed * c if c > 0.0 else 0.0
             else:
                 v = speed
 
         if self._analytic:
-            theta_d_dot = self._analytic_theta_d_dot(u1, u2, v, theta, reference)
+            theta_d_dot = 0.0 if hold else self._analytic_theta_d_dot(u1, u2, v, theta, reference)
         else:
             if not (dt <= self._reset_after_s):  # a long gap, or a non-finite dt
                 if math.isfinite(dt):

@@ -174,6 +174,10 @@ class RoverCanCodec:
         """The id each frame kind uses, e.g. for a bus filter or the docs."""
         return {kind.value: m.frame_id for kind, m in self._messages.items()}
 
+    def cycle_time_s(self, kind: FrameKind) -> float:
+        """The frame's nominal period from the DBC's ``GenMsgCycleTime`` (s)."""
+        return float(self._messages[kind].cycle_time) * 1e-3
+
     def signal_range(self, kind: FrameKind, signal: str) -> tuple[float, float]:
         for name, low, high in self._ranges[kind]:
             if name == signal:
@@ -308,14 +312,14 @@ def protocol_markdown() -> str:
     rover_driver.links.can_codec`` prints it; the README keeps a checked copy)."""
     codec = RoverCanCodec()
     lines = [
-        "| frame | id (base 0x100) | direction | config key |",
-        "| --- | --- | --- | --- |",
+        "| frame | id (base 0x100) | direction | cycle (GenMsgCycleTime) | config key |",
+        "| --- | --- | --- | --- | --- |",
     ]
     for kind, message in codec._messages.items():
         offset = message.frame_id - DBC_BASE_ID
         lines.append(
             f"| `{message.name}` | 0x{message.frame_id:03X} (base + 0x{offset:02X}) "
-            f"| {_DIRECTION[kind]} | `{kind.value}_id` |"
+            f"| {_DIRECTION[kind]} | {message.cycle_time} ms | `{kind.value}_id` |"
         )
     lines += [
         "",

@@ -37,7 +37,7 @@ from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf.timestamp_pb2 import Timestamp
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType, IndexType, Writer
 from mcap_protobuf.schema import register_schema
 
 from rover_driver import __version__
@@ -132,7 +132,12 @@ class McapRecorder:
             self._file: IO[bytes] = path.open("wb")
         except OSError as exc:
             raise RecordingError(f"{path}: cannot create the log: {exc}") from exc
-        self._writer = Writer(self._file, compression=_COMPRESSION[params.compression])
+        self._writer = Writer(
+            self._file,
+            compression=_COMPRESSION[params.compression],
+            # no attachments are written: no (empty) attachment index for readers to trip on
+            index_types=IndexType.ALL & ~IndexType.ATTACHMENT,
+        )
         self._writer.start(profile="", library=f"rover-driver {__version__}")
         self._writer.add_metadata(
             topics.METADATA_RUN,
@@ -145,6 +150,7 @@ class McapRecorder:
         )
         self._channels: dict[str, int] = {}
         self._schemas: dict[bytes, int] = {}  # one schema record per distinct schema
+        self._protobuf_schemas: dict[type, int] = {}
         self._sequence: dict[int, int] = {}  # per channel
         self._write_item = {
             _Period: self._write_period,
@@ -252,7 +258,11 @@ class McapRecorder:
         if channel is not None:
             return channel
         if message is not None:
-            schema = register_schema(self._writer, type(message))
+            schema = self._protobuf_schemas.get(type(message))
+            if schema is None:  # one record per message type (/rover/pose and /rover/reference)
+                schema = self._protobuf_schemas[type(message)] = register_schema(
+                    self._writer, type(message)
+                )
             channel = self._writer.register_channel(topic, "protobuf", schema)
         else:
             data = self._json_schema(topic, record)

@@ -8,7 +8,14 @@ from rover_driver.control.batch import BatchDisturbance, BatchGains, simulate_ba
 from rover_driver.control.differentiator import DifferentiatorParams
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
-from rover_driver.control.trajectories import Circle, FigureEight, PaperAperiodic, PaperPeriodic
+from rover_driver.control.trajectories import (
+    Circle,
+    EndVelocity,
+    FigureEight,
+    PaperAperiodic,
+    PaperPeriodic,
+    WaypointPath,
+)
 
 LIMITED = VehicleParams(
     max_speed_mps=1.2,
@@ -19,7 +26,9 @@ LIMITED = VehicleParams(
     max_yaw_accel_radps2=4.0,
 )
 ZOH = DifferentiatorParams(discretisation="zoh")
-IDS = ["paper-aperiodic", "full-periodic", "paper-limited", "analytic", "zoh"]
+IDS = ["paper-aperiodic", "full-periodic", "paper-limited", "analytic", "zoh", "hold-at-rest"]
+#: a path that stops at 4 s: the rest of the 8 s runs exercise full mode's heading hold
+STOPS = WaypointPath((0.0, 2.0, 4.0), (0.0, 1.0, 1.2), (0.0, 0.3, 0.0), EndVelocity.ZERO)
 CASES = [
     (PaperAperiodic(), ControllerParams(mode="paper"), VehicleParams.unlimited()),
     (PaperPeriodic(), ControllerParams(mode="full"), VehicleParams.unlimited()),
@@ -30,13 +39,14 @@ CASES = [
         ControllerParams(differentiator=DifferentiatorParams(discretisation="zoh")),
         LIMITED,
     ),
+    (STOPS, ControllerParams(), VehicleParams.unlimited()),
 ]
 
 
 @pytest.mark.parametrize(
     ("trajectory", "params", "vehicle"),
     CASES,
-    ids=["paper-aperiodic", "full-periodic", "paper-limited", "analytic", "zoh"],
+    ids=IDS,
 )
 def test_batch_equals_the_control_cycle_step_for_step(trajectory, params, vehicle) -> None:
     rows = simulate_rows(SimulationSetup(trajectory, 8.0, 100.0, params, vehicle))

@@ -1,6 +1,7 @@
 """The double-loop controller: the paper's laws, its section 5 cases, and the full mode."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -248,3 +249,34 @@ def test_any_float_input_gives_a_finite_command(pose, ref, dt, mode, source) -> 
         out = controller.step(pose, ref, dt)
         assert math.isfinite(out.v)
         assert math.isfinite(out.omega)
+
+
+def test_full_mode_holds_its_heading_over_a_millimetre_residual_at_rest() -> None:
+    # the reference has stopped at (0, 0); the rover stopped 2 mm past it, facing +x. The
+    # error points behind it: atan2(u2, u1) = atan2(0, −0.3·0.002) = π, a half turn for
+    # 2 mm. Within hold_radius_m (5 cm) θd holds the heading (0) and v is the signed
+    # projection of u on it: u1·cos 0 = −0.0006 m/s (back up slowly), ω = 0.
+    controller = DoubleLoopController(ControllerParams())
+    at_rest = Reference(30.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    out = controller.step(Pose2D(30.0, 0.002, 0.0, 0.0), at_rest, 0.02)
+    assert (out.theta_d, out.theta_e) == (0.0, 0.0)
+    assert out.v == pytest.approx(-0.0006, abs=1e-15) and out.omega == 0.0
+
+
+def test_full_mode_turns_towards_a_residual_beyond_the_hold_radius() -> None:
+    # 10 cm past the stopped reference is a real error: θd = atan2(0, −0.03) = π
+    controller = DoubleLoopController(ControllerParams())
+    at_rest = Reference(30.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    out = controller.step(Pose2D(30.0, 0.1, 0.0, 0.0), at_rest, 0.02)
+    assert out.theta_d == pytest.approx(math.pi)
+
+
+def test_the_shipped_waypoint_square_ends_facing_its_way_without_a_spin() -> None:
+    from rover_driver.app.config import load_config  # noqa: PLC0415
+    from rover_driver.cli.simulate import setup_from_config  # noqa: PLC0415
+
+    config = load_config(Path(__file__).resolve().parents[2] / "configs" / "waypoints.toml")
+    summary = summarize(simulate(setup_from_config(config, vehicle_limits=False)))
+    # before the hold: final heading error −3.125 rad, |ω| up to 206 rad/s at the end
+    assert abs(summary.final_heading_error_rad) < 0.01
+    assert summary.final_error_m < 0.003

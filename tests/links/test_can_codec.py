@@ -180,3 +180,18 @@ def test_counter_source_counts_each_kind_modulo_16() -> None:
     values = [source.next(FrameKind.WHEEL_SETPOINT) for _ in range(18)]
     assert values[:3] == [0, 1, 2] and values[15:] == [15, 0, 1]
     assert source.next(FrameKind.DRIVER_HEARTBEAT) == 0
+
+
+def test_the_dbc_states_each_frames_cycle_time_and_both_ends_keep_it() -> None:
+    from rover_driver.service import ServiceParams  # noqa: PLC0415
+    from sim_bridge.config import CanNodeParams  # noqa: PLC0415
+
+    codec = RoverCanCodec()
+    node = CanNodeParams()
+    # GenMsgCycleTime, as CAN tools read it, against the defaults that send each frame
+    assert codec.cycle_time_s(FrameKind.POSE_POSITION) == 1.0 / node.pose_rate_hz == 0.01
+    assert codec.cycle_time_s(FrameKind.POSE_HEADING) == 0.01
+    assert codec.cycle_time_s(FrameKind.WHEEL_FEEDBACK) == 1.0 / node.feedback_rate_hz == 0.02
+    assert codec.cycle_time_s(FrameKind.VEHICLE_STATUS) == 1.0 / node.status_rate_hz == 0.1
+    assert codec.cycle_time_s(FrameKind.WHEEL_SETPOINT) == 1.0 / ServiceParams().rate_hz
+    assert codec.cycle_time_s(FrameKind.DRIVER_HEARTBEAT) == 0.1  # the service's status period

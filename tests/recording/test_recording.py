@@ -296,3 +296,20 @@ def test_export_of_an_unknown_file_kind_is_a_usage_error(recorded, tmp_path, cap
     path, _, _ = recorded
     assert main(["export", str(path), "--can", str(tmp_path / "run.xyz")]) == 2
     assert "python-can cannot write this kind of file" in capsys.readouterr().err
+
+
+def test_each_schema_is_written_once_and_every_channel_numbers_its_messages(recorded) -> None:
+    from mcap.reader import make_reader  # noqa: PLC0415 - the mcap library's own reader
+
+    path, _, _ = recorded
+    with path.open("rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert summary is not None
+        schemas = [(s.name, s.encoding, s.data) for s in summary.schemas.values()]
+        assert len(schemas) == len(set(schemas))  # /can/rx and /can/tx share one record
+        sequences: dict[int, list[int]] = {}
+        for _, channel, message in reader.iter_messages():
+            sequences.setdefault(channel.id, []).append(message.sequence)
+    assert all(seq == list(range(len(seq))) for seq in sequences.values())
+    assert not summary.attachment_indexes
