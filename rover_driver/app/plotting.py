@@ -10,6 +10,7 @@ nothing and no display is needed.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -17,10 +18,8 @@ from rover_driver.errors import RoverError
 from rover_driver.tracking import TrackingTrace
 
 
-def plot_tracking(
-    trace: TrackingTrace, path: Path, title: str = "", *, north_east: bool = False
-) -> Path:
-    """Write the four-panel figure as a PNG to ``path`` (parent folders are created)."""
+def tracking_figure(trace: TrackingTrace, title: str = "", *, north_east: bool = False) -> Any:
+    """The four-panel matplotlib figure (the caller closes it)."""
     import matplotlib  # noqa: PLC0415 - lazy: matplotlib costs ~0.5 s to import
 
     matplotlib.use("Agg")
@@ -60,6 +59,16 @@ def plot_tracking(
     command_ax.legend(lines, [line.get_label() for line in lines], loc="best")
     if title:
         fig.suptitle(title)
+    return fig
+
+
+def plot_tracking(
+    trace: TrackingTrace, path: Path, title: str = "", *, north_east: bool = False
+) -> Path:
+    """Write the four-panel figure as a PNG to ``path`` (parent folders are created)."""
+    fig = tracking_figure(trace, title, north_east=north_east)  # selects the Agg backend
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path, dpi=100)

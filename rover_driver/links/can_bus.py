@@ -47,7 +47,10 @@ class CanBus:
         if params.config_context:
             kwargs["config_context"] = params.config_context
         if not params.interface:
-            configured = can.util.load_config(context=params.config_context or None)
+            try:  # python-can 4.6 raises here for "no interface" itself
+                configured = can.util.load_config(context=params.config_context or None)
+            except can.CanInterfaceNotImplementedError:
+                configured = {}
             if not configured.get("interface"):
                 raise ConfigError(
                     "[link.can] interface is empty and python-can has no interface configured "

@@ -1,6 +1,7 @@
 """``rover-driver run`` and ``check-config``: exit codes, messages, nothing sent on errors."""
 
 import json
+import time
 from pathlib import Path
 
 import pytest
@@ -93,3 +94,32 @@ def test_version() -> None:
     with pytest.raises(SystemExit) as info:
         main(["--version"])
     assert info.value.code == 0
+
+
+def test_a_config_with_no_vehicle_says_so_at_once(monkeypatch, tmp_path: Path, capsys) -> None:
+    # configs/paper-aperiodic.toml names no bus, and python-can has none configured here
+    monkeypatch.setenv("HOME", str(tmp_path))
+    for name in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
+        monkeypatch.delenv(name, raising=False)
+    started = time.monotonic()
+    argv = ["run", str(ROOT / "configs" / "paper-aperiodic.toml"), "--quiet"]
+    argv += ["--set", "recording.enabled=false"]
+    assert main(argv) == 1
+    assert time.monotonic() - started < 5.0  # not the 30 s wait for a pose
+    assert "python-can has no interface configured" in capsys.readouterr().err
+
+
+def test_a_virtual_bus_without_the_in_process_rover_is_refused_at_once(capsys) -> None:
+    argv = ["run", "--config", str(ROOT / "configs" / "sim-can.toml"), "--quiet"]
+    argv += ["--set", "simulator.in_process=false", "--set", "service.clock=realtime"]
+    assert main(argv) == 3
+    err = capsys.readouterr().err
+    assert "only reaches buses of this same process" in err and "python-can-remote" in err
+
+
+def test_run_says_where_its_log_went(tmp_path: Path, capsys) -> None:
+    argv = ["run", str(ROOT / "configs" / "sim-can.toml"), "--set", "trajectory.duration_s=1"]
+    argv += ["--set", "service.clock=lockstep", "--set", f'recording.directory="{tmp_path}"']
+    assert main([*argv, "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert f"MCAP log written to {tmp_path}" in out

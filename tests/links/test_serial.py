@@ -1,9 +1,10 @@
-"""Serial links without hardware, over a pseudo-terminal pair (pyserial underneath):
-MAVLink on a serial port (the README's real-autopilot path) and python-can's serial and
-slcan interfaces."""
+"""Serial links without hardware, over a pseudo-terminal pair (the ``pty_pair`` fixture;
+pyserial underneath): MAVLink on a serial port (the README's real-autopilot path) and
+python-can's serial and slcan interfaces."""
 
 import math
 import os
+import select
 import time
 
 import pytest
@@ -18,63 +19,61 @@ from sim_bridge.can_node import CanSimNode
 from sim_bridge.mavlink_node import MavlinkSimVehicle
 from sim_bridge.plant import PlantParams, SimulatedRover
 from sim_bridge.runner import RealTimeRunner
-from tests.links.pty_pair import pty_pair
 
 TIMEOUT_S = 5.0
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs pseudo-terminals")
 
 
-def test_mavlink_over_a_serial_port_arms_streams_and_takes_setpoints() -> None:
-    with pty_pair() as (driver_port, vehicle_port):
-        rover = SimulatedRover(PlantParams(), Pose2D(0.0, 2.0, -1.0, 0.5))
-        vehicle = MavlinkSimVehicle(rover, vehicle_port)
-        params = MavlinkLinkParams(
-            connect=driver_port, baud=115200, pose_rate_hz=20, set_guided=True, arm=True
-        )
-        with vehicle, RealTimeRunner(vehicle), MavlinkLink(params) as link:
-            sample = link.wait_for_pose(-math.inf, TIMEOUT_S)
-            assert (sample.pose.x, sample.pose.y) == pytest.approx((2.0, -1.0), abs=1e-3)
-            assert link.vehicle_mode() == ("GUIDED", True)
-            for _ in range(5):
-                link.send(Twist(0.5, 0.1))
-                time.sleep(0.05)
-            assert vehicle.wait_for_setpoints(5, TIMEOUT_S)
-            assert vehicle.last_command == Twist(0.5, pytest.approx(0.1))
+def test_mavlink_over_a_serial_port_arms_streams_and_takes_setpoints(pty_pair) -> None:
+    driver_port, vehicle_port = pty_pair
+    rover = SimulatedRover(PlantParams(), Pose2D(0.0, 2.0, -1.0, 0.5))
+    vehicle = MavlinkSimVehicle(rover, vehicle_port)
+    params = MavlinkLinkParams(
+        connect=driver_port, baud=115200, pose_rate_hz=20, set_guided=True, arm=True
+    )
+    with vehicle, RealTimeRunner(vehicle), MavlinkLink(params) as link:
+        sample = link.wait_for_pose(-math.inf, TIMEOUT_S)
+        assert (sample.pose.x, sample.pose.y) == pytest.approx((2.0, -1.0), abs=1e-3)
+        assert link.vehicle_mode() == ("GUIDED", True)
+        for _ in range(5):
+            link.send(Twist(0.5, 0.1))
+            time.sleep(0.05)
+        assert vehicle.wait_for_setpoints(5, TIMEOUT_S)
+        assert vehicle.last_command == Twist(0.5, pytest.approx(0.1))
 
 
-def test_a_serial_connection_string_passes_the_config_check_when_the_device_exists() -> None:
-    with pty_pair() as (port, _):
-        config = load_config(None, ["link.kind=mavlink", f'link.mavlink.connect="{port}"'])
-        check_link(config)  # raises ConfigError for a device that is not there
+def test_a_serial_device_that_exists_passes_the_config_check(pty_pair) -> None:
+    port, _ = pty_pair
+    config = load_config(None, ["link.kind=mavlink", f'link.mavlink.connect="{port}"'])
+    check_link(config)  # a device that is not there is a ConfigError (test_config.py)
 
 
-@pytest.mark.parametrize("interface", ["serial"])
-def test_can_over_python_cans_serial_interface_carries_poses_and_setpoints(interface) -> None:
-    with pty_pair() as (driver_port, vehicle_port):
-        driver = CanLinkParams(interface=interface, channel=driver_port)
-        vehicle = CanLinkParams(interface=interface, channel=vehicle_port)
-        rover = SimulatedRover(PlantParams(), Pose2D(7.5, 1.0, 2.0, 0.25))
-        with CanLink(driver, LinkSetup()) as link, CanSimNode(rover, vehicle) as node:
-            node.publish_pose()
-            sample = link.wait_for_pose(-math.inf, TIMEOUT_S)
-            assert sample.pose.t == pytest.approx(7.5) and sample.pose.x == pytest.approx(1.0)
-            link.send(WheelSpeeds(3.0, 4.0))
-            assert node.wait_for_setpoints(1, TIMEOUT_S)
-            assert node.last_setpoint == WheelSpeeds(3.0, 4.0)
+def test_can_over_python_cans_serial_interface_carries_poses_and_setpoints(pty_pair) -> None:
+    driver_port, vehicle_port = pty_pair
+    driver = CanLinkParams(interface="serial", channel=driver_port)
+    vehicle = CanLinkParams(interface="serial", channel=vehicle_port)
+    rover = SimulatedRover(PlantParams(), Pose2D(7.5, 1.0, 2.0, 0.25))
+    with CanLink(driver, LinkSetup()) as link, CanSimNode(rover, vehicle) as node:
+        node.publish_pose()
+        sample = link.wait_for_pose(-math.inf, TIMEOUT_S)
+        assert sample.pose.t == pytest.approx(7.5) and sample.pose.x == pytest.approx(1.0)
+        link.send(WheelSpeeds(3.0, 4.0))
+        assert node.wait_for_setpoints(1, TIMEOUT_S)
+        assert node.last_setpoint == WheelSpeeds(3.0, 4.0)
 
 
-def test_the_slcan_interface_opens_a_serial_port_and_writes_its_ascii_frames() -> None:
-    with pty_pair() as (driver_port, adapter_port):
-        params = CanLinkParams(interface="slcan", channel=driver_port)
-        fd = os.open(adapter_port, os.O_RDWR | os.O_NOCTTY)
-        try:
-            with CanLink(params, LinkSetup()) as link:
-                link.send(WheelSpeeds(0.0, 0.0))
-                deadline, written = time.monotonic() + TIMEOUT_S, b""
-                while b"t120" not in written and time.monotonic() < deadline:
+def test_the_slcan_interface_opens_a_serial_port_and_writes_its_ascii_frames(pty_pair) -> None:
+    driver_port, adapter_port = pty_pair
+    fd = os.open(adapter_port, os.O_RDWR | os.O_NOCTTY)
+    try:
+        with CanLink(CanLinkParams(interface="slcan", channel=driver_port), LinkSetup()) as link:
+            link.send(WheelSpeeds(0.0, 0.0))
+            deadline, written = time.monotonic() + TIMEOUT_S, b""
+            while b"t1208" not in written and time.monotonic() < deadline:
+                if select.select([fd], [], [], 0.05)[0]:  # never block past the deadline
                     written += os.read(fd, 4096)
-            # slcan: open the channel ("O\r"), then "t" + 3-digit id + length + data
-            assert b"O\r" in written and b"t1208" in written
-        finally:
-            os.close(fd)
+        # slcan: open the channel ("O\r"), then "t" + 3-digit id + length + data per frame
+        assert b"O\r" in written and b"t1208" in written
+    finally:
+        os.close(fd)

@@ -65,3 +65,25 @@ def test_a_full_disk_mid_run_is_reported_and_the_run_goes_on() -> None:
     assert result.reason is ExitReason.FINISHED and result.tracking.samples == 200
     assert "No space left on device" in recorder.error
     assert any("RECORDING:" in s.line() and "No space left" in s.line() for s in statuses)
+
+
+def test_any_failure_of_the_writer_thread_is_reported_and_the_run_goes_on(
+    tmp_path: Path, monkeypatch
+) -> None:
+    # mcap 1.4 had no Writer.flush(): the thread died with AttributeError and nobody knew
+    config = _config("trajectory.duration_s=3")
+    recorder = McapRecorder(
+        tmp_path / "run.mcap", RecordingParams(flush_interval_s=0.01), clock=time.monotonic
+    )
+
+    def missing_flush() -> None:
+        raise AttributeError("'Writer' object has no attribute 'flush'")
+
+    monkeypatch.setattr(recorder._writer, "flush", missing_flush)
+    statuses: list[Status] = []
+    with build_stack(config, on_status=statuses.append, recorder=recorder) as stack:
+        stack.service.status_interval_s = 0.5
+        result = stack.service.run()
+    assert result.reason is ExitReason.FINISHED and result.tracking.samples == 150
+    assert "AttributeError: 'Writer' object has no attribute 'flush'" in recorder.error
+    assert any("RECORDING: " in status.line() for status in statuses[1:])

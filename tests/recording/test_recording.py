@@ -313,3 +313,22 @@ def test_each_schema_is_written_once_and_every_channel_numbers_its_messages(reco
             sequences.setdefault(channel.id, []).append(message.sequence)
     assert all(seq == list(range(len(seq))) for seq in sequences.values())
     assert not summary.attachment_indexes
+
+
+def test_a_plot_says_what_run_it_is_with_v_and_omega_on_their_own_axes(recorded) -> None:
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+    from rover_driver.app.plotting import tracking_figure  # noqa: PLC0415
+    from rover_driver.cli.logs import run_title  # noqa: PLC0415
+
+    _, _, contents = recorded
+    title = run_title(contents)
+    started = contents.metadata[topics.METADATA_RUN]["started_utc"][:10]
+    assert title.startswith("trajectory paper_aperiodic, full mode, link can, " + started)
+    fig = tracking_figure(contents.tracking_trace(), title, north_east=True)
+    try:
+        path_ax, _, _, command_ax, omega_ax = fig.axes
+        assert (path_ax.get_xlabel(), path_ax.get_ylabel()) == ("x = north (m)", "y = east (m)")
+        assert (command_ax.get_ylabel(), omega_ax.get_ylabel()) == ("v (m/s)", "ω (rad/s)")
+        assert fig._suptitle.get_text() == title
+    finally:
+        plt.close(fig)
