@@ -18,12 +18,21 @@ _TWO_PI = 2.0 * math.pi
 
 def wrap_to_pi(angle_rad: Real, xp: Any = SCALAR) -> Real:
     """``angle_rad`` wrapped to (−π, π]; ``xp``: numpy for arrays (see
-    :mod:`rover_driver.control.xp`). Angles already inside come back unchanged, bit for bit."""
-    a: Any = angle_rad
-    inside = (a > -_PI) & (a <= _PI)
-    if xp is SCALAR and inside:  # the common case, and the cheap one
-        return angle_rad
-    wrapped = xp.fmod(a + _PI, _TWO_PI)
-    wrapped = xp.where(wrapped <= 0.0, wrapped + _TWO_PI, wrapped) - _PI
-    result: Real = xp.where(inside, a, wrapped)
-    return result
+    :mod:`rover_driver.control.xp`). Angles already inside come back unchanged, bit for bit.
+
+    One formula, fmod(a + π, 2π) lifted into (0, 2π] less π, written for floats (branches:
+    the controller calls it every period) and for arrays (``where``); the tests check that
+    both give the same bits."""
+    if xp is SCALAR:
+        a: float = angle_rad
+        if -_PI < a <= _PI:  # the common case, and the cheap one
+            return angle_rad
+        wrapped = math.fmod(a + _PI, _TWO_PI)
+        if wrapped <= 0.0:
+            wrapped += _TWO_PI
+        result: Real = wrapped - _PI
+        return result
+    inside = (angle_rad > -_PI) & (angle_rad <= _PI)
+    lifted = xp.fmod(angle_rad + _PI, _TWO_PI)
+    lifted = xp.where(lifted <= 0.0, lifted + _TWO_PI, lifted) - _PI
+    return xp.where(inside, angle_rad, lifted)

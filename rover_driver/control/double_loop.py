@@ -60,6 +60,8 @@ from rover_driver.params import param
 from rover_driver.types import Pose2D, Reference, Twist
 
 _PI = math.pi
+# the step's hot path calls these once or more every period: bound once, not looked up
+_isfinite, _hypot, _atan2, _cos, _sin = math.isfinite, math.hypot, math.atan2, math.cos, math.sin
 _HALF_PI = 0.5 * math.pi
 #: below this |u| (m/s) the desired heading is undefined and held
 _MIN_SPEED_FOR_HEADING_MPS = 1e-9
@@ -204,14 +206,14 @@ class DoubleLoopController:
         px, py, ptheta = pose.x, pose.y, pose.theta
         rx, ry, rvx, rvy = reference.x, reference.y, reference.vx, reference.vy
         # a NaN or ±inf anywhere makes the sum non-finite (so do sums beyond 1e308)
-        if not math.isfinite(px + py + ptheta + rx + ry + rvx + rvy + reference.ax + reference.ay):
+        if not _isfinite(px + py + ptheta + rx + ry + rvx + rvy + reference.ax + reference.ay):
             return self._invalid()
         x_e = px - rx
         y_e = py - ry
         u1 = rvx - self._k1 * x_e
         u2 = rvy - self._k2 * y_e
-        speed = math.hypot(u1, u2)
-        if not math.isfinite(speed):  # u1 or u2 overflowed
+        speed = _hypot(u1, u2)
+        if not _isfinite(speed):  # u1 or u2 overflowed
             return self._invalid()
 
         last = self._theta
@@ -226,21 +228,21 @@ class DoubleLoopController:
             theta_e = theta - theta_d
         else:
             previous = theta if self._theta_d is None else self._theta_d
-            hold = (
+            hold = (  # the reference at rest (rare: checked first), the rover close to it
                 rvx * rvx + rvy * rvy < _REST_SPEED_SQ
                 and x_e * x_e + y_e * y_e < self._hold_radius_sq
             )
             if speed > _MIN_SPEED_FOR_HEADING_MPS and not hold:
-                d = math.atan2(u2, u1) - previous
+                d = _atan2(u2, u1) - previous
                 theta_d = previous + (d if -_PI < d <= _PI else wrap_to_pi(d))
             else:
                 theta_d = previous
             d = theta - theta_d
             theta_e = d if -_PI < d <= _PI else wrap_to_pi(d)
             if hold:
-                v = u1 * math.cos(theta) + u2 * math.sin(theta)
+                v = u1 * _cos(theta) + u2 * _sin(theta)
             elif self._project:
-                c = math.cos(theta_e)
+                c = _cos(theta_e)
                 v = speed * c if c > 0.0 else 0.0
             else:
                 v = speed
@@ -249,7 +251,7 @@ class DoubleLoopController:
             theta_d_dot = 0.0 if hold else self._analytic_theta_d_dot(u1, u2, v, theta, reference)
         else:
             if not (dt <= self._reset_after_s):  # a long gap, or a non-finite dt
-                if math.isfinite(dt):
+                if _isfinite(dt):
                     self._differentiator.reset(theta_d)
                 dt = 0.0
             theta_d_dot = self._differentiator.update(theta_d, dt)
@@ -257,7 +259,7 @@ class DoubleLoopController:
         z = theta_e / self._phi
         sat = -1.0 if z < -1.0 else (1.0 if z > 1.0 else z)
         omega = theta_d_dot - self._k3 * theta_e - self._eta3 * sat
-        if not math.isfinite(v + omega):
+        if not _isfinite(v + omega):
             self._differentiator.reset(theta_d)
             return self._invalid()
         self._theta = theta

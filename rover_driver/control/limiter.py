@@ -25,6 +25,8 @@ from typing import NamedTuple
 from rover_driver.control.kinematics import VehicleParams, wheel_speeds
 from rover_driver.types import Twist, WheelSpeeds
 
+_isfinite = math.isfinite  # bound once: the hot path calls it every period
+
 
 class LimitedCommand(NamedTuple):
     """What the vehicle is sent: (v, ω), the same as wheel speeds, and what limited it.
@@ -50,7 +52,7 @@ class LimitedCommand(NamedTuple):
 
 def limit_speed(v: float, omega: float, p: VehicleParams) -> tuple[float, float]:
     """Stage 1: a NaN or ±inf anywhere brakes; |v| and |ω| are clamped, each on its own."""
-    if not math.isfinite(v + omega):
+    if not _isfinite(v + omega):
         return 0.0, 0.0
     v_max, omega_max = p.max_speed_mps, p.max_yaw_rate_radps
     return (
@@ -141,7 +143,7 @@ class CommandLimiter:
         speed_v, speed_omega = limit_speed(v, omega, p)
         target_v, target_omega = limit_wheels(speed_v, speed_omega, p)
         saturated = target_v != v or target_omega != omega  # NaN ≠ anything: braked counts
-        if not (dt > 0.0 and math.isfinite(dt)):  # no (believable) time passed: hold
+        if not (dt > 0.0 and _isfinite(dt)):  # no (believable) time passed: hold
             dt = 0.0
         new_v, new_omega, left, right = limit_acceleration(
             target_v, target_omega, self._last_v, self._last_omega, dt, p

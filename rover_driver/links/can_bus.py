@@ -48,10 +48,12 @@ class CanBus:
             kwargs["config_context"] = params.config_context
         if not params.interface:
             try:  # python-can 4.6 raises here for "no interface" itself
-                configured = can.util.load_config(context=params.config_context or None)
+                interface = can.util.load_config(context=params.config_context or None).get(
+                    "interface"
+                )
             except can.CanInterfaceNotImplementedError:
-                configured = {}
-            if not configured.get("interface"):
+                interface = None
+            if not interface:
                 raise ConfigError(
                     "[link.can] interface is empty and python-can has no interface configured "
                     "(~/.canrc, /etc/can.conf or CAN_INTERFACE): name one, e.g. "

@@ -92,5 +92,5 @@ def test_disturbances_are_seeded_and_change_the_outcome() -> None:
 
 
 def test_vector_wrap_equals_the_scalar_one() -> None:
-    angles = np.array([0.0, np.pi, -np.pi, 3 * np.pi, -7.0, 1e-17, 12.5, -3.2])
+    angles = np.array([0.0, np.pi, -np.pi, 3 * np.pi, -3 * np.pi, -7.0, 1e-17, 12.5, -3.2, 1e300])
     assert list(wrap(angles)) == [wrap_to_pi(float(a)) for a in angles]
