@@ -237,11 +237,23 @@ class LinkBase:
 
     kind: ClassVar[str] = "base"
     command_type: ClassVar[type] = WheelSpeeds
+    #: the ``[link.<kind>]`` parameter class this kind is made from
+    params_type: ClassVar[type] = object
 
     @classmethod
     def create(cls, params: LinkParams, setup: LinkSetup) -> Self:
-        """The link for ``params`` (each kind checks they are its own)."""
-        raise NotImplementedError
+        """The link for ``params``, which must be this kind's ``params_type``."""
+        if not isinstance(params, cls.params_type):
+            raise LinkError(
+                f"a {cls.kind} link needs {cls.params_type.__name__}, not {type(params).__name__}"
+            )
+        cls.check_setup(setup)
+        return cls(params, setup)  # type: ignore[call-arg, arg-type]  # kinds take (params, setup)
+
+    @classmethod
+    def check_setup(cls, setup: LinkSetup) -> None:
+        """Refuse a set-up this kind cannot work with (LinkError); every set-up by default."""
+        del setup
 
     def __init__(self, setup: LinkSetup | None = None) -> None:
         setup = setup or LinkSetup()

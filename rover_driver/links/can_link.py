@@ -14,10 +14,9 @@ from __future__ import annotations
 import logging
 import math
 import threading
-from typing import Self
 
 from rover_driver.errors import ConfigError, LinkError
-from rover_driver.links.base import Command, LinkBase, LinkParams, LinkSetup
+from rover_driver.links.base import Command, LinkBase, LinkSetup
 from rover_driver.links.can import CanLinkParams
 from rover_driver.links.can_bus import CanBus
 from rover_driver.links.can_codec import (
@@ -70,12 +69,7 @@ class CanLink(LinkBase):
     kind = "can"
     command_type = WheelSpeeds
     wire_record = CanFrameRecord
-
-    @classmethod
-    def create(cls, params: LinkParams, setup: LinkSetup) -> Self:
-        if not isinstance(params, CanLinkParams):
-            raise LinkError(f"a CAN link needs CanLinkParams, not {type(params).__name__}")
-        return cls(params, setup)
+    params_type = CanLinkParams
 
     def __init__(self, params: CanLinkParams | None = None, setup: LinkSetup | None = None) -> None:
         super().__init__(setup)

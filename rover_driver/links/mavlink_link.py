@@ -36,11 +36,11 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from typing import Any, ClassVar, Self
+from typing import Any, ClassVar
 
 from rover_driver.control.angles import wrap_to_pi
 from rover_driver.errors import LinkError
-from rover_driver.links.base import Command, LinkBase, LinkParams, LinkSetup
+from rover_driver.links.base import Command, LinkBase, LinkSetup
 from rover_driver.links.mavlink import MavlinkLinkParams
 from rover_driver.links.mavlink_adapter import (
     ROVER_MODES,
@@ -88,14 +88,12 @@ class MavlinkLink(LinkBase):
     kind = "mavlink"
     command_type = Twist
     wire_record = MavlinkRecord
+    params_type = MavlinkLinkParams
 
     @classmethod
-    def create(cls, params: LinkParams, setup: LinkSetup) -> Self:
-        if not isinstance(params, MavlinkLinkParams):
-            raise LinkError(f"a MAVLink link needs MavlinkLinkParams, not {type(params).__name__}")
+    def check_setup(cls, setup: LinkSetup) -> None:
         if setup.receive != "thread":
             raise LinkError("the MAVLink link receives on its own thread (receive = 'thread')")
-        return cls(params, setup)
 
     def __init__(
         self, params: MavlinkLinkParams | None = None, setup: LinkSetup | None = None
