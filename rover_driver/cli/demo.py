@@ -18,6 +18,7 @@ from rover_driver.app.config import load_config
 from rover_driver.app.plotting import plot_tracking
 from rover_driver.app.stack import build_stack
 from rover_driver.cli.output import ProgressBar, StatusPrinter, print_run_result
+from rover_driver.service import ExitReason
 
 HELP = "the whole stack on the paper's trajectory: simulated rover on virtual CAN, summary, figure"
 
@@ -63,6 +64,9 @@ def run(args: argparse.Namespace) -> int:
         with build_stack(config, on_status=progress, keep_trace=True) as stack:
             stack.service.status_interval_s = 1.0 if args.realtime else 0.25
             result = stack.service.run()
+        if isinstance(progress, ProgressBar) and result.reason is ExitReason.FINISHED:
+            duration = stack.duration_s  # the last status came a little before the end
+            progress.fraction(1.0, f"t {duration:5.1f}/{duration:g} s")
     finally:
         if isinstance(progress, ProgressBar):
             progress.finish()
