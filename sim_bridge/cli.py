@@ -121,6 +121,11 @@ def run_can(args: argparse.Namespace) -> int:
     config = load_sim_config(args.config, overrides)
     _check_timing(args)
     bus_params = config.can_bus
+    if bus_params.in_process_bus:
+        log.warning(
+            "the 'virtual' bus only reaches buses of this process: no driver in another "
+            "process can see this rover (use vcan0 / a real bus, or python-can-remote)"
+        )
     sim = config.simulator
     rover = plant.SimulatedRover(sim.plant, sim.start_pose())
     node = CanSimNode(rover, bus_params, sim.can)

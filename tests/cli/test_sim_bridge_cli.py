@@ -45,8 +45,10 @@ def test_can_node_runs_in_real_time_for_a_bounded_duration(capsys) -> None:
     assert (
         main(["can", "--interface", "virtual", "--channel", "cli-test", "--duration", "0.2"]) == 0
     )
-    out = capsys.readouterr().out
-    assert out.startswith("simulated 0.2") and "0 setpoints" in out
+    captured = capsys.readouterr()
+    assert captured.out.startswith("simulated 0.2") and "0 setpoints" in captured.out
+    # and it says that nobody in another process can reach it on that bus
+    assert "no driver in another process can see this rover" in captured.err
 
 
 def test_can_node_reports_a_bus_it_cannot_open(capsys) -> None:
