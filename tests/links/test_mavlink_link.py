@@ -84,7 +84,10 @@ def test_poses_carry_the_vehicles_values_and_its_time(tmp_path: Path) -> None:
         second = link.wait_for_pose(first.t, TIMEOUT_S).pose
         third = link.wait_for_pose(second.t, TIMEOUT_S).pose
         assert (first.x, first.y, first.theta) == pytest.approx((1.5, -2.0, 0.5), abs=1e-6)
-        assert third.t - second.t == pytest.approx(0.02, abs=1e-6)  # 50 Hz of vehicle time
+        # 50 Hz of vehicle time: the poses sit on its 20 ms grid. The slot keeps only the
+        # newest pose, so a stalled test thread may see a later one: a whole number of steps
+        steps = (third.t - second.t) / 0.02
+        assert steps >= 1.0 and steps == pytest.approx(round(steps), abs=1e-4)
         assert link.health().frames_rejected == 0
 
 
