@@ -258,7 +258,6 @@ class LinkBase:
     def __init__(self, setup: LinkSetup | None = None) -> None:
         setup = setup or LinkSetup()
         self._clock = setup.clock
-        self.receive_mode: ReceiveMode = setup.receive
         self._receiver: ReceiveLoop[Any] = ReceiveLoop(
             self._receive,
             self._handle,
@@ -280,7 +279,8 @@ class LinkBase:
         self._vehicle_state_s: float | None = None
         self._is_open = False
         #: called with (direction "rx"/"tx", record) for every frame or message on the wire;
-        #: the record is the link's typed wire record (a NamedTuple)
+        #: the record is the link's typed wire record (a dataclass; the log's schema is
+        #: generated from its type)
         self.wire_tap: Callable[[str, Any], None] | None = None
         #: plausibility checks on poses before they reach the slot (set by the stack)
         self.pose_gate: PoseGate | None = None

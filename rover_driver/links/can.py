@@ -80,11 +80,10 @@ class CanLinkParams:
     def problems(self, needs: LinkNeeds) -> list[str]:
         """The wheel limit against the DBC's setpoint range, the loop rate against the
         bitrate."""
-        from rover_driver.links.can_codec import FrameKind, RoverCanCodec  # noqa: PLC0415
+        from rover_driver.links.can_codec import RoverCanCodec  # noqa: PLC0415
 
         found = []
-        low, high = RoverCanCodec(self.ids).signal_range(FrameKind.WHEEL_SETPOINT, "Left")
-        limit = min(-low, high)
+        limit = RoverCanCodec(self.ids).max_wheel_speed_radps()
         if needs.max_wheel_speed_radps > limit:
             found.append(
                 f"[vehicle] max_wheel_speed_radps = {needs.max_wheel_speed_radps:g}: must be "

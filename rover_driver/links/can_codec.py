@@ -178,6 +178,11 @@ class RoverCanCodec:
         """The frame's nominal period from the DBC's ``GenMsgCycleTime`` (s)."""
         return float(self._messages[kind].cycle_time) * 1e-3
 
+    def max_wheel_speed_radps(self) -> float:
+        """The fastest wheel setpoint the protocol carries, either way (the DBC's range)."""
+        low, high = self.signal_range(FrameKind.WHEEL_SETPOINT, "Left")
+        return min(-low, high)
+
     def signal_range(self, kind: FrameKind, signal: str) -> tuple[float, float]:
         for name, low, high in self._ranges[kind]:
             if name == signal:

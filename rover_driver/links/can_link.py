@@ -68,21 +68,20 @@ class _TimeUnwrapper:
 class CanLink(LinkBase):
     kind = "can"
     command_type = WheelSpeeds
-    wire_record = CanFrameRecord
     params_type = CanLinkParams
 
     def __init__(self, params: CanLinkParams | None = None, setup: LinkSetup | None = None) -> None:
         super().__init__(setup)
         self.params = params or CanLinkParams()
         self.codec = RoverCanCodec(self.params.ids)
-        low, high = self.codec.signal_range(FrameKind.WHEEL_SETPOINT, "Left")
+        limit = self.codec.max_wheel_speed_radps()
         max_wheel = (setup or LinkSetup()).max_wheel_speed_radps
-        if max_wheel is not None and max_wheel > high:
+        if max_wheel is not None and max_wheel > limit:
             raise ConfigError(
                 f"[vehicle] max_wheel_speed_radps = {max_wheel:g}: the CAN "
-                f"protocol carries at most {high:g} rad/s"
+                f"protocol carries at most {limit:g} rad/s"
             )
-        self._setpoint_range = (low, high)
+        self._setpoint_range = self.codec.signal_range(FrameKind.WHEEL_SETPOINT, "Left")
         self._counters_in = CounterCheck(
             self.params.max_counter_delta, self.params.counter_resync_s
         )

@@ -16,10 +16,8 @@ from rover_driver.params import param
 POSE_SOURCES = ("local_position", "odometry")
 #: bytes of a MAVLink 2 SET_POSITION_TARGET_LOCAL_NED on the wire (51 payload + 12 framing)
 SETPOINT_BYTES = 63
-#: pymavlink's network connection forms, each followed by HOST:PORT
+#: pymavlink's network connection forms, each followed by HOST:PORT (no baud-rate budget)
 NETWORK_FORMS = ("udpin", "udpout", "udpbcast", "udp", "tcpin", "tcp")
-#: connection strings that are network sockets (no baud-rate budget)
-NETWORK_PREFIXES = ("udp", "tcp")
 EXPECTED_FORMS = (
     "udpin:HOST:PORT, udpout:HOST:PORT, udp:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, "
     "or a serial device such as /dev/ttyACM0"
@@ -106,7 +104,7 @@ class MavlinkLinkParams:
         problem = connection_problem(self.connect)
         if problem:
             return [f"[link.mavlink] connect = {problem}"]
-        if self.connect.startswith(NETWORK_PREFIXES):
+        if self.connect.partition(":")[0] in NETWORK_FORMS:
             return []
         needed_bps = needs.rate_hz * SETPOINT_BYTES * 10 + 200  # 8N1; heartbeat and commands
         if needed_bps > 0.8 * self.baud:

@@ -87,7 +87,6 @@ def yaw_from_quaternion(w: float, x: float, y: float, z: float) -> float:
 class MavlinkLink(LinkBase):
     kind = "mavlink"
     command_type = Twist
-    wire_record = MavlinkRecord
     params_type = MavlinkLinkParams
 
     @classmethod

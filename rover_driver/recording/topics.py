@@ -20,10 +20,6 @@ PATH = "/rover/path"  # foxglove.SceneUpdate: the planned path, once when tracki
 CONTROL = "/rover/control"  # JSON: every period's inputs, internals and command
 HEALTH = "/rover/health"  # JSON: the link's health, once a second
 LOG = "/rover/log"  # foxglove.Log: transitions, warnings, the health line
-CAN_RX = "/can/rx"  # JSON: every CAN frame received by the link (wire_topic("can", "rx"))
-CAN_TX = "/can/tx"  # JSON: every CAN frame sent
-MAVLINK_RX = "/mavlink/rx"  # JSON: every MAVLink message received
-MAVLINK_TX = "/mavlink/tx"  # JSON: every MAVLink message sent
 
 WORLD_FRAME = "world"
 ROVER_FRAME = "rover"
@@ -36,8 +32,13 @@ HEALTH_TITLE = "rover_driver.LinkHealth"
 
 
 def wire_topic(kind: str, direction: str) -> str:
-    """``/<kind>/rx`` or ``/<kind>/tx``: the raw traffic of a link kind."""
+    """``/<kind>/rx`` or ``/<kind>/tx``: the raw traffic of a link kind (JSON, its typed
+    wire record: every frame or message received / sent)."""
     return f"/{kind}/{direction}"
+
+
+CAN_RX, CAN_TX = wire_topic("can", "rx"), wire_topic("can", "tx")
+MAVLINK_RX, MAVLINK_TX = wire_topic("mavlink", "rx"), wire_topic("mavlink", "tx")
 
 
 def control_schema() -> bytes:
