@@ -87,7 +87,7 @@ def test_poses_carry_the_vehicles_values_and_its_time(tmp_path: Path) -> None:
         # 50 Hz of vehicle time: the poses sit on its 20 ms grid. The slot keeps only the
         # newest pose, so a stalled test thread may see a later one: a whole number of steps
         steps = (third.t - second.t) / 0.02
-        assert steps >= 1.0 and steps == pytest.approx(round(steps), abs=1e-4)
+        assert round(steps) >= 1 and steps == pytest.approx(round(steps), abs=1e-4)
         assert link.health().frames_rejected == 0
 
 
