@@ -44,6 +44,7 @@ from rover_driver.control.trajectories import PaperAperiodic
 from rover_driver.errors import ConfigError
 from rover_driver.links.base import LINK_KINDS, LinkNeeds, LinkParams, params_class
 from rover_driver.links.can import CanLinkParams
+from rover_driver.links.pose_gate import PoseGateParams
 from rover_driver.params import (
     apply_overrides,
     did_you_mean,
@@ -101,13 +102,38 @@ class LinkSectionParams:
         le=1000.0,
         description="a pose implying a faster turn is rejected (teleport)",
     )
-    max_pose_time_jump_s: float = param(
-        5.0,
+    max_pose_clock_skew_s: float = param(
+        0.25,
         unit="s",
         gt=0.0,
-        le=3600.0,
-        description="a pose time jumping further ahead than the local clock is rejected",
+        le=60.0,
+        description="a pose whose time strays further than this from the local clock (the "
+        "learned offset) is rejected (clock_skew)",
     )
+    max_pose_clock_drift: float = param(
+        1e-3,
+        unit="s/s",
+        ge=0.0,
+        le=0.1,
+        description="how fast the vehicle's clock may drift from the local one",
+    )
+    rebase_poses: int = param(
+        5, ge=2, le=1000, description="consistent rejected poses that re-base the pose check"
+    )
+    rebase_min_s: float = param(
+        0.5, unit="s", ge=0.0, le=60.0, description="... spanning at least this long"
+    )
+
+    def gate(self) -> PoseGateParams:
+        """The pose gate's parameters."""
+        return PoseGateParams(
+            self.max_pose_speed_mps,
+            self.max_pose_yaw_rate_radps,
+            self.max_pose_clock_skew_s,
+            self.max_pose_clock_drift,
+            self.rebase_poses,
+            self.rebase_min_s,
+        )
 
 
 @dataclass(frozen=True)

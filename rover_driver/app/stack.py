@@ -132,10 +132,7 @@ def build_stack(
         max_wheel_speed_radps=config.vehicle.max_wheel_speed_radps,
     )
     link = make_link(config.link.kind, config.link.params, setup)
-    options = config.link.options
-    link.pose_gate = PoseGate(
-        options.max_pose_speed_mps, options.max_pose_yaw_rate_radps, options.max_pose_time_jump_s
-    )
+    link.pose_gate = PoseGate(config.link.options.gate())
     trajectory = build_trajectory(config.trajectory.params, config.base_dir)
     duration_s = resolve_duration_s(config.trajectory.duration_s, trajectory)
     recorder, log_path, recording_problem = _recording(config, clock, link, recorder)

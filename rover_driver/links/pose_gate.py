@@ -1,19 +1,32 @@
-"""Plausibility checks on incoming poses, shared by every link (pure).
+"""Plausibility checks on incoming poses, shared by every link (pure: times come in).
 
-A pose is rejected (and counted by reason) when, seen from the last accepted pose, its
-measurement time goes backwards (``time_backwards``), jumps ahead by more than
-``max_time_jump_s`` beyond the local time that passed (``time_jump``: the vehicle's clock
-jumped), or it moved further than the vehicle could meanwhile (``teleport``: faster than
-``max_speed_mps`` or turning faster than ``max_yaw_rate_radps``). A rejected pose becomes
-a candidate: if the next pose is plausible from the candidate but not from the last
-accepted one, the vehicle really was re-based (a reboot, an EKF reset) and the gate
-follows it from there. So a single bad packet costs one pose and cannot lock the real
-vehicle out, and a real re-base costs one pose.
+The sender's timestamp is never trusted on its own: it is anchored to the *local* receive
+clock. The gate learns the offset ``local receive time − measurement time`` (the vehicle's
+clock offset plus the link latency; it follows the smallest one seen, and may creep up
+only at ``max_clock_drift`` seconds per second, the most two real clocks drift apart). Seen
+from the last accepted pose, a pose is rejected (and counted by reason) when:
+
+- ``non_finite``: a coordinate or its time is NaN or infinite;
+- ``clock_skew``: its offset is more than ``max_clock_skew_s`` away from the learned one
+  (a forged or jumped timestamp, or a pose that sat in a queue): a timestamp can move the
+  driver's idea of time by at most ``max_clock_skew_s``, however it is chained;
+- ``time_backwards``: measured before the last accepted pose;
+- ``teleport``: it moved further than the vehicle could meanwhile (faster than
+  ``max_speed_mps`` or turning faster than ``max_yaw_rate_radps``).
+
+A real re-base (a reboot of the vehicle's clock, an EKF reset that moves the position)
+makes every pose fail these checks. Rejected poses that are consistent with each other
+(each plausible from the one before it, with one clock offset) form a *candidate track*;
+once it holds ``rebase_poses`` poses spanning at least ``rebase_min_s`` of local time
+while nothing was accepted, the gate follows it (``rebased``, counted too). An accepted
+pose clears the track, so a forger interleaving with the genuine vehicle never builds one;
+one or two forged poses can never re-base, and a genuine re-base costs ``rebase_min_s``.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from rover_driver.control.angles import wrap_to_pi
 from rover_driver.types import Pose2D
@@ -21,49 +34,87 @@ from rover_driver.types import Pose2D
 #: timestamp jitter allowed when checking how far a pose may have moved (s)
 _JITTER_S = 0.05
 
+#: the verdict on an accepted pose that re-based the gate (counted like a rejection)
+REBASED = "rebased"
+
+
+@dataclass(frozen=True, slots=True)
+class PoseGateParams:
+    """What the gate allows (the ``[link]`` section's pose keys)."""
+
+    max_speed_mps: float = 20.0
+    max_yaw_rate_radps: float = 30.0
+    max_clock_skew_s: float = 0.25
+    max_clock_drift: float = 1e-3  # s/s: 1000 ppm, ten times a poor crystal
+    rebase_poses: int = 5
+    rebase_min_s: float = 0.5
+
+
+@dataclass(slots=True)
+class _Anchor:
+    pose: Pose2D
+    local_s: float
+    offset_s: float  # learned local − measurement time
+
 
 class PoseGate:
-    def __init__(
-        self, max_speed_mps: float, max_yaw_rate_radps: float, max_time_jump_s: float
-    ) -> None:
-        self.max_speed_mps = max_speed_mps
-        self.max_yaw_rate_radps = max_yaw_rate_radps
-        self.max_time_jump_s = max_time_jump_s
-        self._last: tuple[Pose2D, float] | None = None
-        self._candidate: tuple[Pose2D, float] | None = None
+    def __init__(self, params: PoseGateParams | None = None) -> None:
+        self.params = params or PoseGateParams()
+        self._last: _Anchor | None = None
+        self._track: list[_Anchor] = []  # the candidate track, oldest first
 
     def check(self, pose: Pose2D, local_s: float) -> str | None:
-        """None to accept ``pose`` (received at local time ``local_s``), else the reason."""
-        if not pose.is_finite():
+        """None to accept ``pose`` received at local time ``local_s``; :data:`REBASED` to
+        accept it as the start of a re-based stream; otherwise why it is rejected."""
+        if not (pose.is_finite() and math.isfinite(local_s)):
             return "non_finite"
-        if self._last is None:
-            self._last = (pose, local_s)
+        observed = local_s - pose.t
+        last = self._last
+        if last is None:
+            self._last = _Anchor(pose, local_s, observed)
             return None
-        reason = self._implausible(self._last, pose, local_s)
+        reason = self._implausible(last, pose, local_s, observed)
         if reason is None:
-            self._last, self._candidate = (pose, local_s), None
+            offset = self._follow(last, local_s, observed)
+            self._last, self._track = _Anchor(pose, local_s, offset), []
             return None
-        if (
-            self._candidate is not None
-            and self._implausible(self._candidate, pose, local_s) is None
-        ):
-            self._last, self._candidate = (pose, local_s), None  # the vehicle was re-based
-            return None
-        self._candidate = (pose, local_s)
+        if self._extend_track(pose, local_s, observed):
+            self._last, self._track = self._track[-1], []
+            return REBASED
         return reason
 
+    def _follow(self, last: _Anchor, local_s: float, observed: float) -> float:
+        """The learned offset after accepting a pose: down to any smaller one at once (a
+        faster delivery), up only at the drift rate."""
+        creep = self.params.max_clock_drift * max(local_s - last.local_s, 0.0)
+        return min(observed, last.offset_s + creep)
+
     def _implausible(
-        self, reference: tuple[Pose2D, float], pose: Pose2D, local_s: float
+        self, reference: _Anchor, pose: Pose2D, local_s: float, observed: float
     ) -> str | None:
-        last, last_local_s = reference
+        p = self.params
+        elapsed_s = max(local_s - reference.local_s, 0.0)
+        allowed_s = p.max_clock_skew_s + p.max_clock_drift * elapsed_s
+        if abs(observed - reference.offset_s) > allowed_s:
+            return "clock_skew"
+        last = reference.pose
         dt = pose.t - last.t
         if dt < 0.0:
             return "time_backwards"
-        if dt - max(local_s - last_local_s, 0.0) > self.max_time_jump_s:
-            return "time_jump"
         span = dt + _JITTER_S
-        if math.hypot(pose.x - last.x, pose.y - last.y) > self.max_speed_mps * span:
+        if math.hypot(pose.x - last.x, pose.y - last.y) > p.max_speed_mps * span:
             return "teleport"
-        if abs(wrap_to_pi(pose.theta - last.theta)) > self.max_yaw_rate_radps * span:
+        if abs(wrap_to_pi(pose.theta - last.theta)) > p.max_yaw_rate_radps * span:
             return "teleport"
         return None
+
+    def _extend_track(self, pose: Pose2D, local_s: float, observed: float) -> bool:
+        """Add a rejected pose to the candidate track (or start a new one with it); True
+        when the track is now long enough to re-base on."""
+        track = self._track
+        if track and self._implausible(track[-1], pose, local_s, observed) is None:
+            track.append(_Anchor(pose, local_s, self._follow(track[-1], local_s, observed)))
+        else:
+            self._track = track = [_Anchor(pose, local_s, observed)]
+        p = self.params
+        return len(track) >= p.rebase_poses and local_s - track[0].local_s >= p.rebase_min_s

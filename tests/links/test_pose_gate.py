@@ -1,13 +1,22 @@
-"""Pose plausibility: time going backwards or jumping, and teleports, are rejected."""
+"""Pose plausibility: the sender's time anchored to the local clock; time going backwards,
+teleports and forged timestamps rejected; a real re-base followed only after a consistent
+track of poses."""
 
 import math
 
-from rover_driver.links.pose_gate import PoseGate
+from rover_driver.links.pose_gate import REBASED, PoseGate, PoseGateParams
 from rover_driver.types import Pose2D
+
+# 2 m/s, 3 rad/s, 0.25 s skew, 1 ms/s drift; a re-base needs 5 poses over 0.5 s
+PARAMS = PoseGateParams(max_speed_mps=2.0, max_yaw_rate_radps=3.0)
 
 
 def _gate() -> PoseGate:
-    return PoseGate(max_speed_mps=2.0, max_yaw_rate_radps=3.0, max_time_jump_s=1.0)
+    return PoseGate(PARAMS)
+
+
+def _still(t: float, x: float = 0.0) -> Pose2D:
+    return Pose2D(t, x, 0.0, 0.0)
 
 
 def test_a_plausible_track_passes() -> None:
@@ -16,54 +25,105 @@ def test_a_plausible_track_passes() -> None:
     assert [gate.check(p, p.t) for p in poses] == [None] * 20
 
 
+def test_a_vehicle_clock_with_any_offset_and_a_jittery_latency_passes() -> None:
+    gate = _gate()
+    # the vehicle's clock is 1000 s behind ours; latency jitters between 2 and 60 ms
+    latencies = [0.010, 0.002, 0.060, 0.030, 0.005, 0.045]
+    verdicts = [
+        gate.check(_still(0.1 * k), 1000.0 + 0.1 * k + lat) for k, lat in enumerate(latencies)
+    ]
+    assert verdicts == [None] * len(latencies)
+
+
 def test_time_going_backwards_is_rejected_without_moving_the_reference() -> None:
     gate = _gate()
-    assert gate.check(Pose2D(1.0, 0.0, 0.0, 0.0), 1.0) is None
-    assert gate.check(Pose2D(0.5, 0.0, 0.0, 0.0), 1.1) == "time_backwards"
+    assert gate.check(_still(1.0), 1.0) is None
+    assert gate.check(_still(0.9), 1.1) == "time_backwards"  # 0.2 s skew: within the bound
     assert gate.check(Pose2D(1.1, 0.1, 0.0, 0.0), 1.1) is None
 
 
-def test_a_clock_jump_is_rejected_once_then_followed() -> None:
+def test_a_timestamp_five_seconds_ahead_is_clock_skew_not_a_licence_to_move_100_m() -> None:
+    """Before: +5 s on the timestamp allowed a 100 m jump (20 m/s × 5 s)."""
     gate = _gate()
-    assert gate.check(Pose2D(1.0, 0.0, 0.0, 0.0), 1.0) is None
-    # 0.1 s later locally, the vehicle says 10 s later: its clock jumped (rebooted?)
-    assert gate.check(Pose2D(11.0, 0.0, 0.0, 0.0), 1.1) == "time_jump"
-    assert gate.check(Pose2D(11.1, 0.1, 0.0, 0.0), 1.2) is None  # consistent: re-based
+    assert gate.check(_still(1.0), 1.0) is None
+    assert gate.check(Pose2D(6.0, 100.0, 0.0, 0.0), 1.01) == "clock_skew"
+    assert gate.check(_still(1.02, 0.01), 1.02) is None  # the genuine stream goes on
 
 
-def test_a_single_far_future_packet_cannot_lock_the_vehicle_out() -> None:
+def test_chained_forged_poses_never_move_the_reference() -> None:
     gate = _gate()
-    assert gate.check(Pose2D(1.0, 0.0, 0.0, 0.0), 1.0) is None
-    assert gate.check(Pose2D(4308.5, 7.0, 3.0, 0.0), 1.05) == "time_jump"  # a forged sample
-    assert gate.check(Pose2D(1.1, 0.1, 0.0, 0.0), 1.1) is None  # the real vehicle goes on
-    assert gate.check(Pose2D(1.2, 0.2, 0.0, 0.0), 1.2) is None
+    assert gate.check(_still(1.0), 1.0) is None
+    # each forged pose is plausible from the one before it, 1 s ahead of our clock each
+    forged = [
+        gate.check(Pose2D(2.0 + 0.01 * k, 0.02 * k, 0.0, 0.0), 1.0 + 0.01 * k) for k in range(1, 4)
+    ]
+    assert forged == ["clock_skew"] * 3
+    assert gate.check(_still(1.04), 1.04) is None
+
+
+def test_two_consecutive_forged_poses_anywhere_are_rejected_and_counted() -> None:
+    """Before: two consecutive forged poses (even at 3e38 m) passed as a re-base, uncounted."""
+    gate = _gate()
+    assert gate.check(_still(1.0), 1.0) is None
+    assert gate.check(_still(1.01, 3e38), 1.01) == "teleport"
+    assert gate.check(_still(1.02, 3e38), 1.02) == "teleport"
+    assert gate.check(_still(1.03, 0.01), 1.03) is None
+
+
+def test_a_real_position_reset_is_followed_after_five_consistent_poses_over_half_a_second() -> None:
+    gate = _gate()
+    assert gate.check(_still(0.0), 0.0) is None
+    # the EKF re-based 50 m away; poses every 0.125 s: the fifth, at 0.5 s, re-bases
+    verdicts = [gate.check(_still(0.125 * k, 50.0), 0.125 * k) for k in range(1, 6)]
+    assert verdicts == ["teleport"] * 4 + [REBASED]
+    assert gate.check(_still(0.75, 50.1), 0.75) is None
+
+
+def test_a_vehicle_reboot_resets_its_clock_and_is_followed_after_the_rebase() -> None:
+    gate = _gate()
+    assert gate.check(_still(3000.0), 10.0) is None
+    verdicts = [gate.check(_still(0.2 * k), 10.0 + 0.2 * k) for k in range(1, 6)]  # 0.2..1.0
+    assert verdicts == ["clock_skew"] * 4 + [REBASED]
+    assert gate.check(_still(1.2), 11.2) is None
+
+
+def test_a_forger_interleaved_with_the_genuine_stream_never_builds_a_rebase() -> None:
+    gate = _gate()
+    verdicts = []
+    for k in range(200):  # 2 s at 100 Hz, a consistent forged track 10 m away in between
+        t = 0.01 * k
+        verdicts.append(gate.check(_still(t), t))
+        verdicts.append(gate.check(_still(t, 10.0), t + 0.001))
+    assert verdicts[::2] == [None] * 200
+    assert set(verdicts[1::2]) == {"teleport"}
+
+
+def test_the_learned_offset_follows_a_drifting_clock_at_the_drift_rate() -> None:
+    gate = _gate()
+    # our clock gains 500 ppm on the vehicle's: after 1000 s the offset grew by 0.5 s
+    verdicts = [gate.check(_still(10.0 * k), 10.0 * k * 1.0005) for k in range(101)]
+    assert verdicts == [None] * 101
 
 
 def test_a_long_outage_is_not_a_clock_jump() -> None:
     gate = _gate()
-    assert gate.check(Pose2D(1.0, 0.0, 0.0, 0.0), 1.0) is None
-    assert gate.check(Pose2D(31.0, 1.0, 0.0, 0.0), 31.0) is None  # 30 s of silence, both clocks
+    assert gate.check(_still(1.0), 1.0) is None
+    assert gate.check(_still(31.0, 1.0), 31.0) is None  # 30 s of silence, both clocks
 
 
 def test_a_teleport_is_rejected_and_a_single_glitch_costs_one_pose() -> None:
     gate = _gate()
-    assert gate.check(Pose2D(0.0, 0.0, 0.0, 0.0), 0.0) is None
-    assert gate.check(Pose2D(0.1, 50.0, 0.0, 0.0), 0.1) == "teleport"  # 500 m/s
-    assert gate.check(Pose2D(0.2, 0.2, 0.0, 0.0), 0.2) is None  # plausible from before it
-
-
-def test_a_real_position_reset_is_followed_after_one_pose() -> None:
-    gate = _gate()
-    assert gate.check(Pose2D(0.0, 0.0, 0.0, 0.0), 0.0) is None
-    assert gate.check(Pose2D(0.1, 50.0, 0.0, 0.0), 0.1) == "teleport"  # the EKF re-based
-    assert gate.check(Pose2D(0.2, 50.1, 0.0, 0.0), 0.2) is None
+    assert gate.check(_still(0.0), 0.0) is None
+    assert gate.check(_still(0.1, 50.0), 0.1) == "teleport"  # 500 m/s
+    assert gate.check(_still(0.2, 0.2), 0.2) is None  # plausible from before it
 
 
 def test_turning_faster_than_possible_is_a_teleport() -> None:
     gate = _gate()
-    assert gate.check(Pose2D(0.0, 0.0, 0.0, 0.0), 0.0) is None
+    assert gate.check(_still(0.0), 0.0) is None
     assert gate.check(Pose2D(0.1, 0.0, 0.0, math.pi), 0.1) == "teleport"
 
 
-def test_non_finite_poses_are_rejected() -> None:
+def test_non_finite_poses_and_receive_times_are_rejected() -> None:
     assert _gate().check(Pose2D(0.0, math.nan, 0.0, 0.0), 0.0) == "non_finite"
+    assert _gate().check(_still(math.inf), 0.0) == "non_finite"
