@@ -32,7 +32,7 @@ from types import TracebackType
 from typing import Any, ClassVar, Generic, Literal, Protocol, Self, TypeVar
 
 from rover_driver.errors import LinkError
-from rover_driver.links.pose_gate import PoseGate
+from rover_driver.links.pose_gate import REBASED, PoseGate
 from rover_driver.types import DriverState, Pose2D, Twist, WheelSpeeds
 
 log = logging.getLogger(__name__)
@@ -225,7 +225,11 @@ class LinkHealth:
     send_errors: int
     vehicle_state: str
     vehicle_status_age_s: float | None
-    detail: str = ""
+    detail: str = ""  # why it is unhealthy: the transport's problem, or the vehicle's
+    #: the vehicle does what the driver says (the obedience monitor: mode, armed, faults)
+    obeying: bool = True
+    #: poses accepted as the start of a re-based stream (see the pose gate)
+    rebased: int = 0
 
     @property
     def frames_rejected(self) -> int:
@@ -272,6 +276,7 @@ class LinkBase:
         self._frames_received = 0
         self._frames_sent = 0
         self._rejected: Counter[str] = Counter()
+        self._rebased = 0
         self._bus_errors = 0
         self._send_errors = 0
         self._failure = ""  # set by a backend while its bus is failing
@@ -350,25 +355,32 @@ class LinkBase:
         return []
 
     def problem(self) -> str:
-        """Why the link is unhealthy right now, or "" when it is healthy.
+        """Why the link (the transport) is unhealthy right now, or "" when it is healthy.
 
-        The cheap form of ``health().healthy`` / ``health().detail`` that the control loop
-        asks every period."""
+        The cheap form of ``health()`` that the control loop asks every period; a vehicle
+        that does not obey is :meth:`disobedience`."""
         failure = self._failure or self._condition(self._clock())
         if failure:
             return failure
         return "" if self._is_open else "not open"
 
+    def disobedience(self) -> str:
+        """Why the vehicle is not doing what the driver says right now (out of GUIDED,
+        disarmed, a fault or e-stop it reports, someone else driving it), or "" while it
+        obeys as far as the link can tell: the obedience monitor."""
+        return self._disobedience(self._clock())
+
     def health(self) -> LinkHealth:
         now = self._clock()
         condition = self._condition(now)
+        disobedience = self._disobedience(now)
         with self._lock:
             latest = self._latest
             failure = self._failure or condition
             return LinkHealth(
                 kind=self.kind,
                 is_open=self._is_open,
-                healthy=self._is_open and not failure,
+                healthy=self._is_open and not failure and not disobedience,
                 frames_received=self._frames_received,
                 frames_sent=self._frames_sent,
                 rejected=dict(self._rejected),
@@ -380,7 +392,9 @@ class LinkBase:
                 vehicle_status_age_s=None
                 if self._vehicle_state_s is None
                 else now - self._vehicle_state_s,
-                detail=failure,
+                detail=failure or disobedience,
+                obeying=not disobedience,
+                rebased=self._rebased,
             )
 
     def close(self) -> None:
@@ -404,17 +418,23 @@ class LinkBase:
 
     # --- for backends -------------------------------------------------------------------
 
-    def _deliver_pose(self, pose: Pose2D) -> None:
+    def _deliver_pose(self, pose: Pose2D) -> bool:
+        """Gate a decoded pose into the slot; False when the gate rejected it (counted)."""
         now = self._clock()
         if self.pose_gate is not None:
             reason = self.pose_gate.check(pose, now)
-            if reason is not None:
+            if reason == REBASED:
+                log.warning("%s link: pose stream re-based at t = %.3f s", self.kind, pose.t)
+                with self._lock:
+                    self._rebased += 1
+            elif reason is not None:
                 self._reject(reason)
-                return
+                return False
         with self._pose_arrived:
             self._latest = PoseSample(pose, now)
             self._poses_received += 1
             self._pose_arrived.notify_all()
+        return True
 
     def _reject(self, reason: str) -> None:
         with self._lock:
@@ -451,6 +471,11 @@ class LinkBase:
 
     def _condition(self, now: float) -> str:
         """A backend's own reason to be unhealthy right now (e.g. heartbeat lost); ""."""
+        del now
+        return ""
+
+    def _disobedience(self, now: float) -> str:
+        """A backend's reason to think the vehicle does not obey right now; ""."""
         del now
         return ""
 

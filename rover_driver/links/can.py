@@ -67,6 +67,29 @@ class CanLinkParams:
         le=60.0,
         description="vehicle status older than this (once seen): the link is unhealthy",
     )
+    feedback_tolerance_radps: float = param(
+        3.0,
+        unit="rad/s",
+        gt=0.0,
+        le=1000.0,
+        description="wheel feedback further than this (+ 30 % of the setpoint) from the "
+        "setpoint is a contradiction",
+    )
+    feedback_window_s: float = param(
+        0.5,
+        unit="s",
+        gt=0.0,
+        le=60.0,
+        description="a contradiction lasting this long: someone else drives the wheels "
+        "(impersonation)",
+    )
+    contested_counters_per_s: int = param(
+        10,
+        ge=1,
+        le=10_000,
+        description="repeated or stale counters on the pose ids per second that make the link "
+        "unhealthy (another node sends on them)",
+    )
     ids: CanIdParams = param(default_factory=CanIdParams, description="CAN ids of the frames")
 
     @property

@@ -14,14 +14,15 @@ from __future__ import annotations
 import logging
 import math
 import threading
+from collections import deque
 
 from rover_driver.errors import ConfigError, LinkError
 from rover_driver.links.base import Command, LinkBase, LinkSetup
 from rover_driver.links.can import CanLinkParams
 from rover_driver.links.can_bus import CanBus
 from rover_driver.links.can_codec import (
+    DRIVER_FRAMES,
     MEAS_TIME_WRAP_US,
-    VEHICLE_FRAMES,
     CanFrame,
     CanFrameRecord,
     CounterCheck,
@@ -43,26 +44,35 @@ SEND_TIMEOUT_S = 0.002
 class _TimeUnwrapper:
     """Extends the 32-bit microsecond measurement time across its 71.6-minute wrap.
 
-    Only a step from the last minute before the wrap into the first minute after it counts
-    as a wrap, so one bogus timestamp cannot shift every later pose by 71.6 minutes.
+    A raw time is unwrapped to the candidate (raw + k·2³²) nearest to the time predicted
+    from the last *accepted* pose and the local time since; only poses the pose gate
+    accepted move that reference, so no number of forged frames can shift later poses by
+    a wrap.
     """
 
-    WINDOW_US = 60_000_000
-
     def __init__(self) -> None:
-        self._last_raw: int | None = None
-        self._offset = 0
+        self._reference: tuple[float, float] | None = None  # (unwrapped s, local s)
 
-    def seconds(self, raw_us: int) -> float:
-        last = self._last_raw
-        if (
-            last is not None
-            and last > MEAS_TIME_WRAP_US - self.WINDOW_US
-            and raw_us < self.WINDOW_US
-        ):
-            self._offset += MEAS_TIME_WRAP_US
-        self._last_raw = raw_us
-        return (raw_us + self._offset) * 1e-6
+    def seconds(self, raw_us: int, local_s: float) -> float:
+        if self._reference is None:
+            return raw_us * 1e-6
+        reference_s, reference_local_s = self._reference
+        predicted_us = (reference_s + (local_s - reference_local_s)) * 1e6
+        wraps = round((predicted_us - raw_us) / MEAS_TIME_WRAP_US)
+        return (raw_us + wraps * MEAS_TIME_WRAP_US) * 1e-6
+
+    def accepted(self, t_s: float, local_s: float) -> None:
+        self._reference = (t_s, local_s)
+
+
+#: the vehicle's reports that mean it is not obeying (status flags, then states)
+_DISOBEYING_FLAGS = ("EmergencyStop", "MotorFault", "LocalisationLost")
+#: how long frames on the driver's own ids keep the link in ``impersonation``
+IMPERSONATION_HOLD_S = 1.0
+#: the window over which contested pose counters are counted
+_CONTEST_WINDOW_S = 1.0
+#: the feedback tolerance's part proportional to the setpoint
+_FEEDBACK_TOLERANCE_FRACTION = 0.3
 
 
 class CanLink(LinkBase):
@@ -90,6 +100,12 @@ class CanLink(LinkBase):
         self._pending_position: tuple[int, float, float] | None = None
         self._pending_heading: tuple[int, float, float] | None = None
         self._feedback: WheelSpeeds | None = None
+        self._commanded = WheelSpeeds(0.0, 0.0)
+        self._contradicted_since_s: float | None = None
+        self._contradiction = ""
+        self._impersonated_s = -math.inf
+        self._contested_s: deque[float] = deque()
+        self._vehicle_flags: tuple[int, tuple[str, ...]] | None = None  # (state, flags)
         self._send_lock = threading.Lock()
         self._bus: CanBus | None = None
 
@@ -118,6 +134,7 @@ class CanLink(LinkBase):
             )
             self._count_sent(ok=False)
             left = right = 0.0
+        self._commanded = WheelSpeeds(left, right)
         self._transmit(FrameKind.WHEEL_SETPOINT, {"Left": left, "Right": right})
 
     def _send_status(self, state: DriverState) -> None:
@@ -126,9 +143,31 @@ class CanLink(LinkBase):
     def _condition(self, now: float) -> str:
         with self._lock:
             status_s = self._vehicle_state_s
+            contested = self._contested_count(now)
         if status_s is not None and now - status_s > self.params.status_timeout_s:
             return f"vehicle status lost ({now - status_s:.1f} s old)"
+        if contested >= self.params.contested_counters_per_s:
+            return (
+                f"pose counters contested: {contested} repeated or stale in the last "
+                f"{_CONTEST_WINDOW_S:g} s (another node sends on the pose ids?)"
+            )
         return ""
+
+    def _disobedience(self, now: float) -> str:
+        with self._lock:
+            status = self._vehicle_flags
+            impersonated_s = self._impersonated_s
+            contradiction = self._contradiction
+        if status is not None:
+            state, flags = status
+            reported = [f for f in _DISOBEYING_FLAGS if f in flags]
+            if reported:
+                return f"vehicle reports {', '.join(reported)}"
+            if state == VehicleState.FAULT:
+                return "vehicle in FAULT"
+        if now - impersonated_s < IMPERSONATION_HOLD_S:
+            return "impersonation: another node sends frames on the driver's ids"
+        return contradiction
 
     def describe(self) -> str:
         p = self.params
@@ -164,13 +203,23 @@ class CanLink(LinkBase):
         self._count_received()
         if self.wire_tap is not None:
             self.wire_tap("rx", CanFrameRecord.of(frame))
-        decoded = self.codec.decode(frame, accept=VEHICLE_FRAMES)
+        decoded = self.codec.decode(frame)
         if isinstance(decoded, Rejection):
             self._reject(decoded.value)
             return
-        rejection = self._counters_in.check(decoded.kind, decoded.counter, self._clock())
+        now = self._clock()
+        if decoded.kind in DRIVER_FRAMES:  # we never hear our own frames: somebody else's
+            self._reject("impersonation")
+            with self._lock:
+                self._impersonated_s = now
+            return
+        rejection = self._counters_in.check(decoded.kind, decoded.counter, now)
         if rejection is not None:
             self._reject(rejection.value)
+            if decoded.kind in (FrameKind.POSE_POSITION, FrameKind.POSE_HEADING):
+                with self._lock:
+                    self._contested_s.append(now)
+                    self._contested_count(now)
             return
         if self._failure:
             self._set_failure("")  # a valid frame: the bus works again
@@ -182,12 +231,11 @@ class CanLink(LinkBase):
                 heading=(
                     decoded.counter,
                     signals["Heading"],
-                    self._time.seconds(int(signals["MeasTime"])),
+                    self._time.seconds(int(signals["MeasTime"]), now),
                 )
             )
         elif decoded.kind is FrameKind.WHEEL_FEEDBACK:
-            with self._lock:
-                self._feedback = WheelSpeeds(signals["Left"], signals["Right"])
+            self._take_feedback(WheelSpeeds(signals["Left"], signals["Right"]), now)
         elif decoded.kind is FrameKind.VEHICLE_STATUS:
             self._take_status(signals)
 
@@ -208,12 +256,50 @@ class CanLink(LinkBase):
         if pos is None or head is None or pos[0] != head[0]:
             return
         self._pending_position = self._pending_heading = None
-        self._deliver_pose(Pose2D(t=head[2], x=pos[1], y=pos[2], theta=head[1]))
+        pose = Pose2D(t=head[2], x=pos[1], y=pos[2], theta=head[1])
+        if self._deliver_pose(pose):
+            self._time.accepted(pose.t, self._clock())
 
     def _take_status(self, signals: dict[str, float]) -> None:
+        number = int(signals["State"])
         try:
-            state = VehicleState(int(signals["State"])).name
+            state = VehicleState(number).name
         except ValueError:
-            state = f"state {int(signals['State'])}"
-        flags = [name for name in _STATUS_FLAGS if signals.get(name)]
+            state = f"state {number}"
+        flags = tuple(name for name in _STATUS_FLAGS if signals.get(name))
+        with self._lock:
+            self._vehicle_flags = (number, flags)
         self._set_vehicle_state(state + (" " + ",".join(flags) if flags else ""))
+
+    def _take_feedback(self, wheels: WheelSpeeds, now: float) -> None:
+        """Wheel feedback against the setpoint: a contradiction that lasts
+        ``feedback_window_s`` means somebody else drives the wheels."""
+        commanded = self._commanded
+        tolerance = self.params.feedback_tolerance_radps
+        contradicts = any(
+            abs(measured - wanted) > tolerance + _FEEDBACK_TOLERANCE_FRACTION * abs(wanted)
+            for measured, wanted in ((wheels.left, commanded.left), (wheels.right, commanded.right))
+        )
+        with self._lock:
+            self._feedback = wheels
+            if not contradicts:
+                self._contradicted_since_s, self._contradiction = None, ""
+                return
+            if self._contradicted_since_s is None:
+                self._contradicted_since_s = now
+            lasted_s = now - self._contradicted_since_s
+            if lasted_s >= self.params.feedback_window_s and not self._contradiction:
+                self._rejected["impersonation"] += 1
+                self._contradiction = (
+                    f"impersonation: wheels at ({wheels.left:.1f}, {wheels.right:.1f}) rad/s "
+                    f"while commanded ({commanded.left:.1f}, {commanded.right:.1f}) for "
+                    f"{lasted_s:.1f} s"
+                )
+                log.warning("CAN link: %s", self._contradiction)
+
+    def _contested_count(self, now: float) -> int:
+        """Contested pose counters in the last window (call with the lock held)."""
+        window = self._contested_s
+        while window and now - window[0] > _CONTEST_WINDOW_S:
+            window.popleft()
+        return len(window)

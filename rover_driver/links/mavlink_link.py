@@ -196,6 +196,22 @@ class MavlinkLink(LinkBase):
             return f"vehicle heartbeat lost ({age:.1f} s old)"
         return ""
 
+    def _disobedience(self, now: float) -> str:
+        """ArduPilot Rover follows SET_POSITION_TARGET_LOCAL_NED only in GUIDED and armed:
+        an operator's mode switch (HOLD, MANUAL, RTL, ...) or a disarm, seen in its
+        HEARTBEAT, means it no longer obeys."""
+        del now
+        with self._events:
+            heartbeat = self._heartbeat
+        if heartbeat is None:
+            return ""
+        _, mode, armed = heartbeat
+        if mode != ROVER_MODES["GUIDED"]:
+            return f"vehicle in {rover_mode_name(mode)}, not GUIDED"
+        if not armed:
+            return "vehicle disarmed"
+        return ""
+
     def describe(self) -> str:
         p = self.params
         return (

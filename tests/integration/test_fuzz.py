@@ -40,11 +40,13 @@ def _random_can_frame(rng: random.Random) -> can.Message:
     frame_id = rng.choice(ids) if kind < 0.6 else rng.randrange(0x800)
     length = 8 if rng.random() < 0.7 else rng.randrange(9)
     data = bytearray(rng.randbytes(length))
-    # a valid checksum reaches the range and counter checks; not on the pose and setpoint
-    # ids, where a stranger's in-sequence frames (CAN has no authentication) would rightly
-    # make the real ones look stale and stall the lock-step hand-shake this test runs in
-    if length == 8 and frame_id in (0x112, 0x113) and rng.random() < 0.5:
+    # a valid checksum reaches the range and counter checks (wheel feedback only: a valid
+    # status, pose or setpoint frame from a stranger is an attack, and rightly stops the
+    # run; tests/integration/test_hostile.py makes those attacks and checks the stop)
+    if length == 8 and frame_id == 0x112 and rng.random() < 0.5:
         data[7] = frame_checksum(frame_id, bytes(data))
+    elif length == 8 and frame_id in ids and data[7] == frame_checksum(frame_id, bytes(data)):
+        data[7] ^= 0xFF  # 1 in 256 random frames would pass the check by chance
     if rng.random() < 0.02:
         return can.Message(arbitration_id=frame_id, is_error_frame=True)
     return can.Message(arbitration_id=frame_id, data=bytes(data), is_extended_id=False)
@@ -91,7 +93,6 @@ def test_100000_random_can_frames_while_the_loop_runs() -> None:
             fuzzing.bus.shutdown()
         health = stack.service.link.health()
     assert fuzzing.sent == 100_000
-    assert result.reason in (ExitReason.FINISHED, ExitReason.FAILSAFE_STOP)
     for reason in (
         "unknown_id",
         "wrong_length",
@@ -111,7 +112,7 @@ def test_100000_random_can_frames_while_the_loop_runs() -> None:
         and abs(c.right) <= limit
         for c in setpoints
     )
-    assert result.stats.overruns == 0 and result.stats.periods >= 2500
+    assert result.reason is ExitReason.FINISHED and result.stats.periods >= 2500
 
 
 def test_a_megabyte_of_garbage_at_the_mavlink_port_while_the_loop_runs(tmp_path) -> None:

@@ -108,7 +108,7 @@ def test_garbage_on_the_bus_is_counted_by_reason_and_the_pose_still_comes(
     ):
         raw_bus.send(as_message(frame))
     assert wait_until(lambda: link.health().frames_rejected == 4)
-    assert link.health().rejected == {"unknown_id": 2, "wrong_length": 1, "bad_checksum": 1}
+    assert link.health().rejected == {"unknown_id": 1, "wrong_length": 1, "bad_checksum": 2}
     node.publish_pose()
     assert link.wait_for_pose(-math.inf, TIMEOUT_S).pose.t == pytest.approx(12.5)
 
