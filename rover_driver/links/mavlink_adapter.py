@@ -5,7 +5,8 @@ and makes it speak MAVLink 2 with the ``ardupilotmega`` dialect *explicitly*, on
 connection only: pymavlink picks its wire protocol from the ``MAVLINK20`` environment
 variable at import time, so instead of setting that variable (a process-wide side effect)
 the connection's ``mav`` packer/parser is replaced with the MAVLink 2 dialect's. Other
-internals it handles: pinning a ``udpin`` connection to the vehicle's address (pymavlink's
+internals it handles: the order of pymavlink's signature check
+(:class:`VerifyFirstMAVLink`), pinning a ``udpin`` connection to the vehicle's address (pymavlink's
 receive path adds every sender to ``clients`` while our thread sends to them all), and
 signing set-up.
 
@@ -17,6 +18,8 @@ The driver's link (:mod:`rover_driver.links.mavlink_link`), the simulated vehicl
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -27,7 +30,17 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from rover_driver.errors import LinkError
 
-__all__ = ["ROVER_MODES", "MavlinkConnection", "MavlinkRecord", "mavlink", "rover_mode_name"]
+__all__ = [
+    "ROVER_MODES",
+    "MavlinkConnection",
+    "MavlinkRecord",
+    "VerifyFirstMAVLink",
+    "mavlink",
+    "rover_mode_name",
+]
+
+#: the signature's part of a signed MAVLink 2 packet: link id, 6-byte timestamp, 6 bytes
+SIGNATURE_BYTES = 13
 
 #: ArduPilot Rover's custom modes by name (mavutil.mode_mapping_rover, reversed)
 ROVER_MODES: dict[str, int] = {name: number for number, name in mavutil.mode_mapping_rover.items()}
@@ -92,6 +105,29 @@ class _UdpClients(set[Any]):
             return iter(list(super().__iter__()))
 
 
+class VerifyFirstMAVLink(mavlink.MAVLink):  # type: ignore[misc]  # pymavlink is untyped
+    """pymavlink's packer/parser with the signature checked *before* the stream timestamp.
+
+    pymavlink's generated ``check_signature`` (2.4.50; since the fix of ArduPilot/pymavlink
+    #961 it stores the timestamp on every packet) stores the packet's timestamp for its
+    (link id, system, component) stream and only then compares the signature. So one
+    packet with a valid CRC, the vehicle's ids and a garbage signature, stamped "now" or
+    later, makes every genuine packet after it look like a replay: a denial of service
+    by anybody on the link, with no key. ArduPilot's C library verifies first. This
+    override does the same: a packet whose signature is wrong is refused before anything
+    is stored, then pymavlink's own check (timestamp order, new streams) runs unchanged.
+    """
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+        secret = self.signing.secret_key
+        if secret is None or len(msgbuf) < SIGNATURE_BYTES:
+            return False
+        digest = hashlib.sha256(bytes(secret) + bytes(msgbuf[:-6])).digest()[:6]
+        if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
+            return False
+        return bool(super().check_signature(msgbuf, srcSystem, srcComponent))
+
+
 class MavlinkConnection:
     """A MAVLink 2 connection (any pymavlink connection string); errors are LinkError."""
 
@@ -103,7 +139,7 @@ class MavlinkConnection:
         except (OSError, ValueError, OverflowError) as exc:
             raise LinkError(f"cannot open MAVLink connection {connect!r}: {exc}") from exc
         # MAVLink 2 on this connection, whatever the environment says (see the module doc)
-        conn.mav = mavlink.MAVLink(conn, srcSystem=system_id, srcComponent=component_id)
+        conn.mav = VerifyFirstMAVLink(conn, srcSystem=system_id, srcComponent=component_id)
         conn.mav.robust_parsing = True
         conn.WIRE_PROTOCOL_VERSION = mavlink.WIRE_PROTOCOL_VERSION
         self._udp_clients: _UdpClients | None = None

@@ -10,7 +10,7 @@ import pytest
 from rover_driver.app.config import config_as_dict, load_config
 from rover_driver.errors import ConfigError, LinkError
 from rover_driver.links.mavlink import MavlinkLinkParams
-from rover_driver.links.mavlink_adapter import MavlinkConnection
+from rover_driver.links.mavlink_adapter import MavlinkConnection, VerifyFirstMAVLink, mavlink
 from rover_driver.links.mavlink_link import MavlinkLink
 from rover_driver.links.signing import load_signing_key
 from rover_driver.types import Twist
@@ -107,3 +107,75 @@ def test_the_key_is_never_in_the_recorded_config(key_file: Path) -> None:
     assert str(key_file) in recorded
     assert "correct horse" not in recorded
     assert load_signing_key(key_file).hex() not in recorded
+
+
+# --- the signing denial of service: a garbage signature stamped in the future ------------
+
+#: MAVLink signing timestamps count 10 µs units since 2015-01-01
+_TEN_MINUTES = 10 * 60 * 100_000
+
+
+def _signed_mav(key: bytes, *, link_id: int, system: int, component: int, verify_first: bool):
+    cls = VerifyFirstMAVLink if verify_first else mavlink.MAVLink
+    mav = cls(None, srcSystem=system, srcComponent=component)
+    mav.signing.secret_key = key
+    mav.signing.link_id = link_id
+    mav.signing.sign_outgoing = True
+    mav.signing.timestamp = 1  # raised to "now" by the first packet it signs
+    return mav
+
+
+def _heartbeat(mav) -> bytes:
+    message = mav.heartbeat_encode(
+        mavlink.MAV_TYPE_GROUND_ROVER, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 0
+    )
+    return bytes(message.pack(mav))
+
+
+def _received(receiver, packet: bytes) -> str:
+    messages = receiver.parse_buffer(packet) or []
+    return ",".join(m.get_type() for m in messages)
+
+
+@pytest.mark.parametrize("verify_first", [False, True], ids=["pymavlink", "verify-first"])
+def test_one_poisoning_packet_with_a_future_timestamp(verify_first: bool) -> None:
+    """One packet with a valid CRC, the vehicle's stream ids and a garbage signature,
+    stamped ten minutes ahead: pymavlink's own check stores its timestamp before it
+    verifies, so the genuine packets after it look replayed; verify-first ignores it."""
+    key = bytes(range(32))
+    genuine = _signed_mav(key, link_id=0, system=1, component=1, verify_first=False)
+    forger = _signed_mav(bytes(32), link_id=0, system=1, component=1, verify_first=False)
+    receiver = _signed_mav(key, link_id=1, system=1, component=191, verify_first=verify_first)
+    receiver.robust_parsing = True
+    assert _received(receiver, _heartbeat(genuine)) == "HEARTBEAT"
+    forger.signing.timestamp = genuine.signing.timestamp + _TEN_MINUTES
+    assert _received(receiver, _heartbeat(forger)) == "BAD_DATA"  # refused either way
+    after = [_received(receiver, _heartbeat(genuine)) for _ in range(3)]
+    assert after == (["HEARTBEAT"] * 3 if verify_first else ["BAD_DATA"] * 3)
+
+
+def test_the_poisoning_packet_does_not_stop_the_genuine_vehicle_reaching_the_link(
+    tmp_path: Path, key_file: Path, wait_until
+) -> None:
+    with mavlink_sim(tmp_path / "sim.log", *_sim_args(key_file)) as sim:
+        params = MavlinkLinkParams(
+            connect=sim.connect,
+            signing_key_file=str(key_file),
+            set_guided=True,
+            arm=True,
+            connect_timeout_s=TIMEOUT_S,
+        )
+        with MavlinkLink(params) as link:
+            pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
+            forger = MavlinkConnection(f"udpout:127.0.0.1:{sim.port}", 115200, 1, 1)
+            forger.setup_signing(bytes(32), require=True, link_id=0)  # the vehicle's stream
+            try:
+                forger.mav.signing.timestamp += _TEN_MINUTES
+                forger.mav.heartbeat_send(0, 0, 0, 0, 0)
+                assert wait_until(lambda: link.health().rejected.get("bad_signature", 0) >= 1)
+                for _ in range(10):  # the genuine vehicle's signed poses keep coming
+                    link.send(Twist(1.0, 0.0))
+                    pose = link.wait_for_pose(pose.t, TIMEOUT_S).pose
+            finally:
+                forger.close()
+            assert link.problem() == "" and link.health().rejected["bad_signature"] == 1
