@@ -33,10 +33,11 @@ Every transition is logged with its reason (a failsafe at WARNING). A stop reque
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Protocol
@@ -47,7 +48,7 @@ from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import Anchored, Trajectory
 from rover_driver.errors import LinkError
-from rover_driver.links.base import LinkBase, LinkHealth
+from rover_driver.links.base import LinkBase, LinkHealth, PoseSample
 from rover_driver.params import param
 from rover_driver.tracking import TrackingStats, TrackingTrace
 from rover_driver.types import DriverState, Pose2D, Twist, WheelSpeeds
@@ -58,6 +59,12 @@ log = logging.getLogger(__name__)
 _STATUS_PERIOD_S = 0.1
 #: periods of zero setpoints sent after braking, before the link is closed
 _FINAL_ZERO_PERIODS = 3
+#: tracking this long without a failsafe ends a failsafe episode
+_STABLE_TRACKING_S = 1.0
+#: an emergency stop (an exception in the loop) sends zero setpoints this many times ...
+_EMERGENCY_ZERO_SENDS = 5
+#: ... this far apart (s): bounded in time, and spread so one lost frame does not matter
+_EMERGENCY_ZERO_SPACING_S = 0.02
 #: states in which a late period is not an overrun: nothing is being controlled yet
 _NOT_YET_RUNNING = (DriverState.WAITING_FOR_LINK, DriverState.WAITING_FOR_POSE)
 
@@ -78,6 +85,13 @@ class ServiceParams:
         description="timer: fixed-rate absolute deadlines; pose: run as soon as a new pose "
         "arrives (and at least at rate_hz)",
     )
+    max_trigger_rate_hz: float = param(
+        250.0,
+        unit="Hz",
+        ge=10.0,
+        le=2000.0,
+        description="trigger = pose: at most this many periods per second, however fast poses come",
+    )
     pose_timeout_s: float = param(
         0.2, unit="s", gt=0.0, le=10.0, description="a pose older than this: failsafe"
     )
@@ -90,6 +104,20 @@ class ServiceParams:
         gt=0.0,
         le=3600.0,
         description="in failsafe, wait this long for fresh poses, then stop the run (exit 4)",
+    )
+    resume_when_obeyed: bool = param(
+        False,
+        description="the vehicle stopped obeying (left GUIDED, disarmed, e-stop, fault, "
+        "impersonation): false: end the run (exit 4) once stopped; true: resume when it obeys "
+        "again, the trajectory's clock paused meanwhile",
+    )
+    max_run_s: float = param(
+        0.0,
+        unit="s",
+        ge=0.0,
+        le=1e6,
+        description="end the run (exit 4) after this long in any state; 0: twice the "
+        "trajectory's duration + 60 s",
     )
     link_timeout_s: float = param(
         30.0, unit="s", ge=0.0, le=3600.0, description="keep trying to open the link this long"
@@ -195,6 +223,8 @@ class Status:
     loop_rate_hz: float | None  # periods per second since the last status line (None: first)
     overruns: int
     recording_problem: str = ""
+    rejected: Mapping[str, int] = field(default_factory=dict)  # the link's, by reason
+    failsafes: int = 0
 
     def line(self) -> str:
         t = "-" if self.trajectory_t is None else f"{self.trajectory_t:7.2f}"
@@ -203,9 +233,18 @@ class Status:
         rate = "-" if self.loop_rate_hz is None else f"{self.loop_rate_hz:.1f} Hz"
         line = (
             f"{self.state.name:<16} t {t}/{self.duration_s:g} s  error {err}  pose age {age}  "
-            f"loop {rate}  overruns {self.overruns}"
+            f"loop {rate}  overruns {self.overruns}  failsafes {self.failsafes}  "
+            f"rejected {self._rejected_text()}"
         )
         return line + (f"  RECORDING: {self.recording_problem}" if self.recording_problem else "")
+
+    def _rejected_text(self) -> str:
+        """``0``, or the total and the three commonest reasons: ``12 (clock_skew 10, ...)``."""
+        total = sum(self.rejected.values())
+        if not total:
+            return "0"
+        top = sorted(self.rejected.items(), key=lambda item: (-item[1], item[0]))[:3]
+        return f"{total} (" + ", ".join(f"{name} {count}" for name, count in top) + ")"
 
 
 class Service:
@@ -251,13 +290,22 @@ class Service:
         self._state = DriverState.WAITING_FOR_LINK
         self._result = RunResult(ExitReason.FINISHED, LoopStats(), TrackingStats())
         self._rows: list[ControlRow] = []
-        # tracking bookkeeping
-        self._t0_pose: float | None = None  # pose time at trajectory time 0
+        # tracking bookkeeping: the trajectory's clock is the service's own (the local
+        # receive time of the poses), never the time a sender writes on them
+        self._t0_local: float | None = None  # local time at trajectory time 0
         self._paused_at: float | None = None  # trajectory time when the failsafe began
         self._last_trajectory_t: float | None = None  # of the last tracked period
         self._state_since = 0.0
         self._reconnects = 0
         self._next_reconnect_s = -math.inf
+        self._max_run_s = params.max_run_s or 2.0 * duration_s + 60.0
+        self._run_started_s = 0.0
+        # a failsafe episode: from the first failsafe until tracking held _STABLE_TRACKING_S
+        self._episode_since_s: float | None = None
+        self._episode_failsafes = 0
+        self._last_failsafe_reason = ""
+        self._repeat_failsafe = False
+        self._waiting_for = ""  # what the first pose is waiting on (logged once)
 
     # --- control ------------------------------------------------------------------------
 
@@ -271,8 +319,11 @@ class Service:
         return self._state
 
     def run(self) -> RunResult:
+        """Run to the end. Every way out sends the vehicle a stop: the loop's own end
+        brakes and sends zero; an exception from anywhere in it sends zero setpoints (best
+        effort, bounded in time), is logged and recorded with its reason, and propagates."""
         stats = self._result.stats
-        stats.started_s = self.clock.now()
+        stats.started_s = self._run_started_s = self.clock.now()
         wall_start = time.monotonic()
         try:
             if not self._open_link():
@@ -280,9 +331,13 @@ class Service:
                 return self._result
             self._enter(DriverState.WAITING_FOR_POSE, "link open")
             self._loop()
+        except BaseException as exc:
+            self._emergency_stop(exc)
+            raise
         finally:
             stats.ended_s = self.clock.now()
             stats.wall_s = time.monotonic() - wall_start
+            self._final_health()
             self.link.close()
             self.recorder.close()
         if self.keep_trace and self._rows:
@@ -341,29 +396,35 @@ class Service:
                     else None
                 )
                 last_status_s, last_status_periods = now, stats.periods
-                self.recorder.health(now, self.link.health())
-                self._report_status(self._status(now, row, rate_hz))
+                health = self.link.health()
+                self.recorder.health(now, health)
+                self._report_status(self._status(now, row, rate_hz, health))
             if self._done(row):
                 zero_periods_left -= 1
                 if zero_periods_left <= 0:
                     return
             if self.params.trigger == "pose":
                 # run again as soon as a newer pose arrives, or one period from now at the
-                # latest (the failsafe checks still run at rate_hz without poses)
+                # latest (the failsafe checks still run at rate_hz without poses), but never
+                # sooner than 1/max_trigger_rate_hz after this period: a pose flood cannot
+                # make a setpoint flood
+                self.clock.sleep_until(now + 1.0 / self.params.max_trigger_rate_hz)
                 newest = row.pose_t if row.pose_t is not None else -math.inf
-                self.link.wait_for_new_pose(newest, self.clock.now() + self._period_s)
+                self.link.wait_for_new_pose(newest, now + self._period_s)
                 continue
-            # absolute deadlines: the next one after now, counting those we missed
-            k += 1
-            deadline = start + k * self._period_s
-            after = self.clock.now()
-            if after > deadline:
-                missed = math.floor((after - start) / self._period_s) + 1 - k
-                if self._state not in _NOT_YET_RUNNING:  # waiting costs the vehicle nothing
-                    stats.overruns += 1
-                k += missed
-                deadline = start + k * self._period_s
-            self.clock.sleep_until(deadline)
+            k = self._sleep_to_next_deadline(start, k + 1)
+
+    def _sleep_to_next_deadline(self, start: float, k: int) -> int:
+        """Sleep until deadline ``k`` (``start + k·T``) or, when it has passed already, the
+        next one after now, counting the miss as an overrun; the ``k`` slept to."""
+        after = self.clock.now()
+        if after > start + k * self._period_s:
+            missed = math.floor((after - start) / self._period_s) + 1 - k
+            if self._state not in _NOT_YET_RUNNING:  # waiting costs the vehicle nothing
+                self._result.stats.overruns += 1
+            k += missed
+        self.clock.sleep_until(start + k * self._period_s)
+        return k
 
     def _step(self, now: float, loop_dt_s: float) -> ControlRow:
         """Decide the state and run this period through the control cycle."""
@@ -374,36 +435,48 @@ class Service:
         if age is not None:
             stats.max_pose_age_s = max(stats.max_pose_age_s, age)
         usable = (
-            pose is not None
+            sample is not None
             and age is not None
             and age <= self.params.pose_timeout_s
-            and pose.is_finite()
+            and sample.pose.is_finite()
         )
         link_problem = self.link.problem()
-        healthy = not link_problem
+        disobedience = self.link.disobedience()
+        good = sample if usable and not link_problem and not disobedience else None
         if self._stop_requested:
             self._enter(DriverState.FINISHED, "stop requested")
+        elif now - self._run_started_s > self._max_run_s and self._state is not (
+            DriverState.FINISHED
+        ):
+            self._result.reason = ExitReason.FAILSAFE_STOP
+            self._enter(DriverState.FINISHED, f"run-time limit {self._max_run_s:g} s reached")
         if self._state is DriverState.WAITING_FOR_POSE:
-            self._await_first_pose(now, pose if usable and healthy else None)
+            self._await_first_pose(now, good, link_problem or disobedience)
         elif self._state is DriverState.FAILSAFE:
-            self._consider_resuming(now, pose if usable and healthy else None)
+            self._consider_resuming(now, good)
         if self._state is DriverState.TRACKING:
-            if pose is None or not usable:
-                why = "no pose" if pose is None else "invalid pose"
+            if disobedience:
+                self._vehicle_disobeys(disobedience)
+            elif sample is None or not usable:
+                why = "no pose" if sample is None else "invalid pose"
                 if age is not None and age > self.params.pose_timeout_s:
                     why = f"pose {age:.3f} s old (limit {self.params.pose_timeout_s:g} s)"
                 self._failsafe(why)
-            elif not healthy:
+            elif link_problem:
                 self._failsafe(f"link unhealthy: {link_problem}")
             else:
-                return self._track_step(now, pose, age, loop_dt_s)
-        return self._cycle.hold(self._run_t(now), self._state.name, pose, age, loop_dt_s)
+                assert good is not None
+                return self._track_step(now, good, age, loop_dt_s)
+        return self._cycle.hold(
+            self._run_t(now), self._state.name, pose, age, loop_dt_s, at_once=bool(disobedience)
+        )
 
     def _track_step(
-        self, now: float, pose: Pose2D, age: float | None, loop_dt_s: float
+        self, now: float, sample: PoseSample, age: float | None, loop_dt_s: float
     ) -> ControlRow:
-        assert self._t0_pose is not None
-        trajectory_t = pose.t - self._t0_pose
+        assert self._t0_local is not None
+        pose = sample.pose
+        trajectory_t = sample.received_s - self._t0_local
         if trajectory_t >= self.duration_s:
             self._enter(DriverState.FINISHED, f"trajectory done at t = {trajectory_t:.3f} s")
             return self._cycle.hold(self._run_t(now), self._state.name, pose, age, loop_dt_s)
@@ -411,39 +484,58 @@ class Service:
         self._last_trajectory_t = trajectory_t
         if not row.valid:
             self._failsafe("the controller rejected the pose or reference")
-            row = row._replace(state=self._state.name)
+            return row._replace(state=self._state.name)
+        if self._episode_since_s is not None and now - self._state_since >= _STABLE_TRACKING_S:
+            log.info("tracking held %g s: the failsafe episode is over", _STABLE_TRACKING_S)
+            self._episode_since_s, self._episode_failsafes = None, 0
         return row
 
     def _run_t(self, now: float) -> float:
         """Service clock time since the run started (the rows' ``t``)."""
         return now - self._result.stats.started_s
 
-    def _await_first_pose(self, now: float, pose: Pose2D | None) -> None:
-        if pose is not None:
-            self._start_tracking(pose)
-        elif now - self._state_since > self.params.pose_wait_timeout_s:
+    def _await_first_pose(self, now: float, sample: PoseSample | None, waiting_for: str) -> None:
+        if sample is not None:
+            self._start_tracking(sample)
+            return
+        if waiting_for and waiting_for != self._waiting_for:
+            log.info("waiting for the first pose: %s", waiting_for)
+            self.recorder.event(now, f"waiting: {waiting_for}")
+        self._waiting_for = waiting_for
+        if now - self._state_since > self.params.pose_wait_timeout_s:
             self._result.reason = ExitReason.LINK_FAILED
+            why = f" (last: {self._waiting_for})" if self._waiting_for else ""
             self._enter(
-                DriverState.FINISHED, f"no pose within {self.params.pose_wait_timeout_s:g} s"
+                DriverState.FINISHED,
+                f"no pose within {self.params.pose_wait_timeout_s:g} s{why}",
             )
 
-    def _consider_resuming(self, now: float, pose: Pose2D | None) -> None:
-        if pose is not None and self.params.resume_after_failsafe:
-            self._resume(pose)
-            return
+    def _consider_resuming(self, now: float, sample: PoseSample | None) -> None:
         if not self.params.resume_after_failsafe:
             self._result.reason = ExitReason.FAILSAFE_STOP
             self._enter(DriverState.FINISHED, "failsafe stop (resume_after_failsafe = false)")
             return
+        if sample is not None and now - self._state_since >= self._resume_holdoff_s():
+            self._resume(sample)
+            return
         self._maybe_reconnect(now)
         if self._state is not DriverState.FAILSAFE:
             return
-        if now - self._state_since > self.params.resume_timeout_s:
+        since = self._state_since if self._episode_since_s is None else self._episode_since_s
+        if now - since > self.params.resume_timeout_s:
             self._result.reason = ExitReason.FAILSAFE_STOP
             self._enter(
                 DriverState.FINISHED,
-                f"no fresh poses for {self.params.resume_timeout_s:g} s in failsafe",
+                f"no steady tracking for {self.params.resume_timeout_s:g} s in failsafe "
+                f"({self._episode_failsafes} failsafes, last: {self._last_failsafe_reason})",
             )
+
+    def _resume_holdoff_s(self) -> float:
+        """How long a failsafe waits before resuming: at once the first time in an episode,
+        then 0.25, 0.5, 1, 2, 2, ... s, so a fault that comes straight back (a reference the
+        controller always rejects) cannot flip the state every period."""
+        repeats = self._episode_failsafes - 1
+        return 0.0 if repeats <= 0 else min(0.25 * 2.0 ** (repeats - 1), 2.0)
 
     def _maybe_reconnect(self, now: float) -> None:
         """Reopen a link that stayed unhealthy in failsafe, with backoff 1, 2, 4, 8, 10 s.
@@ -466,23 +558,27 @@ class Service:
 
     # --- states -------------------------------------------------------------------------
 
-    def _enter(self, state: DriverState, reason: str) -> None:
+    def _enter(self, state: DriverState, reason: str, *, quiet: bool = False) -> None:
+        """Change state; logged and recorded with its reason unless ``quiet`` (a repeat
+        within one failsafe episode: it is counted, and reported once)."""
         if state is self._state:
             return
         now = self.clock.now()
-        level_no = logging.WARNING if state is DriverState.FAILSAFE else logging.INFO
-        log.log(level_no, "%s → %s: %s", self._state.name, state.name, reason)
-        self._result.transitions.append((now, state, reason))
-        level = "warning" if state is DriverState.FAILSAFE else "info"
-        self.recorder.event(now, f"{self._state.name} -> {state.name}: {reason}", level)
+        if not quiet:
+            level_no = logging.WARNING if state is DriverState.FAILSAFE else logging.INFO
+            log.log(level_no, "%s → %s: %s", self._state.name, state.name, reason)
+            self._result.transitions.append((now, state, reason))
+            level = "warning" if state is DriverState.FAILSAFE else "info"
+            self.recorder.event(now, f"{self._state.name} -> {state.name}: {reason}", level)
         self._state = state
         self._state_since = now
 
-    def _start_tracking(self, pose: Pose2D) -> None:
+    def _start_tracking(self, sample: PoseSample) -> None:
+        pose = sample.pose
         active = self.trajectory
         if self.anchor == "start_pose":
             active = Anchored(self.trajectory, pose.x, pose.y, pose.theta)
-        self._t0_pose = pose.t
+        self._t0_local = sample.received_s
         self._last_trajectory_t = None
         self._cycle.restart(active)
         self._enter(DriverState.TRACKING, f"first pose at ({pose.x:.3f}, {pose.y:.3f})")
@@ -491,16 +587,42 @@ class Service:
         self.recorder.plan(self.clock.now(), pose, [(r.x, r.y) for r in path])
 
     def _failsafe(self, reason: str) -> None:
-        self._result.stats.failsafes += 1
+        stats = self._result.stats
+        stats.failsafes += 1
+        if self._episode_since_s is None:
+            self._episode_since_s, self._episode_failsafes = self.clock.now(), 0
+        self._episode_failsafes += 1
+        repeat = self._episode_failsafes > 1 and reason == self._last_failsafe_reason
+        if self._episode_failsafes == 2 and repeat:
+            log.warning("failsafe again for the same reason; repeats are counted, not logged")
+        self._last_failsafe_reason, self._repeat_failsafe = reason, repeat
         self._paused_at = self._last_trajectory_t
-        self._enter(DriverState.FAILSAFE, reason)
+        self._enter(DriverState.FAILSAFE, reason, quiet=repeat)
 
-    def _resume(self, pose: Pose2D) -> None:
+    def _vehicle_disobeys(self, why: str) -> None:
+        """The obedience monitor fired: the vehicle left GUIDED, was disarmed, reports a
+        fault or e-stop, or somebody else drives it. The command is zero at once; the run
+        ends (exit 4) unless ``resume_when_obeyed``, when it is a failsafe like any other
+        and resumes, the trajectory's clock paused, once the vehicle obeys again."""
+        if self.params.resume_when_obeyed:
+            self._failsafe(f"vehicle not obeying: {why}")
+            return
+        self._result.stats.failsafes += 1
+        self._result.reason = ExitReason.FAILSAFE_STOP
+        self._enter(
+            DriverState.FINISHED, f"vehicle not obeying: {why} (resume_when_obeyed = false)"
+        )
+
+    def _resume(self, sample: PoseSample) -> None:
         paused_at = self._paused_at or 0.0
-        self._t0_pose = pose.t - paused_at  # the trajectory's clock was paused
+        self._t0_local = sample.received_s - paused_at  # the trajectory's clock was paused
         self._last_trajectory_t = None
         self._cycle.restart()
-        self._enter(DriverState.TRACKING, f"fresh poses again; resuming at t = {paused_at:.3f} s")
+        self._enter(
+            DriverState.TRACKING,
+            f"fresh poses again; resuming at t = {paused_at:.3f} s",
+            quiet=self._repeat_failsafe,
+        )
 
     def _done(self, row: ControlRow) -> bool:
         if self._state is not DriverState.FINISHED:
@@ -523,18 +645,49 @@ class Service:
             log.warning("setpoint not sent: %s", exc)
             self.recorder.event(self.clock.now(), f"setpoint not sent: {exc}", "warning")
 
+    def _emergency_stop(self, exc: BaseException) -> None:
+        """Something broke inside the loop: zero setpoints to the vehicle, best effort and
+        bounded in time (never raises), and the reason in the log."""
+        why = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        # (logging never raises: a handler that fails reports it and carries on)
+        log.error("the loop stopped on an unexpected error (%s): sending zero setpoints", why)
+        zero: Twist | WheelSpeeds = (
+            WheelSpeeds(0.0, 0.0) if self.link.command_type is WheelSpeeds else Twist(0.0, 0.0)
+        )
+        for attempt in range(_EMERGENCY_ZERO_SENDS):
+            try:
+                self.link.send(zero)
+                if attempt == 0:
+                    self.link.send_status(DriverState.FAILSAFE)
+            except Exception:  # best effort: try the next one
+                continue
+            finally:
+                time.sleep(_EMERGENCY_ZERO_SPACING_S)
+        self._result.stats.failsafes += 1
+        with contextlib.suppress(Exception):
+            self.recorder.event(self.clock.now(), f"emergency stop: {why}", "error")
+
+    def _final_health(self) -> None:
+        """The link's health as the run ends, so the log's last record is not a second old."""
+        try:
+            self.recorder.health(self.clock.now(), self.link.health())
+        except Exception as exc:  # the recorder reports its own trouble
+            log.warning("final health record not written: %s", exc)
+
     def _report_status(self, status: Status) -> None:
-        """Hand the status line on; a status reader that fails (a closed pipe) is dropped,
-        never allowed to stop the loop."""
+        """Hand the status line on; a status reader that fails (a closed pipe, anything
+        else) is dropped, never allowed to stop the loop."""
         if self.on_status is None:
             return
         try:
             self.on_status(status)
-        except (OSError, ValueError) as exc:
-            log.warning("status output failed (%s); no more status lines", exc)
+        except Exception as exc:
             self.on_status = None
+            log.warning("status output failed (%s); no more status lines", exc)
 
-    def _status(self, now: float, row: ControlRow, loop_rate_hz: float | None) -> Status:
+    def _status(
+        self, now: float, row: ControlRow, loop_rate_hz: float | None, health: LinkHealth
+    ) -> Status:
         error = None
         if row.x is not None and row.y is not None and row.x_ref is not None:
             assert row.y_ref is not None
@@ -549,4 +702,6 @@ class Service:
             loop_rate_hz=loop_rate_hz,
             overruns=stats.overruns,
             recording_problem=self.recording_problem(),
+            rejected=dict(health.rejected),
+            failsafes=stats.failsafes,
         )

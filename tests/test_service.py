@@ -340,7 +340,7 @@ def test_a_vehicle_that_never_comes_back_ends_the_run_after_resume_timeout_s() -
     result = service.run()
     assert result.reason is ExitReason.FAILSAFE_STOP
     reasons = [reason for _, _, reason in result.transitions]
-    assert "no fresh poses for 2 s in failsafe" in reasons
+    assert any(r.startswith("no steady tracking for 2 s in failsafe") for r in reasons), reasons
     assert 3.2 <= result.stats.ended_s <= 4.0  # failsafe at 1.2 s + 2 s, then the hold
 
 

@@ -138,9 +138,20 @@ class ControlCycle:
         return _row(t, state, loop_dt_s, trajectory_t, pose, pose_age_s, reference, output, command)
 
     def hold(
-        self, t: float, state: str, pose: Pose2D | None, pose_age_s: float | None, loop_dt_s: float
+        self,
+        t: float,
+        state: str,
+        pose: Pose2D | None,
+        pose_age_s: float | None,
+        loop_dt_s: float,
+        *,
+        at_once: bool = False,
     ) -> ControlRow:
-        """A period that does not track: brake to zero within the limits."""
+        """A period that does not track: brake to zero within the limits, or command zero
+        ``at_once`` (the vehicle is not following the commands: there is nothing to brake,
+        and whatever it does once it obeys again starts from rest)."""
+        if at_once:
+            self._limiter.reset()
         command = self._limiter.limit_values(0.0, 0.0, loop_dt_s)
         return _row(t, state, loop_dt_s, None, pose, pose_age_s, None, None, command)
 

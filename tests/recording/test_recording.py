@@ -2,6 +2,7 @@
 
 import itertools
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -239,10 +240,14 @@ def test_replaying_the_recorded_can_traffic_drives_a_fresh_service_the_same_way(
         (row, by_pose_time[row.pose_t]) for row in fresh_tracked if row.pose_t in by_pose_time
     ]
     assert result.tracking.samples > 100 and len(matched) > 0.9 * len(fresh_tracked)
-    for new, old in matched:  # same pose, same reference: the controller says the same
-        assert new.x_ref == old.x_ref and new.y_ref == old.y_ref
-        assert new.v_desired == pytest.approx(old.v_desired, abs=1e-3)
-        assert new.omega_desired == pytest.approx(old.omega_desired, abs=0.05)
+    # the trajectory's clock is the fresh service's own (the local receive times of the
+    # replayed poses), so it follows the recorded one within the playback's jitter, and
+    # the same pose gets nearly the same reference and command
+    worst_dt = max(abs(new.trajectory_t - old.trajectory_t) for new, old in matched)
+    assert worst_dt < 0.05, worst_dt
+    for new, old in matched:
+        assert math.hypot(new.x_ref - old.x_ref, new.y_ref - old.y_ref) < 0.05
+        assert new.v_desired == pytest.approx(old.v_desired, abs=0.1)
 
 
 def test_to_bus_from_the_command_line(recorded, capsys) -> None:
