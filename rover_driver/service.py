@@ -28,7 +28,7 @@ having been paused meanwhile (the rover picks up where it stopped instead of rac
 catch up), and ends with exit 4 when none came for ``resume_timeout_s``; without, the run
 ends with exit 4 as soon as the rover is stopped (zero command held ``finish_hold_s``).
 Every transition is logged with its reason (a failsafe at WARNING). A stop request
-(SIGINT/SIGTERM) brakes within the limits, sends zero setpoints and returns.
+(SIGINT/SIGTERM/SIGHUP) brakes within the limits, sends zero setpoints and returns.
 """
 
 from __future__ import annotations

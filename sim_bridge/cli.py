@@ -208,13 +208,13 @@ def _check_timing(args: argparse.Namespace) -> None:
 
 
 def _run_until_stopped(runner: RealTimeRunner | _Idle, duration_s: float | None) -> None:
-    """Run until the duration is over, SIGINT or SIGTERM."""
+    """Run until the duration is over, SIGINT, SIGTERM or SIGHUP."""
 
     def stop(signum: int, frame: FrameType | None) -> None:
         del signum, frame
         runner.stop(timeout_s=0.0)
 
-    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
         runner.run_for(math.inf if duration_s is None else duration_s)
     finally:

@@ -6,18 +6,20 @@ so every transition, timeout and command can be checked exactly.
 
 import itertools
 import math
+import threading
+import time
 from collections.abc import Callable
 
 import pytest
-from rover_driver.clock import LockStepClock
+from rover_driver.clock import LockStepClock, MonotonicClock
 from rover_driver.control.cycle import ControlRow
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import Circle, Line
 from rover_driver.errors import LinkError
 from rover_driver.links.base import LinkBase, LinkSetup
-from rover_driver.service import ExitReason, Service, ServiceParams
-from rover_driver.types import DriverState, Pose2D, Twist, WheelSpeeds
+from rover_driver.service import ExitReason, Service, ServiceParams, Status
+from rover_driver.types import DriverState, Pose2D, Reference, Twist, WheelSpeeds
 
 RATE_HZ = 10.0
 FAST_VEHICLE = VehicleParams(
@@ -42,6 +44,7 @@ class ScriptedLink(LinkBase):
         self.sent: list[tuple[float, Twist]] = []
         self.statuses: list[DriverState] = []
         self.unhealthy_between = (math.inf, math.inf)
+        self.disobeying_between = (math.inf, math.inf)
         self.open_failures = 0
         self._clock_obj = clock
 
@@ -62,6 +65,10 @@ class ScriptedLink(LinkBase):
     def _condition(self, now: float) -> str:
         start, end = self.unhealthy_between
         return "vehicle heartbeat lost" if start <= now < end else ""
+
+    def _disobedience(self, now: float) -> str:
+        start, end = self.disobeying_between
+        return "vehicle in HOLD, not GUIDED" if start <= now < end else ""
 
     def deliver(self, now: float) -> None:
         pose = self.pose_at(now)
@@ -86,6 +93,7 @@ class Recorder:
         self.events: list[str] = []
         self.plans: list = []
         self.healths: list = []
+        self.health_times: list[float] = []
         self.closed = False
 
     def record(self, row: ControlRow) -> None:
@@ -99,6 +107,7 @@ class Recorder:
 
     def health(self, now_s, health) -> None:
         self.healths.append(health)
+        self.health_times.append(now_s)
 
     def close(self) -> None:
         self.closed = True
@@ -367,3 +376,193 @@ def test_the_first_status_line_has_no_loop_rate_and_later_ones_the_rate_since_th
     service.run()
     assert "loop -  " in lines[0]
     assert all(f"loop {RATE_HZ:.1f} Hz" in line for line in lines[1:-1]) and len(lines) >= 3
+
+
+# --- safety: obedience, the trajectory clock, bounded failure loops, every exit stops ---
+
+SLOW_VEHICLE = VehicleParams(
+    max_speed_mps=2.0, max_decel_mps2=1.0, max_accel_mps2=100.0, max_yaw_accel_radps2=1000.0
+)
+
+
+def test_an_operator_switch_to_hold_ends_the_run_with_zero_at_once_and_exit_4() -> None:
+    service, link, _ = _service(on_the_line, vehicle=SLOW_VEHICLE)
+    link.disobeying_between = (1.0, math.inf)
+    result = service.run()
+    assert result.reason is ExitReason.FAILSAFE_STOP
+    sent_after = [cmd for t, cmd in link.sent if t >= 1.0]
+    # no braking ramp (1 m/s at 1 m/s² would take 1 s): zero in the very first period
+    assert sent_after[0] == Twist(0.0, 0.0) and set(sent_after) == {Twist(0.0, 0.0)}
+    assert [cmd.v for t, cmd in link.sent if 0.5 <= t < 1.0] == pytest.approx([1.0] * 5)
+    finished = [r for _, state, r in result.transitions if state is DriverState.FINISHED]
+    assert finished == [
+        "vehicle not obeying: vehicle in HOLD, not GUIDED (resume_when_obeyed = false)"
+    ]
+
+
+def test_with_resume_when_obeyed_the_trajectory_clock_is_paused_while_not_obeyed() -> None:
+    def pose_at(now: float) -> Pose2D:  # the rover waits at 0.9 m while in HOLD
+        return Pose2D(now, min(now, 0.9) if now < 2.0 else 0.9 + (now - 2.0), 0.0, 0.0)
+
+    params = ServiceParams(rate_hz=RATE_HZ, pose_timeout_s=0.25, resume_when_obeyed=True)
+    service, link, recorder = _service(pose_at, params=params)
+    link.disobeying_between = (1.0, 2.0)
+    result = service.run()
+    assert result.reason is ExitReason.FINISHED
+    resumed = [p for p in recorder.periods if p.tracked and p.t >= 2.0]
+    # the reference waited at t = 0.9 s: no catch-up lunge towards where it would be now
+    assert resumed[0].t == pytest.approx(2.0) and resumed[0].trajectory_t == pytest.approx(0.9)
+    assert max(abs(p.x_e) for p in resumed) == pytest.approx(0.0, abs=1e-9)
+    reasons = [r for _, state, r in result.transitions if state is DriverState.FAILSAFE]
+    assert reasons == ["vehicle not obeying: vehicle in HOLD, not GUIDED"]
+
+
+def test_the_trajectory_clock_is_the_services_not_the_timestamp_on_the_pose() -> None:
+    """Before: one pose stamped 100 s ahead finished a 3 s run at once, with exit 0."""
+
+    def pose_at(now: float) -> Pose2D:
+        forged = abs(now - 1.0) < 1e-9
+        return Pose2D(now + (100.0 if forged else 0.0), now, 0.0, 0.0)
+
+    service, _, recorder = _service(pose_at)
+    result = service.run()
+    tracked = [p for p in recorder.periods if p.tracked]
+    assert [p.trajectory_t for p in tracked] == pytest.approx([p.t for p in tracked])
+    assert tracked[-1].trajectory_t == pytest.approx(2.9) and result.tracking.samples == 30
+    assert result.reason is ExitReason.FINISHED
+
+
+class FarAway:
+    """A reference the controller always rejects (1e308 m, its sums overflow)."""
+
+    end_time_s = math.inf
+
+    def sample(self, t: float) -> Reference:
+        return Reference(t, 1e308, 1e308, 1.0, 0.0, 0.0, 0.0)  # x + y overflows
+
+
+def test_a_reference_the_controller_always_rejects_is_reported_once_and_ends_with_exit_4() -> None:
+    """Before: it flipped TRACKING ↔ FAILSAFE every period (122,249 failsafes in 60 s)."""
+    params = ServiceParams(rate_hz=RATE_HZ, pose_timeout_s=0.25, resume_timeout_s=5.0)
+    service, _, recorder = _service(
+        on_the_line, duration_s=60.0, params=params, trajectory=FarAway()
+    )
+    result = service.run()
+    assert result.reason is ExitReason.FAILSAFE_STOP
+    # holdoff 0, 0.25, 0.5, 1, 2 s before each retry: failsafes at 0, 0.1, 0.4, 0.9, 1.9 and
+    # 3.9 s; 5 s after the first, the episode ends the run
+    assert result.stats.failsafes == 6
+    warnings = [e for e in recorder.events if "-> FAILSAFE" in e]
+    assert warnings == ["TRACKING -> FAILSAFE: the controller rejected the pose or reference"]
+    assert result.transitions[-1][:2] == (pytest.approx(5.1), DriverState.FINISHED)
+
+
+def test_the_run_time_limit_ends_a_run_stuck_in_failsafe() -> None:
+    params = ServiceParams(
+        rate_hz=RATE_HZ, pose_timeout_s=0.25, resume_timeout_s=3600.0, max_run_s=5.0
+    )
+    service, _, _ = _service(lambda now: on_the_line(now) if now < 1.0 else None, params=params)
+    service.duration_s = 60.0
+    result = service.run()
+    assert result.reason is ExitReason.FAILSAFE_STOP
+    assert result.transitions[-1][1:] == (DriverState.FINISHED, "run-time limit 5 s reached")
+    assert result.transitions[-1][0] == pytest.approx(5.1)
+
+
+def test_an_exception_in_the_loop_sends_zero_setpoints_records_why_and_propagates() -> None:
+    def pose_at(now: float) -> Pose2D:
+        if now >= 1.0:
+            raise RuntimeError("boom")
+        return on_the_line(now)
+
+    service, link, recorder = _service(pose_at, vehicle=SLOW_VEHICLE)
+    with pytest.raises(RuntimeError, match="boom"):
+        service.run()
+    assert link.sent[-6][1].v == pytest.approx(1.0)  # driving when it broke
+    assert [cmd for _, cmd in link.sent[-5:]] == [Twist(0.0, 0.0)] * 5
+    assert link.statuses[-1] is DriverState.FAILSAFE
+    assert recorder.events[-1] == "emergency stop: RuntimeError: boom"
+    assert recorder.closed and not link.health().is_open
+
+
+def test_a_status_writer_that_raises_anything_is_dropped_and_the_run_goes_on() -> None:
+    calls: list[int] = []
+
+    def broken(status) -> None:
+        calls.append(1)
+        raise RuntimeError("closed pipe, or worse")
+
+    service, _, _ = _service(on_the_line)
+    service.on_status = broken
+    result = service.run()
+    assert result.reason is ExitReason.FINISHED and len(calls) == 1
+
+
+def test_a_final_health_record_is_written_as_the_run_ends() -> None:
+    service, _, recorder = _service(on_the_line)
+    service.run()
+    assert recorder.health_times[-1] == service.clock.now()
+    assert recorder.health_times[-2] < recorder.health_times[-1] - 0.1
+
+
+def test_the_status_line_shows_failsafes_and_the_commonest_rejections() -> None:
+    status = Status(
+        DriverState.TRACKING,
+        trajectory_t=1.5,
+        duration_s=20.0,
+        position_error_m=0.012,
+        pose_age_s=0.004,
+        loop_rate_hz=50.0,
+        overruns=0,
+        rejected={"teleport": 2, "clock_skew": 10, "bad_checksum": 2, "unknown_id": 1},
+        failsafes=1,
+    )
+    assert status.line().endswith(
+        "overruns 0  failsafes 1  rejected 15 (clock_skew 10, bad_checksum 2, teleport 2)"
+    )
+
+
+class FloodLink(ScriptedLink):
+    """Poses as fast as a thread can deliver them (a forged 2 kHz+ stream)."""
+
+    def _open(self) -> None:
+        self._flooding = threading.Event()
+        self._flooding.set()
+        start = self._clock()
+
+        def flood() -> None:  # on the line, the vehicle's clock starting at 0
+            while self._flooding.is_set():
+                self._deliver_pose(on_the_line(self._clock() - start))
+                time.sleep(0.0002)
+
+        self._flood = threading.Thread(target=flood, daemon=True)
+        self._flood.start()
+
+    def _close(self) -> None:
+        self._flooding.clear()
+        self._flood.join(2.0)
+
+
+def test_a_pose_triggered_loop_honours_its_maximum_rate_under_a_pose_flood() -> None:
+    """Before: 2 kHz forged poses made 1,706 setpoints/s."""
+    clock = MonotonicClock()
+    link = FloodLink(clock, on_the_line)  # type: ignore[arg-type]
+    link._clock = clock.now
+    params = ServiceParams(
+        rate_hz=20.0, trigger="pose", max_trigger_rate_hz=50.0, finish_hold_s=0.0
+    )
+    service = Service(
+        link,
+        Line(speed_mps=1.0),
+        1.0,
+        controller=ControllerParams(),
+        vehicle=FAST_VEHICLE,
+        params=params,
+        clock=clock,
+    )
+    result = service.run()
+    poses = link.health().poses_received
+    elapsed_s = result.stats.ended_s - result.stats.started_s
+    assert poses > 3 * len(link.sent)  # far more poses came than periods ran
+    # never two periods closer than 1/50 s: at most 50 a second, whatever the machine
+    assert len(link.sent) <= 50.0 * elapsed_s + 1

@@ -37,10 +37,10 @@ from typing import Any, TypeVar
 
 from sim_bridge.config import SimulatorParams
 
-from rover_driver.app.trajectory_catalog import TRAJECTORY_KINDS
+from rover_driver.app.trajectory_catalog import TRAJECTORY_KINDS, checked_trajectory
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
-from rover_driver.control.trajectories import PaperAperiodic
+from rover_driver.control.trajectories import PaperAperiodic, Trajectory
 from rover_driver.errors import ConfigError
 from rover_driver.links.base import LINK_KINDS, LinkNeeds, LinkParams, params_class
 from rover_driver.links.can import CanLinkParams
@@ -80,6 +80,14 @@ class TrajectorySectionParams:
         "absolute",
         choices=("absolute", "start_pose"),
         description="absolute: world frame; start_pose: moved onto the rover's pose at start",
+    )
+    workspace_m: float = param(
+        2000.0,
+        unit="m",
+        gt=0.0,
+        le=1e6,
+        description="every reference point must lie within this distance of the origin "
+        "(of the start pose with anchor = start_pose)",
     )
 
 
@@ -144,6 +152,7 @@ class TrajectoryConfig:
     duration_s: float = 0.0  # 0: the trajectory's own end, or 20 s for endless shapes
     params: object = field(default_factory=PaperAperiodic)
     anchor: str = "absolute"
+    workspace_m: float = 2000.0
 
 
 @dataclass(frozen=True)
@@ -259,7 +268,11 @@ def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Confi
         link_params = _in_process_bus(link_params)
     config = Config(
         trajectory=TrajectoryConfig(
-            trajectory.name, trajectory.duration_s, trajectory_params, trajectory.anchor
+            trajectory.name,
+            trajectory.duration_s,
+            trajectory_params,
+            trajectory.anchor,
+            trajectory.workspace_m,
         ),
         link=LinkConfig(link.kind, link_params, link),  # type: ignore[arg-type]
         source=source,
@@ -327,6 +340,13 @@ def vehicle_problem(config: Config) -> str:
             "(python-can-remote) where SocketCAN is missing"
         )
     return ""
+
+
+def checked_trajectory_of(config: Config) -> tuple[Trajectory, float]:
+    """The config's trajectory and run length, its reference finite and inside the
+    workspace (``run``, ``demo`` and ``check-config``)."""
+    t = config.trajectory
+    return checked_trajectory(t.params, config.base_dir, t.duration_s, t.workspace_m, config.source)
 
 
 def link_needs(config: Config) -> LinkNeeds:

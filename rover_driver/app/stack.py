@@ -18,8 +18,7 @@ from typing import TYPE_CHECKING, Any
 from sim_bridge.plant import SimulatedRover
 from sim_bridge.runner import RealTimeRunner
 
-from rover_driver.app.config import Config, check_link, config_as_dict
-from rover_driver.app.trajectory_catalog import build_trajectory, resolve_duration_s
+from rover_driver.app.config import Config, check_link, checked_trajectory_of, config_as_dict
 from rover_driver.clock import Clock, LockStepClock, MonotonicClock
 from rover_driver.errors import RecordingError
 from rover_driver.links.base import LinkBase, LinkSetup, make_link
@@ -133,8 +132,7 @@ def build_stack(
     )
     link = make_link(config.link.kind, config.link.params, setup)
     link.pose_gate = PoseGate(config.link.options.gate())
-    trajectory = build_trajectory(config.trajectory.params, config.base_dir)
-    duration_s = resolve_duration_s(config.trajectory.duration_s, trajectory)
+    trajectory, duration_s = checked_trajectory_of(config)
     recorder, log_path, recording_problem = _recording(config, clock, link, recorder)
     node = runner = hooks = None
     sim = config.simulator

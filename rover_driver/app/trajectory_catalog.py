@@ -56,3 +56,41 @@ def resolve_duration_s(duration_s: float, trajectory: Trajectory) -> float:
         return duration_s
     end = trajectory.end_time_s
     return end if math.isfinite(end) and end > 0.0 else DEFAULT_DURATION_S
+
+
+#: reference samples per second of trajectory checked against the workspace
+_CHECK_RATE_HZ = 20.0
+_MAX_CHECKED = 100_001
+
+
+def checked_trajectory(
+    params: object, base_dir: Path, duration_s: float, workspace_m: float, source: str
+) -> tuple[Trajectory, float]:
+    """The run's trajectory and duration, its reference checked against the workspace
+    (what ``run``, ``demo`` and ``check-config`` all use)."""
+    trajectory = build_trajectory(params, base_dir)
+    duration = resolve_duration_s(duration_s, trajectory)
+    try:
+        check_reference(trajectory, duration, workspace_m)
+    except TrajectoryError as exc:
+        raise TrajectoryError(f"{source}: [trajectory] {exc}") from None
+    return trajectory, duration
+
+
+def check_reference(trajectory: Trajectory, duration_s: float, workspace_m: float) -> None:
+    """Refuse a reference the controller could never follow: a sample (every 0.05 s, and
+    the end) that is not finite or lies further than ``workspace_m`` from the origin.
+    Raises TrajectoryError naming the time and the value."""
+    count = min(math.ceil(duration_s * _CHECK_RATE_HZ), _MAX_CHECKED - 1)
+    for k in range(count + 1):
+        t = duration_s * k / count if count else 0.0
+        reference = trajectory.sample(t)
+        if not reference.is_finite():
+            raise TrajectoryError(f"the reference at t = {t:g} s is not finite: {reference}")
+        distance = math.hypot(reference.x, reference.y)
+        if distance > workspace_m:
+            raise TrajectoryError(
+                f"the reference at t = {t:g} s is ({reference.x:.6g}, {reference.y:.6g}) m, "
+                f"{distance:.6g} m from the origin: outside [trajectory] workspace_m = "
+                f"{workspace_m:g}"
+            )

@@ -1,11 +1,12 @@
-"""``rover-driver check-config FILE``: validate a config without touching the vehicle."""
+"""``rover-driver check-config FILE``: validate a config without touching the vehicle: every
+key, the cross-checks, the link's protocol limits and signing key file, and the reference
+(finite, inside ``[trajectory] workspace_m``)."""
 
 from __future__ import annotations
 
 import argparse
 
-from rover_driver.app.config import check_link
-from rover_driver.app.trajectory_catalog import build_trajectory, resolve_duration_s
+from rover_driver.app.config import check_link, checked_trajectory_of
 from rover_driver.cli.output import add_config_argument, config_from_args
 
 HELP = "validate a config file (every section, key, value and cross-check); sends nothing"
@@ -21,8 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     check_link(config)
-    trajectory = build_trajectory(config.trajectory.params, config.base_dir)
-    duration = resolve_duration_s(config.trajectory.duration_s, trajectory)
+    _, duration = checked_trajectory_of(config)
     simulator = " with the in-process simulated rover" if config.simulator.in_process else ""
     print(
         f"{config.source}: OK — link {config.link.kind}{simulator}, trajectory "

@@ -1,13 +1,18 @@
 """``rover-driver run``: the service — connect, track the trajectory, stop safely.
 
-Exit codes: 0 the trajectory finished (or SIGINT/SIGTERM stopped the run); 1 a bad config
-or another error, before anything was sent; 2 a command-line usage error; 3 the link could
-not be opened or no pose arrived; 4 stopped in failsafe and not allowed to resume.
+Exit codes: 0 the trajectory finished (or SIGINT/SIGTERM/SIGHUP stopped the run); 1 a bad
+config, or an unexpected error (after zero setpoints were sent); 2 a command-line usage
+error; 3 the link could not be opened or no pose arrived; 4 stopped in failsafe and not
+allowed to resume, the vehicle stopped obeying, or the run-time limit.
+
+SIGHUP (the SSH session that started the service dropped) is a stop request like SIGINT
+and SIGTERM: the rover brakes and gets zero setpoints before the service exits.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import signal
 import sys
 from types import FrameType
@@ -23,6 +28,8 @@ from rover_driver.cli.output import (
 )
 from rover_driver.errors import LinkError
 
+#: the signals that stop a run cleanly (brake, zero setpoints, exit 0)
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 HELP = "run the service: connect to the vehicle, track the trajectory, stop safely"
 
 
@@ -49,10 +56,12 @@ def run(args: argparse.Namespace) -> int:
 
         def stop(signum: int, frame: FrameType | None) -> None:
             del frame
-            print(f"{signal.Signals(signum).name}: stopping", file=sys.stderr, flush=True)
             service.request_stop()
+            # stderr may be a closed pipe (a dropped terminal): saying so must not raise
+            with contextlib.suppress(OSError, ValueError):
+                print(f"{signal.Signals(signum).name}: stopping", file=sys.stderr, flush=True)
 
-        previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+        previous = {s: signal.signal(s, stop) for s in STOP_SIGNALS}
         try:
             result = service.run()
         finally:

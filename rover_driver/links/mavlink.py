@@ -9,7 +9,9 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
+from rover_driver.errors import ConfigError
 from rover_driver.links.base import LinkNeeds
+from rover_driver.links.signing import load_signing_key
 from rover_driver.params import param
 
 #: the pose sources: LOCAL_POSITION_NED paired with ATTITUDE, or ODOMETRY
@@ -99,11 +101,17 @@ class MavlinkLinkParams:
         return False
 
     def problems(self, needs: LinkNeeds) -> list[str]:
-        """The connection string; on a serial line, the setpoint stream against the baud
-        rate."""
+        """The connection string; the signing key file (exists, owner-only, parseable: the
+        message names the file, never its content); on a serial line, the setpoint stream
+        against the baud rate."""
         problem = connection_problem(self.connect)
         if problem:
             return [f"[link.mavlink] connect = {problem}"]
+        if self.signing_key_file:
+            try:
+                load_signing_key(self.signing_key_file)
+            except ConfigError as exc:
+                return [f"[link.mavlink] signing_key_file = {exc}"]
         if self.connect.partition(":")[0] in NETWORK_FORMS:
             return []
         needed_bps = needs.rate_hz * SETPOINT_BYTES * 10 + 200  # 8N1; heartbeat and commands
