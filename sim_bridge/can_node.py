@@ -60,9 +60,16 @@ class CanSimNode:
         self._counters_out = CounterSource()
         self.rejected: Counter[str] = Counter()
         self.setpoints_received = 0
+        self.setpoints_ignored = 0
         self.last_setpoint: WheelSpeeds | None = None
         self.driver_state: DriverState | None = None
         self.watchdog_tripped = False
+        #: status flags the vehicle reports on top of its own (tests and fault injection set
+        #: them: "EmergencyStop", "MotorFault", "LocalisationLost"); any of them stops the
+        #: wheels and makes the node ignore setpoints, as a real motor controller would
+        self.reported_flags: set[str] = set()
+        #: a state reported instead of the node's own (e.g. VehicleState.FAULT)
+        self.reported_state: VehicleState | None = None
         faults = self.params.faults
         #: fault injection (also settable by tests): no pose is published in [start, end)
         self.pose_dropout: tuple[float, float] = (
@@ -174,7 +181,9 @@ class CanSimNode:
         if self.rover.state.t >= self.status_stop_s:
             return
         with self._lock:
-            if self.watchdog_tripped:
+            if self.reported_state is not None:
+                state = self.reported_state
+            elif self.watchdog_tripped or self.reported_flags:
                 state = VehicleState.STOPPED
             elif self._last_setpoint_t is None:
                 state = VehicleState.READY
@@ -184,9 +193,8 @@ class CanSimNode:
                 "State": int(state),
                 "SetpointTimeout": int(self.watchdog_tripped),
                 "WheelLimit": int(self.rover.wheels_saturated),
-                "MotorFault": 0,
-                "EmergencyStop": 0,
-                "LocalisationLost": 0,
+                **{flag: 0 for flag in ("MotorFault", "EmergencyStop", "LocalisationLost")},
+                **dict.fromkeys(self.reported_flags, 1),
             }
         counter = self._counters_out.next(FrameKind.VEHICLE_STATUS)
         self._send(self.codec.encode(FrameKind.VEHICLE_STATUS, signals, counter))
@@ -243,6 +251,10 @@ class CanSimNode:
                 return
             if decoded.kind is FrameKind.WHEEL_SETPOINT:
                 wheels = WheelSpeeds(decoded.signals["Left"], decoded.signals["Right"])
+                if self.reported_flags or self.reported_state is VehicleState.FAULT:
+                    self.rover.stop()  # stopped by its own fault: setpoints do nothing
+                    self.setpoints_ignored += 1
+                    return
                 self.rover.command(wheels)
                 self.last_setpoint = wheels
                 self._last_setpoint_t = self.rover.state.t

@@ -98,6 +98,20 @@ class MavlinkVehicleParams:
         -1.0, unit="s", ge=-1.0, le=1e6, description="fault: stop the pose streams here"
     )
     pose_dropout_s: float = param(0.0, unit="s", ge=0.0, le=1e6, description="for this long")
+    operator_mode_at_s: float = param(
+        -1.0,
+        unit="s",
+        ge=-1.0,
+        le=1e6,
+        description="the operator switches to operator_mode at this time; -1: never",
+    )
+    operator_mode: str = param("HOLD", choices=SUPPORTED_MODES, description="... to this mode")
+    operator_guided_at_s: float = param(
+        -1.0, unit="s", ge=-1.0, le=1e6, description="the operator switches back to GUIDED here"
+    )
+    operator_disarm_at_s: float = param(
+        -1.0, unit="s", ge=-1.0, le=1e6, description="the operator disarms here; -1: never"
+    )
 
 
 @dataclass(frozen=True, slots=True)

@@ -31,6 +31,7 @@ import logging
 import math
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 from rover_driver.control.kinematics import body_twist, twist_to_wheels
@@ -89,6 +90,8 @@ class MavlinkSimVehicle:
         self._next_due: dict[int, float] = {}
         self._last_setpoint_t: float | None = None
         self._last_heartbeat_wall = -math.inf
+        self._heartbeat_interval_s = 1.0  # ArduPilot's default; SET_MESSAGE_INTERVAL changes it
+        self._operator_done: set[str] = set()
         self._last_statustext: dict[str, float] = {}
         self._lock = threading.Condition()
         self._receiver: ReceiveLoop[Any] = ReceiveLoop(
@@ -126,11 +129,40 @@ class MavlinkSimVehicle:
         with self._lock:
             self.rover.advance(dt)
             self._guided_timeout()
+        self._operator()
+
+    def operator_switch(self, mode: str | None = None, *, armed: bool | None = None) -> None:
+        """What an operator's RC switch or ground station does: change the mode (the
+        rover stops unless it is GUIDED) and/or disarm, told at once in a HEARTBEAT."""
+        with self._lock:
+            if mode is not None:
+                self.mode = ROVER_MODES[mode]
+                self._last_setpoint_t = None
+            if armed is not None:
+                self.armed = armed
+            if self.mode != ROVER_MODES["GUIDED"] or not self.armed:
+                self.rover.stop()
+                self.last_command = Twist(0.0, 0.0)
+        log.info("sim MAVLink: operator: mode %s, %s", mode, "armed" if self.armed else "disarmed")
+        self._send_heartbeat()
+
+    def _operator(self) -> None:
+        """The scripted operator of ``[simulator.mavlink]`` (``operator_*`` keys)."""
+        p, t = self.params, self.rover.state.t
+        steps: tuple[tuple[str, float, Callable[[], None]], ...] = (
+            ("mode", p.operator_mode_at_s, lambda: self.operator_switch(p.operator_mode)),
+            ("guided", p.operator_guided_at_s, lambda: self.operator_switch("GUIDED")),
+            ("disarm", p.operator_disarm_at_s, lambda: self.operator_switch(armed=False)),
+        )
+        for name, at_s, act in steps:
+            if 0.0 <= at_s <= t and name not in self._operator_done:
+                self._operator_done.add(name)
+                act()
 
     def publish_due(self) -> None:
         """Heartbeat (1 Hz wall clock) and the streams that are due at simulation time."""
         now_wall = time.monotonic()
-        if now_wall - self._last_heartbeat_wall >= 1.0:
+        if now_wall - self._last_heartbeat_wall >= self._heartbeat_interval_s:
             self._last_heartbeat_wall = now_wall
             self._send_heartbeat()
         if self.lockstep_dt_s is not None:
@@ -321,6 +353,9 @@ class MavlinkSimVehicle:
             self._ack(command, mavlink.MAV_RESULT_UNSUPPORTED)
 
     def _set_interval(self, message_id: int, interval_us: float) -> int:
+        if message_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            self._heartbeat_interval_s = 1.0 if interval_us <= 0 else max(interval_us * 1e-6, 0.02)
+            return int(mavlink.MAV_RESULT_ACCEPTED)
         if message_id not in _STREAMABLE:
             return int(mavlink.MAV_RESULT_UNSUPPORTED)
         if interval_us < 0:

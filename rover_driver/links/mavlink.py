@@ -75,6 +75,14 @@ class MavlinkLinkParams:
     connect_timeout_s: float = param(
         10.0, unit="s", gt=0.0, le=600.0, description="wait this long for the first heartbeat"
     )
+    heartbeat_rate_hz: float = param(
+        10.0,
+        unit="Hz",
+        ge=1.0,
+        le=50.0,
+        description="HEARTBEAT rate to ask for (SET_MESSAGE_INTERVAL): how soon a mode change "
+        "or disarm is seen; a refusal keeps the vehicle's own (1 Hz)",
+    )
     heartbeat_timeout_s: float = param(
         3.0, unit="s", gt=0.0, le=60.0, description="vehicle heartbeat older than this: unhealthy"
     )

@@ -135,6 +135,7 @@ class MavlinkLink(LinkBase):
         self._receiver.start()  # the vehicle's answers are needed before open() returns
         try:
             self._wait_for_vehicle()
+            self._request_heartbeat_rate()
             self._request_pose_streams()
             if p.set_guided:
                 self.set_mode("GUIDED")
@@ -313,6 +314,26 @@ class MavlinkLink(LinkBase):
             )
         if not ok:
             raise LinkError(f"the vehicle acknowledged {what} but its heartbeat never showed it")
+
+    def _request_heartbeat_rate(self) -> None:
+        """Ask for HEARTBEAT at ``heartbeat_rate_hz``: the obedience monitor sees a mode
+        switch or a disarm only in the next heartbeat (1 Hz by default). Best effort: a
+        refusal or no answer keeps the vehicle's rate, with a warning."""
+        rate = self.params.heartbeat_rate_hz
+        try:
+            result = self.command_long(
+                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_HEARTBEAT, 1e6 / rate
+            )
+        except LinkError as exc:
+            result = None
+            log.warning("HEARTBEAT rate request unanswered (%s)", exc)
+        if result == mavlink.MAV_RESULT_ACCEPTED:
+            self._granted_hz["HEARTBEAT"] = rate
+        else:
+            log.warning(
+                "the vehicle keeps its own HEARTBEAT rate: a mode change may take up to its "
+                "period to be seen"
+            )
 
     def _request_pose_streams(self) -> None:
         for message_id in _POSE_MESSAGES[self.params.pose_source]:

@@ -52,7 +52,11 @@ def test_stream_rates_fall_back_to_what_the_vehicle_grants(tmp_path: Path) -> No
         MavlinkLink(_params(sim.port, pose_rate_hz=100)) as link,
     ):
         # 100 Hz refused, 50 Hz refused, 25 Hz granted
-        assert link.stream_rates() == {"LOCAL_POSITION_NED": 25.0, "ATTITUDE": 25.0}
+        assert link.stream_rates() == {
+            "HEARTBEAT": 10.0,
+            "LOCAL_POSITION_NED": 25.0,
+            "ATTITUDE": 25.0,
+        }
         assert any("faster than 30 Hz refused" in text for text in link.statustexts())
 
 
@@ -61,7 +65,11 @@ def test_a_rate_the_vehicle_allows_is_granted_as_asked(tmp_path: Path) -> None:
         mavlink_sim(tmp_path / "sim.log") as sim,
         MavlinkLink(_params(sim.port, pose_rate_hz=20)) as link,
     ):
-        assert link.stream_rates() == {"LOCAL_POSITION_NED": 20.0, "ATTITUDE": 20.0}
+        assert link.stream_rates() == {
+            "HEARTBEAT": 10.0,
+            "LOCAL_POSITION_NED": 20.0,
+            "ATTITUDE": 20.0,
+        }
 
 
 def test_a_refused_arming_is_a_clear_error(tmp_path: Path) -> None:
@@ -98,7 +106,7 @@ def test_odometry_is_a_pose_source_too(tmp_path: Path) -> None:
     ):
         pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
         assert (pose.x, pose.y, pose.theta) == pytest.approx((1.5, -2.0, 0.5), abs=1e-6)
-        assert link.stream_rates() == {"ODOMETRY": 50.0}
+        assert link.stream_rates() == {"HEARTBEAT": 10.0, "ODOMETRY": 50.0}
 
 
 def test_setpoints_move_the_plant_as_turn_rate_and_speed(tmp_path: Path) -> None:
