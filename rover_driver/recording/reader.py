@@ -42,6 +42,7 @@ class LogContents:
     logs: list[tuple[int, str, str]] = field(default_factory=list)  # (log_time_ns, level, text)
     wire: list[tuple[int, str, dict[str, Any]]] = field(default_factory=list)
     last_health: dict[str, Any] = field(default_factory=dict)  # the last /rover/health record
+    last_health_ns: int | None = None  # ... and its log time
     first_ns: int | None = None
     last_ns: int | None = None
 
@@ -113,6 +114,7 @@ def _take_message(contents: LogContents, channel: Channel, message: Message, wir
         contents.control_ns.append(ns)
     elif topic == topics.HEALTH:
         contents.last_health = json.loads(message.data)
+        contents.last_health_ns = ns
     elif topic == topics.LOG:
         entry = Log()
         entry.ParseFromString(message.data)

@@ -1,0 +1,180 @@
+"""Every way ``rover-driver run`` can exit sends the vehicle a stop first.
+
+The service runs as its own process (``python -m rover_driver run``), driving the simulated
+ArduPilot Rover, which listens in this process on UDP 127.0.0.1 and keeps every setpoint it
+is sent. Each test ends the run another way — SIGHUP (a dropped SSH session), SIGTERM,
+SIGINT, a closed stdout/stderr pipe, an unexpected exception inside the loop — and checks
+that the last setpoint the vehicle saw is zero.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+from rover_driver.recording.reader import read_log
+from rover_driver.types import Pose2D
+from sim_bridge.mavlink_node import MavlinkSimVehicle
+from sim_bridge.plant import PlantParams, SimulatedRover
+from sim_bridge.process import free_udp_port
+from sim_bridge.runner import RealTimeRunner
+
+TIMEOUT_S = 20.0
+
+
+@dataclass
+class Vehicle:
+    sim: MavlinkSimVehicle
+    port: int
+    setpoints: list[tuple[float, float]]  # (vx, yaw rate) of every setpoint received
+
+    def wait_until_driving(self) -> None:
+        deadline = time.monotonic() + TIMEOUT_S
+        while not any(vx > 0.1 for vx, _ in self.setpoints):
+            assert time.monotonic() < deadline, "the driver never started driving"
+            time.sleep(0.02)
+
+
+@pytest.fixture
+def vehicle() -> Iterator[Vehicle]:
+    port = free_udp_port()
+    sim = MavlinkSimVehicle(
+        SimulatedRover(PlantParams(), Pose2D(0.0, 0.0, 0.0, 0.0)), f"udpout:127.0.0.1:{port}"
+    )
+    setpoints: list[tuple[float, float]] = []
+    handle = sim._on_setpoint
+
+    def keep(msg: Any) -> None:
+        setpoints.append((float(msg.vx), float(msg.yaw_rate)))
+        handle(msg)
+
+    sim._on_setpoint = keep  # type: ignore[method-assign]
+    sim.open()
+    with RealTimeRunner(sim, step_s=0.002):
+        yield Vehicle(sim, port, setpoints)
+    sim.close()
+
+
+def _config(tmp_path: Path, port: int, duration_s: float) -> Path:
+    path = tmp_path / "run.toml"
+    path.write_text(
+        textwrap.dedent(
+            f"""
+            [service]
+            rate_hz = 50
+            [trajectory]
+            name = "line"
+            duration_s = {duration_s}
+            [recording]
+            directory = "{tmp_path / "logs"}"
+            [link]
+            kind = "mavlink"
+            [link.mavlink]
+            connect = "udpin:127.0.0.1:{port}"
+            set_guided = true
+            arm = true
+            """
+        )
+    )
+    return path
+
+
+def _driver(*args: str, **popen: Any) -> subprocess.Popen[str]:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen(
+        [sys.executable, *args], text=True, env=env, **{"stderr": subprocess.PIPE, **popen}
+    )
+
+
+def _last_setpoint_is_zero(vehicle: Vehicle) -> None:
+    time.sleep(0.2)  # anything still in flight arrives
+    assert vehicle.setpoints[-1] == (0.0, 0.0), vehicle.setpoints[-5:]
+
+
+@pytest.mark.parametrize("signum", [signal.SIGHUP, signal.SIGTERM, signal.SIGINT])
+def test_a_stop_signal_brakes_sends_zero_and_exits_0(tmp_path, vehicle, signum) -> None:
+    config = _config(tmp_path, vehicle.port, duration_s=30)
+    driver = _driver("-m", "rover_driver", "run", "--config", str(config), "--quiet")
+    try:
+        vehicle.wait_until_driving()
+        driver.send_signal(signum)
+        _, err = driver.communicate(timeout=TIMEOUT_S)
+    finally:
+        driver.kill()
+    assert driver.returncode == 0, err
+    assert f"{signal.Signals(signum).name}: stopping" in err
+    _last_setpoint_is_zero(vehicle)
+    # the log's last health record is written as the run ends, not up to a second before
+    log = read_log(next((tmp_path / "logs").glob("*.mcap")))
+    assert log.control[-1].state == "FINISHED"
+    assert log.last_health_ns is not None and log.last_health_ns >= log.control_ns[-1]
+    assert log.last_health["frames_sent"] > 0
+
+
+def test_a_closed_output_pipe_does_not_stop_the_run_and_it_ends_with_zero(
+    tmp_path, vehicle
+) -> None:
+    """``rover-driver run ... 2>&1 | head -1``: stdout and stderr go to a pipe closed early."""
+    config = _config(tmp_path, vehicle.port, duration_s=3)
+    driver = _driver(
+        "-m",
+        "rover_driver",
+        "run",
+        "--config",
+        str(config),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+    )
+    try:
+        assert driver.stdout is not None
+        driver.stdout.readline()  # head -1
+        driver.stdout.close()
+        driver.wait(timeout=TIMEOUT_S)
+    finally:
+        driver.kill()
+    assert driver.returncode == 0
+    driving = [vx for vx, _ in vehicle.setpoints if vx > 0.1]
+    assert len(driving) > 100  # the whole 3 s at 50 Hz went on after the pipe closed
+    _last_setpoint_is_zero(vehicle)
+
+
+def test_an_exception_inside_the_loop_sends_zero_and_exits_1(tmp_path, vehicle) -> None:
+    config = _config(tmp_path, vehicle.port, duration_s=30)
+    inject = textwrap.dedent(
+        f"""
+        import sys, time
+        from rover_driver.cli import main
+        from rover_driver.service import Service
+
+        step, started = Service._step, []
+
+        def failing_step(self, now, loop_dt_s):
+            row = step(self, now, loop_dt_s)
+            if row.tracked:
+                started.append(now)
+                if now - started[0] > 1.0:
+                    raise ZeroDivisionError("injected")
+            return row
+
+        Service._step = failing_step
+        sys.exit(main(["run", "--config", {str(config)!r}, "--quiet"]))
+        """
+    )
+    driver = _driver("-c", inject)
+    try:
+        _, err = driver.communicate(timeout=TIMEOUT_S)
+    finally:
+        driver.kill()
+    assert driver.returncode == 1, err
+    assert "sending zero setpoints" in err and "ZeroDivisionError: injected" in err
+    assert "Traceback" not in err
+    _last_setpoint_is_zero(vehicle)
