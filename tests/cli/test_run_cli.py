@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 import rover_driver.app.stack
 from rover_driver.cli import main
+from rover_driver.links.signing import load_signing_key
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -123,3 +124,74 @@ def test_run_says_where_its_log_went(tmp_path: Path, capsys) -> None:
     assert main([*argv, "--quiet"]) == 0
     out = capsys.readouterr().out
     assert f"MCAP log written to {tmp_path}" in out
+
+
+# --- check-config catches what used to fail only at run time, or never ---------------
+
+
+def _write(path: Path, text: str, mode: int = 0o600) -> Path:
+    path.write_text(text)
+    path.chmod(mode)
+    return path
+
+
+def test_check_config_rejects_waypoints_outside_the_workspace(tmp_path: Path, capsys) -> None:
+    """Before: waypoints of 1e300 m passed check-config, and the run flip-flopped forever."""
+    _write(tmp_path / "route.csv", "t_s,x_m,y_m\n0,0,0\n10,1e300,0\n")
+    config = _write(
+        tmp_path / "far.toml",
+        "[trajectory]\nname='waypoints'\n[trajectory.waypoints]\nfile='route.csv'\n",
+    )
+    assert main(["check-config", str(config)]) == 1
+    err = capsys.readouterr().err
+    assert f"error: {config}: [trajectory] the reference at t = 0.05 s is (7.475e+295, 0) m" in err
+    assert "outside [trajectory] workspace_m = 2000" in err
+
+
+def test_check_config_rejects_a_reference_just_outside_a_smaller_workspace(
+    tmp_path: Path, capsys
+) -> None:
+    # the default circle: radius 2 m about (0, 2), 0.5 m/s; 4 m from the origin at 4π s
+    config = _write(
+        tmp_path / "c.toml",
+        "[trajectory]\nname='circle'\nduration_s=20\nworkspace_m=3.9\n",
+    )
+    assert main(["check-config", str(config)]) == 1
+    assert "outside [trajectory] workspace_m = 3.9" in capsys.readouterr().err
+    assert main(["check-config", str(config), "--set", "trajectory.workspace_m=4.1"]) == 0
+
+
+@pytest.mark.parametrize(
+    ("content", "mode", "message"),
+    [
+        (None, 0o600, "cannot read the MAVLink signing key: No such file or directory"),
+        ("correct horse", 0o644, "accessible by group or others (mode -rw-r--r--); chmod 600"),
+        ("", 0o600, "the MAVLink signing key file is empty"),
+        (bytes([0xA3, 0x17, 0xFE]) * 11, 0o600, "is not text; it must hold 64 hexadecimal"),
+        ("0x" + "ab" * 31, 0o600, "starts with 0x but is not 64 hexadecimal digits"),
+    ],
+)
+def test_check_config_checks_the_signing_key_file_without_quoting_it(
+    tmp_path: Path, capsys, content, mode, message
+) -> None:
+    key = tmp_path / "rover.key"
+    if content is not None:
+        key.write_bytes(content if isinstance(content, bytes) else content.encode())
+        key.chmod(mode)
+    config = _write(
+        tmp_path / "m.toml",
+        f"[link]\nkind='mavlink'\n[link.mavlink]\nsigning_key_file='{key}'\n",
+    )
+    assert main(["check-config", str(config)]) == 1
+    err = capsys.readouterr().err
+    assert f"[link.mavlink] signing_key_file = {key}: " in err and message in err
+    assert "0xa3" not in err.lower() and "correct horse" not in err and "abab" not in err
+
+
+def test_a_0x_prefixed_hex_key_is_the_hex_key(tmp_path: Path, capsys) -> None:
+    key = _write(tmp_path / "hex.key", "0x" + "ab" * 32 + "\n")
+    assert load_signing_key(key) == bytes([0xAB]) * 32
+    config = _write(
+        tmp_path / "m.toml", f"[link]\nkind='mavlink'\n[link.mavlink]\nsigning_key_file='{key}'\n"
+    )
+    assert main(["check-config", str(config)]) == 0
