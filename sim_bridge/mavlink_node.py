@@ -133,7 +133,8 @@ class MavlinkSimVehicle:
 
     def operator_switch(self, mode: str | None = None, *, armed: bool | None = None) -> None:
         """What an operator's RC switch or ground station does: change the mode (the
-        rover stops unless it is GUIDED) and/or disarm, told at once in a HEARTBEAT."""
+        rover stops unless it is GUIDED) and/or disarm. The driver learns of it from the next
+        scheduled HEARTBEAT (1 Hz, or the rate it asked for)."""
         with self._lock:
             if mode is not None:
                 self.mode = ROVER_MODES[mode]
@@ -144,7 +145,6 @@ class MavlinkSimVehicle:
                 self.rover.stop()
                 self.last_command = Twist(0.0, 0.0)
         log.info("sim MAVLink: operator: mode %s, %s", mode, "armed" if self.armed else "disarmed")
-        self._send_heartbeat()
 
     def _operator(self) -> None:
         """The scripted operator of ``[simulator.mavlink]`` (``operator_*`` keys)."""
