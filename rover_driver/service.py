@@ -521,8 +521,9 @@ class Service:
         self._maybe_reconnect(now)
         if self._state is not DriverState.FAILSAFE:
             return
-        since = self._state_since if self._episode_since_s is None else self._episode_since_s
-        if now - since > self.params.resume_timeout_s:
+        episode_since = self._episode_since_s  # set by every failsafe
+        assert episode_since is not None
+        if now - episode_since > self.params.resume_timeout_s:
             self._result.reason = ExitReason.FAILSAFE_STOP
             self._enter(
                 DriverState.FINISHED,

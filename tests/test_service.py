@@ -443,18 +443,20 @@ class FarAway:
 
 def test_a_reference_the_controller_always_rejects_is_reported_once_and_ends_with_exit_4() -> None:
     """Before: it flipped TRACKING ↔ FAILSAFE every period (122,249 failsafes in 60 s)."""
-    params = ServiceParams(rate_hz=RATE_HZ, pose_timeout_s=0.25, resume_timeout_s=5.0)
+    params = ServiceParams(rate_hz=RATE_HZ, pose_timeout_s=0.25, resume_timeout_s=10.0)
     service, _, recorder = _service(
         on_the_line, duration_s=60.0, params=params, trajectory=FarAway()
     )
     result = service.run()
     assert result.reason is ExitReason.FAILSAFE_STOP
-    # holdoff 0, 0.25, 0.5, 1, 2 s before each retry: failsafes at 0, 0.1, 0.4, 0.9, 1.9 and
-    # 3.9 s; 5 s after the first, the episode ends the run
-    assert result.stats.failsafes == 6
+    # holdoff 0, 0.25, 0.5, 1, 2, 2, ... s before each retry: the failsafes come at 0, 0.1,
+    # 0.4, 0.9, 1.9, 3.9, 5.9, 7.9 and 9.9 s; 10 s after the first, the episode ends the run
+    tries = [p.t for p in recorder.periods if p.tracked]  # each ends in FAILSAFE at once
+    assert tries == pytest.approx([0.0, 0.1, 0.4, 0.9, 1.9, 3.9, 5.9, 7.9, 9.9])
+    assert result.stats.failsafes == 9
     warnings = [e for e in recorder.events if "-> FAILSAFE" in e]
     assert warnings == ["TRACKING -> FAILSAFE: the controller rejected the pose or reference"]
-    assert result.transitions[-1][:2] == (pytest.approx(5.1), DriverState.FINISHED)
+    assert result.transitions[-1][:2] == (pytest.approx(10.1), DriverState.FINISHED)
 
 
 def test_the_run_time_limit_ends_a_run_stuck_in_failsafe() -> None:
@@ -566,3 +568,78 @@ def test_a_pose_triggered_loop_honours_its_maximum_rate_under_a_pose_flood() -> 
     assert poses > 3 * len(link.sent)  # far more poses came than periods ran
     # never two periods closer than 1/50 s: at most 50 a second, whatever the machine
     assert len(link.sent) <= 50.0 * elapsed_s + 1
+
+
+def test_a_failsafe_in_a_new_episode_is_reported_again_even_for_the_same_reason() -> None:
+    def pose_at(now: float) -> Pose2D | None:  # dropouts at 0.5-0.8 s and 2.2-2.5 s
+        return None if 0.5 <= now < 0.8 or 2.2 <= now < 2.5 else on_the_line(now)
+
+    service, _, recorder = _service(pose_at, duration_s=4.0)
+    result = service.run()
+    warnings = [e for e in recorder.events if "-> FAILSAFE" in e]
+    assert warnings == ["TRACKING -> FAILSAFE: pose 0.300 s old (limit 0.25 s)"] * 2
+    assert result.stats.failsafes == 2 and result.reason is ExitReason.FINISHED
+
+
+def test_a_vehicle_that_stops_obeying_after_a_failsafe_counts_as_a_second_failsafe() -> None:
+    service, link, _ = _service(lambda now: None if 0.5 <= now < 0.8 else on_the_line(now))
+    link.disobeying_between = (1.5, math.inf)
+    result = service.run()
+    assert result.stats.failsafes == 2 and result.reason is ExitReason.FAILSAFE_STOP
+
+
+class WheelLink(ScriptedLink):
+    command_type = WheelSpeeds
+
+
+def test_the_emergency_stop_sends_the_links_own_zero_and_tells_the_vehicle_once() -> None:
+    def pose_at(now: float) -> Pose2D:
+        if now >= 1.0:
+            raise RuntimeError  # no message: the reason is the type alone
+        return on_the_line(now)
+
+    clock = LockStepClock()
+    link = WheelLink(clock, pose_at)
+    recorder = Recorder()
+    service = Service(
+        link,
+        Line(speed_mps=1.0),
+        3.0,
+        controller=ControllerParams(),
+        vehicle=FAST_VEHICLE,
+        params=ServiceParams(rate_hz=RATE_HZ, pose_timeout_s=0.25),
+        clock=clock,
+        hooks=Hooks(link),
+        recorder=recorder,
+    )
+    with pytest.raises(RuntimeError):
+        service.run()
+    assert [cmd for _, cmd in link.sent[-5:]] == [WheelSpeeds(0.0, 0.0)] * 5
+    assert link.statuses[-1] is DriverState.FAILSAFE
+    assert link.statuses.count(DriverState.FAILSAFE) == 1
+    assert recorder.events[-1] == "emergency stop: RuntimeError"
+    assert service._result.stats.failsafes == 1
+
+
+def test_the_emergency_stop_goes_on_when_a_send_fails() -> None:
+    def pose_at(now: float) -> Pose2D:
+        if now >= 1.0:
+            raise RuntimeError("boom")
+        return on_the_line(now)
+
+    service, link, _ = _service(pose_at)
+    send = link._send_command
+    failing = {"on": False}
+
+    def flaky(command) -> None:
+        if failing["on"]:
+            failing["on"] = False  # every other emergency send fails
+            raise LinkError("bus off for a moment")
+        failing["on"] = service._result.stats.periods >= 10
+        send(command)
+
+    link._send_command = flaky
+    with pytest.raises(RuntimeError, match="boom"):
+        service.run()
+    tail = [cmd for t, cmd in link.sent if t >= 1.0]
+    assert tail == [Twist(0.0, 0.0)] * 3  # tries 1, 3 and 5 of the five went through

@@ -194,7 +194,7 @@ def test_a_pose_stamped_nine_seconds_ahead_cannot_finish_the_run_early(drive) ->
     assert run.result.reason is ExitReason.FINISHED
     tracked = [row for row in run.rows if row.tracked]
     assert tracked[-1].trajectory_t == pytest.approx(5.0, abs=0.1)
-    elapsed = tracked[-1].t - tracked[0].t
-    assert elapsed == pytest.approx(5.0, abs=0.2)  # the run took its whole 5 s
+    # the run took its whole 5 s (more if a late pose paused the trajectory's clock)
+    assert tracked[-1].t - tracked[0].t >= 4.9
     assert run.rejected.get("clock_skew", 0) >= 1
     assert all(math.isfinite(row.v) and abs(row.v) <= 1.0 for row in run.rows)

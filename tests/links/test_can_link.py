@@ -15,7 +15,7 @@ from rover_driver.errors import ConfigError, LinkError
 from rover_driver.links.base import LINK_KINDS, LinkSetup, link_class, make_link
 from rover_driver.links.can import CanLinkParams
 from rover_driver.links.can_codec import CanFrame, FrameKind, RoverCanCodec
-from rover_driver.links.can_link import CanLink
+from rover_driver.links.can_link import CanLink, _TimeUnwrapper
 from rover_driver.types import DriverState, Pose2D, Twist, WheelSpeeds
 from sim_bridge.can_node import CanSimNode
 from sim_bridge.config import CanNodeParams
@@ -229,3 +229,55 @@ def test_an_empty_interface_and_channel_come_from_python_can_config(monkeypatch)
     ):
         node.publish_pose()
         assert link.wait_for_pose(-math.inf, TIMEOUT_S).pose.t == pytest.approx(3.0)
+
+
+# --- the MeasTime unwrap and the wheel-feedback check, on a clock the test holds -------
+
+
+def test_the_unwrap_follows_the_time_predicted_from_the_last_accepted_pose() -> None:
+    unwrap = _TimeUnwrapper()
+    assert unwrap.seconds(1_000_000, local_s=5.0) == 1.0  # nothing accepted yet: as it is
+    unwrap.accepted(4294.0, local_s=100.0)  # just before the 4294.967296 s wrap
+    assert unwrap.seconds(32_704, local_s=101.0) == pytest.approx(4295.0)  # after it
+    assert unwrap.seconds(4_294_000_000, local_s=100.1) == pytest.approx(4294.0)  # before it
+
+
+def _feedback_link(channel: str, now: list[float]):
+    params = CanLinkParams(interface="virtual", channel=channel)
+    link = CanLink(params, LinkSetup(clock=lambda: now[0], receive="poll"))
+    link.open()
+    return link
+
+
+@pytest.mark.parametrize(
+    ("measured", "times", "impersonated"),
+    [
+        # setpoint 10 rad/s: tolerance 3 + 0.3 × 10 = 6 rad/s
+        ((16.0, 10.0), (0.0, 0.25, 0.5, 0.75), False),  # at the edge: no contradiction
+        ((16.1, 10.0), (0.0, 0.25, 0.5), True),  # beyond it for exactly the 0.5 s window
+        ((16.1, 10.0), (0.0, 0.25, 0.49), False),  # ... not quite long enough
+        ((10.0, 3.9), (0.0, 0.25, 0.5), True),  # either wheel
+    ],
+)
+def test_wheel_feedback_against_the_setpoint(measured, times, impersonated) -> None:
+    channel = f"feedback-{measured}-{times[-1]}"
+    now = [0.0]
+    link = _feedback_link(channel, now)
+    vehicle = can.Bus(interface="virtual", channel=channel)
+    codec = RoverCanCodec()
+    try:
+        link.send(WheelSpeeds(10.0, 10.0))
+        for counter, t in enumerate(times):
+            now[0] = t
+            signals = {"Left": measured[0], "Right": measured[1]}
+            vehicle.send(as_message(codec.encode(FrameKind.WHEEL_FEEDBACK, signals, counter)))
+            link.poll()
+        said = link.disobedience()
+    finally:
+        vehicle.shutdown()
+        link.close()
+    if impersonated:
+        assert said.startswith("impersonation: wheels at (") and "for 0.5 s" in said
+        assert link.health().rejected["impersonation"] == 1
+    else:
+        assert said == ""

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from rover_driver.errors import LinkError
 from rover_driver.links.mavlink import MavlinkLinkParams
-from rover_driver.links.mavlink_adapter import MavlinkConnection
+from rover_driver.links.mavlink_adapter import ROVER_MODES, MavlinkConnection, mavlink
 from rover_driver.links.mavlink_link import MavlinkLink
 from rover_driver.types import Twist, WheelSpeeds
 from sim_bridge.process import free_udp_port, mavlink_sim
@@ -184,3 +184,35 @@ def test_the_link_sends_twists_only(tmp_path: Path) -> None:
         pytest.raises(LinkError, match="sends Twist, not WheelSpeeds"),
     ):
         link.send(WheelSpeeds(1.0, 1.0))
+
+
+class _Heartbeat:
+    """What the link reads of a HEARTBEAT."""
+
+    def __init__(self, mode: str, armed: bool) -> None:
+        self.custom_mode = ROVER_MODES[mode]
+        self.base_mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+            mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+        )
+
+
+@pytest.mark.parametrize(
+    ("mode", "armed", "disobedience"),
+    [
+        ("GUIDED", True, ""),
+        ("HOLD", True, "vehicle in HOLD, not GUIDED"),
+        ("MANUAL", True, "vehicle in MANUAL, not GUIDED"),
+        ("RTL", False, "vehicle in RTL, not GUIDED"),
+        ("GUIDED", False, "vehicle disarmed"),
+    ],
+)
+def test_the_obedience_monitor_reads_mode_and_arming_from_the_heartbeat(
+    mode: str, armed: bool, disobedience: str
+) -> None:
+    link = MavlinkLink(_params(14550))
+    assert link.disobedience() == ""  # no heartbeat yet: that is the link's own problem
+    link._on_heartbeat(_Heartbeat(mode, armed))
+    assert link.disobedience() == disobedience
+    health = link.health()
+    assert health.obeying is (not disobedience)
+    assert not health.healthy and health.detail == disobedience  # (never opened, too)

@@ -127,3 +127,33 @@ def test_turning_faster_than_possible_is_a_teleport() -> None:
 def test_non_finite_poses_and_receive_times_are_rejected() -> None:
     assert _gate().check(Pose2D(0.0, math.nan, 0.0, 0.0), 0.0) == "non_finite"
     assert _gate().check(_still(math.inf), 0.0) == "non_finite"
+
+
+def test_a_teleport_sideways_is_a_teleport_too() -> None:
+    gate = _gate()
+    assert gate.check(_still(0.0), 0.0) is None
+    assert gate.check(Pose2D(0.1, 0.0, 50.0, 0.0), 0.1) == "teleport"
+
+
+def test_the_skew_allowance_grows_with_the_time_since_the_last_pose_not_the_clock_reading() -> None:
+    gate = _gate()
+    assert gate.check(_still(0.0), 1000.0) is None
+    # 10 ms later a pose 0.26 s late: more than 0.25 s + 1 ms/s × 0.01 s
+    assert gate.check(_still(0.01), 1000.27) == "clock_skew"
+
+
+def test_the_learned_offset_creeps_up_no_faster_than_the_drift_rate() -> None:
+    gate = _gate()
+    assert gate.check(_still(0.0), 1000.0) is None
+    # the latency grows 0.1 s per 0.1 s: within the skew at first, then past it, because the
+    # offset may follow only at 1 ms/s (the poses would be fine from each other)
+    verdicts = [gate.check(_still(0.1 * k), 1000.0 + 0.2 * k) for k in range(1, 5)]
+    assert verdicts == [None, None, "clock_skew", "clock_skew"]
+
+
+def test_after_a_rebase_the_next_pose_is_judged_from_the_newest_pose_of_the_track() -> None:
+    gate = _gate()
+    assert gate.check(_still(0.0), 0.0) is None
+    verdicts = [gate.check(_still(0.125 * k, 50.0), 0.125 * k) for k in range(1, 6)]
+    assert verdicts[-1] == REBASED  # the newest pose of the track was at 0.625 s
+    assert gate.check(_still(0.6, 50.0), 0.7) == "time_backwards"
