@@ -6,29 +6,44 @@ overrun and the loop skips to the next one instead of bursting):
 1. take the latest pose from the link (never blocks) and the link's health;
 2. decide the state (below);
 3. run the period through the :class:`~rover_driver.control.cycle.ControlCycle`: while
-   tracking, the reference at the pose's trajectory time, the controller stepped with the
+   tracking, the reference at the trajectory's time, the controller stepped with the
    elapsed measurement time and the limiter with the elapsed loop time; otherwise a stop
    within the limits;
 4. send the command (wheel speeds on CAN, (v, ω) on MAVLink) and hand the period's
    :class:`~rover_driver.control.cycle.ControlRow` to the recorder.
 
 With ``trigger = "pose"`` the loop instead runs as soon as a new pose arrives (and at
-least every 1/rate_hz without one), which removes the wait for the next tick from the
+least every 1/rate_hz without one, at most ``max_trigger_rate_hz`` times a second), which
+removes the wait for the next tick from the
 pose-to-setpoint latency; there is no fixed schedule then, and no overruns are counted.
 
 States (:class:`~rover_driver.types.DriverState`): WAITING_FOR_LINK (opening the link,
 retried every second for ``link_timeout_s``) → WAITING_FOR_POSE (zero setpoints until a
-fresh valid pose, for at most ``pose_wait_timeout_s``) → TRACKING → FINISHED (the
-trajectory's duration is over: brake to zero, hold ``finish_hold_s``, exit). FAILSAFE is
-entered from TRACKING when the pose is older than ``pose_timeout_s``, the controller
-rejects it, or the link reports itself unhealthy (bus error, vehicle heartbeat lost): the
-command goes to zero at once, within the deceleration limits. With
-``resume_after_failsafe`` the run resumes when fresh poses return, the trajectory's clock
-having been paused meanwhile (the rover picks up where it stopped instead of racing to
-catch up), and ends with exit 4 when none came for ``resume_timeout_s``; without, the run
-ends with exit 4 as soon as the rover is stopped (zero command held ``finish_hold_s``).
+fresh valid pose from an obeying vehicle, for at most ``pose_wait_timeout_s``) → TRACKING →
+FINISHED (the trajectory's duration is over: brake to zero, hold ``finish_hold_s``, exit).
+
+The trajectory's clock is the service's own: the local receive time of the poses since
+tracking began (paused during failsafes), never the time a sender wrote on them.
+
+FAILSAFE is entered from TRACKING when the pose is older than ``pose_timeout_s``, the
+controller rejects it, or the link reports itself unhealthy (bus error, vehicle heartbeat
+lost, contested counters): the command goes to zero at once, within the deceleration
+limits. With ``resume_after_failsafe`` the run resumes when fresh poses return, the
+trajectory's clock having been paused meanwhile (the rover picks up where it stopped
+instead of racing to catch up); a failsafe *episode* lasts until tracking held
+``_STABLE_TRACKING_S``, retries within it wait 0.25–2 s, repeats are reported once, and the
+run ends with exit 4 when the episode lasted ``resume_timeout_s``. Without, the run ends with
+exit 4 as soon as the rover is stopped (zero command held ``finish_hold_s``).
+
+The obedience monitor (``link.disobedience()``: out of GUIDED, disarmed, a vehicle-reported
+fault or e-stop, impersonation) commands zero at once, without a ramp, and ends the run
+(exit 4) — or, with ``resume_when_obeyed``, is a failsafe that resumes once the vehicle
+obeys again. ``max_run_s`` bounds a run in every state (exit 4).
+
 Every transition is logged with its reason (a failsafe at WARNING). A stop request
-(SIGINT/SIGTERM/SIGHUP) brakes within the limits, sends zero setpoints and returns.
+(SIGINT/SIGTERM/SIGHUP) brakes within the limits, sends zero setpoints and returns; an
+exception anywhere in the loop sends zero setpoints (bounded, best effort), is recorded
+and propagates.
 """
 
 from __future__ import annotations

@@ -35,7 +35,7 @@ def read_with_progress(path: Path, *, wire: bool = False) -> LogContents:
 
 def _not_clean(contents: LogContents) -> str:
     if contents.closed_cleanly:
-        return "closed cleanly"
+        return "file closed cleanly"
     why = f": {contents.problem}" if contents.problem else ""
     return f"NOT closed cleanly (the recorder was killed?){why}; read up to the last chunk"
 
@@ -53,6 +53,13 @@ def add_info_arguments(parser: argparse.ArgumentParser) -> None:
 def run_info(args: argparse.Namespace) -> int:
     contents = read_with_progress(args.log)
     failsafes = [text for _, _, text in contents.logs if "-> FAILSAFE" in text]
+    # how the run ended: its last transition to FINISHED, or an emergency stop after it
+    endings = [
+        text
+        for _, _, text in contents.logs
+        if "-> FINISHED" in text or text.startswith("emergency stop")
+    ]
+    ended = endings[-1] if endings else "no end recorded (the run was killed?)"
     try:
         summary = summarize(contents.tracking_trace())
     except RecordingError:
@@ -65,6 +72,7 @@ def run_info(args: argparse.Namespace) -> int:
             "topics": dict(contents.counts),
             "schemas": contents.schemas,
             "failsafes": failsafes,
+            "ended": ended,
             "version": meta.get("version"),
             "tracking": None if summary is None else summary.as_dict(),
             "rejected": contents.last_health.get("rejected", {}),
@@ -81,6 +89,7 @@ def run_info(args: argparse.Namespace) -> int:
         print("tracking:")
         print(format_summary(summary))
     print(f"failsafes: {len(failsafes)}" + "".join(f"\n  {text}" for text in failsafes))
+    print(f"ended: {ended}")
     rejected = contents.last_health.get("rejected", {})
     print(
         "rejected by the link: "

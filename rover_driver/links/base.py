@@ -5,7 +5,11 @@ A link connects the driver to the vehicle. The control loop only ever calls the
 non-blocking methods of :class:`LinkBase`: :meth:`~LinkBase.latest_pose` (the newest valid
 pose and when it arrived), :meth:`~LinkBase.send` (a setpoint in the link's own command
 type: wheel speeds on CAN, a twist on MAVLink), :meth:`~LinkBase.send_status`,
-:meth:`~LinkBase.problem` / :meth:`~LinkBase.health` and :meth:`~LinkBase.close`.
+:meth:`~LinkBase.problem` (the transport's health), :meth:`~LinkBase.disobedience` (the
+obedience monitor: the vehicle out of GUIDED, disarmed, reporting a fault or e-stop, or
+driven by somebody else), :meth:`~LinkBase.health` and :meth:`~LinkBase.close`. Every pose
+passes the :class:`~rover_driver.links.pose_gate.PoseGate` (its time anchored to the local
+clock) before it reaches the slot.
 
 Shaped like python-can's ``BusABC``: the base class owns the receive loop
 (:class:`ReceiveLoop`: on its own thread, or drained by :meth:`LinkBase.poll` in lock-step

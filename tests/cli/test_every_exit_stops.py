@@ -178,3 +178,6 @@ def test_an_exception_inside_the_loop_sends_zero_and_exits_1(tmp_path, vehicle) 
     assert "sending zero setpoints" in err and "ZeroDivisionError: injected" in err
     assert "Traceback" not in err
     _last_setpoint_is_zero(vehicle)
+    log = read_log(next((tmp_path / "logs").glob("*.mcap")))
+    events = [(level, text) for _, level, text in log.logs]
+    assert log.closed_cleanly and ("error", "emergency stop: ZeroDivisionError: injected") in events

@@ -122,13 +122,15 @@ def test_info_and_plot_of_a_recorded_run(recorded, capsys, tmp_path: Path) -> No
     assert main(["info", str(path), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["closed_cleanly"] and info["failsafes"] == [] and info["rejected"] == {}
+    assert info["ended"].startswith("TRACKING -> FINISHED: trajectory done at t = ")
     assert info["topics"][topics.CONTROL] == result.stats.periods
     assert info["tracking"]["samples"] == 200
     assert info["tracking"]["rms_error_m"] == pytest.approx(
         result.tracking.summary().rms_error_m, rel=1e-12
     )
     assert main(["info", str(path)]) == 0
-    assert "closed cleanly" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "file closed cleanly" in out and "ended: TRACKING -> FINISHED: trajectory done" in out
     plot = tmp_path / "run.png"
     assert main(["plot", str(path), "-o", str(plot)]) == 0
     assert plot.read_bytes().startswith(PNG_MAGIC)
