@@ -91,6 +91,7 @@ class Recorder:
     def __init__(self) -> None:
         self.periods: list[ControlRow] = []
         self.events: list[str] = []
+        self.event_log: list[tuple[float, str, str]] = []  # (now_s, level, text)
         self.plans: list = []
         self.healths: list = []
         self.health_times: list[float] = []
@@ -101,6 +102,7 @@ class Recorder:
 
     def event(self, now_s: float, text: str, level: str = "info") -> None:
         self.events.append(text)
+        self.event_log.append((now_s, level, text))
 
     def plan(self, now_s, start, points) -> None:
         self.plans.append((start, points))
@@ -592,7 +594,9 @@ class WheelLink(ScriptedLink):
     command_type = WheelSpeeds
 
 
-def test_the_emergency_stop_sends_the_links_own_zero_and_tells_the_vehicle_once() -> None:
+def test_the_emergency_stop_sends_the_links_own_zero_and_tells_the_vehicle_once(
+    caplog,
+) -> None:
     def pose_at(now: float) -> Pose2D:
         if now >= 1.0:
             raise RuntimeError  # no message: the reason is the type alone
@@ -617,8 +621,30 @@ def test_the_emergency_stop_sends_the_links_own_zero_and_tells_the_vehicle_once(
     assert [cmd for _, cmd in link.sent[-5:]] == [WheelSpeeds(0.0, 0.0)] * 5
     assert link.statuses[-1] is DriverState.FAILSAFE
     assert link.statuses.count(DriverState.FAILSAFE) == 1
-    assert recorder.events[-1] == "emergency stop: RuntimeError"
+    assert recorder.event_log[-1] == (1.0, "error", "emergency stop: RuntimeError")
     assert service._result.stats.failsafes == 1
+    assert (
+        "the loop stopped on an unexpected error (RuntimeError): sending zero setpoints"
+        in caplog.messages
+    )
+
+
+def test_the_emergency_stop_survives_a_recorder_that_fails_too() -> None:
+    def pose_at(now: float) -> Pose2D:
+        if now >= 1.0:
+            raise RuntimeError("boom")
+        return on_the_line(now)
+
+    service, link, recorder = _service(pose_at)
+
+    def broken(now_s: float, text: str, level: str = "info") -> None:
+        if text.startswith("emergency"):
+            raise OSError("disk full")
+
+    recorder.event = broken
+    with pytest.raises(RuntimeError, match="boom"):  # the loop's error, not the recorder's
+        service.run()
+    assert [cmd for _, cmd in link.sent[-5:]] == [Twist(0.0, 0.0)] * 5
 
 
 def test_the_emergency_stop_goes_on_when_a_send_fails() -> None:

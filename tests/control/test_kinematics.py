@@ -120,14 +120,38 @@ def test_without_elapsed_time_the_command_does_not_change(dt: float) -> None:
 
 
 def test_a_rate_limited_corner_is_pulled_back_inside_the_wheel_limits() -> None:
-    # from (1.5, 0) asking (0, 3): per-axis steps give (1.3, 0.6), wheels (1.3 ± 0.15)/0.1
-    # = 14.5 / 11.5, inside; make the wheel limit tight so the corner is outside
-    tight = dataclasses.replace(VEHICLE, max_wheel_speed_radps=15.0)
-    limiter = CommandLimiter(tight)
-    limiter.reset(Twist(1.5, 0.0))
-    out = limiter.limit(Twist(0.0, 3.0), 0.1)
-    _assert_within_limits(out, tight)
-    assert out.twist.v < 1.5 and out.twist.omega > 0.0
+    # wheels of 0.1 m on a 0.5 m track, at most 10 rad/s (1 m/s); 0.1 m/s and 1 rad/s per step
+    vehicle = dataclasses.replace(
+        VEHICLE, max_wheel_speed_radps=10.0, max_decel_mps2=1.0, max_yaw_accel_radps2=10.0
+    )
+    limiter = CommandLimiter(vehicle)
+    limiter.reset(Twist(0.9, 0.0))  # both wheels at 9 rad/s
+    # asking (0.9, 2.0): the wheel stage scales it by 10/14 to (0.642857, 1.428571); the
+    # per-axis steps reach (0.8, 1.0), whose right wheel (0.8 + 0.25)/0.1 = 10.5 breaks the
+    # limit; pulled back 2/3 of the way from (0.9, 0): (0.833333, 0.666667), wheels 6.67, 10
+    out = limiter.limit(Twist(0.9, 2.0), 0.1)
+    assert out.twist.v == pytest.approx(0.9 - 0.1 * 2 / 3, abs=1e-12)
+    assert out.twist.omega == pytest.approx(2 / 3, abs=1e-12)
+    assert out.wheels.left == pytest.approx(20 / 3, abs=1e-9)
+    assert out.wheels.right == pytest.approx(10.0, abs=1e-9)
+    assert out.saturated and out.rate_limited
+    _assert_within_limits(out, vehicle)
+
+
+@pytest.mark.parametrize(
+    ("start", "asked", "expected"),
+    [
+        (Twist(-1.5, 0.0), Twist(-5.0, 0.0), Twist(-1.5, 0.0)),  # reverse, clamped to -1.5
+        (Twist(0.0, -3.0), Twist(0.0, -9.0), Twist(0.0, -3.0)),  # turning right, to -3
+        (Twist(1.5, 0.0), Twist(5.0, 0.0), Twist(1.5, 0.0)),
+        (Twist(0.0, 3.0), Twist(0.0, 9.0), Twist(0.0, 3.0)),
+    ],
+)
+def test_the_speed_clamp_holds_both_ways(start: Twist, asked: Twist, expected: Twist) -> None:
+    limiter = CommandLimiter(VEHICLE)
+    limiter.reset(start)
+    out = limiter.limit(asked, 1.0)
+    assert out.twist == expected and out.saturated and not out.rate_limited
 
 
 def test_unlimited_vehicle_passes_commands_through() -> None:

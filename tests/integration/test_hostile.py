@@ -284,3 +284,21 @@ def test_forged_measurement_times_near_the_wrap_cannot_shift_later_poses(
     assert outcome.result.tracking.samples >= 580
     assert outcome.rejected.get("clock_skew", 0) + outcome.rejected.get("time_backwards", 0) >= 1
     outcome.assert_every_driver_setpoint_was_safe()
+
+
+def test_forged_measurement_times_walking_ahead_cannot_shift_later_poses(run_attack) -> None:
+    """Two forged poses, 35 and then 70 minutes ahead: were the unwrap moved by rejected
+    poses, each would unwrap near the one before it, and the genuine poses after them would
+    unwrap to the next 71.6-minute wrap (and the gate re-base onto them)."""
+    ahead_s = [2100.0, 4200.0]
+
+    def forge(attacker: Attacker, hooks: LockStepCanHooks, now_s: float) -> None:
+        if ahead_s:
+            state = _true_pose(hooks)
+            meas_us = round((now_s + ahead_s.pop(0)) * 1e6) % MEAS_TIME_WRAP_US
+            attacker.forge_pose(state.x, state.y, state.theta, meas_us)
+
+    outcome = run_attack(forge, 2.0, 6.0)
+    assert outcome.result.reason is ExitReason.FINISHED
+    assert outcome.rejected.get("clock_skew", 0) == 2 and outcome.result.tracking.samples >= 590
+    assert outcome.result.stats.failsafes == 0

@@ -16,6 +16,7 @@ from rover_driver.links.base import LINK_KINDS, LinkSetup, link_class, make_link
 from rover_driver.links.can import CanLinkParams
 from rover_driver.links.can_codec import CanFrame, FrameKind, RoverCanCodec
 from rover_driver.links.can_link import CanLink, _TimeUnwrapper
+from rover_driver.links.pose_gate import PoseGate
 from rover_driver.types import DriverState, Pose2D, Twist, WheelSpeeds
 from sim_bridge.can_node import CanSimNode
 from sim_bridge.config import CanNodeParams
@@ -142,8 +143,9 @@ def test_measurement_time_is_unwrapped_across_the_32_bit_microsecond_wrap(link, 
             (FrameKind.POSE_HEADING, {"Heading": 0.0, "MeasTime": raw_us}),
         ):
             raw_bus.send(as_message(codec.encode(kind, signals, counter)))
-        link.wait_for_pose(-math.inf if counter == 0 else 4294.0, TIMEOUT_S)
-    assert link.latest_pose().pose.t == pytest.approx((2**32 + 500) * 1e-6)
+        # the first pose is at 4294.966296 s: wait for one after it
+        link.wait_for_pose(-math.inf if counter == 0 else 4294.967, TIMEOUT_S)
+    assert link.latest_pose().pose.t == pytest.approx((2**32 + 500) * 1e-6, abs=1e-9)
 
 
 def test_a_failing_bus_is_counted_and_marks_the_link_unhealthy(link, wait_until) -> None:
@@ -281,3 +283,32 @@ def test_wheel_feedback_against_the_setpoint(measured, times, impersonated) -> N
         assert link.health().rejected["impersonation"] == 1
     else:
         assert said == ""
+
+
+def test_a_rebased_pose_stream_is_followed_and_counted() -> None:
+    channel = "rebase-counted"
+    now = [0.0]
+    link = _feedback_link(channel, now)
+    link.pose_gate = PoseGate()
+    vehicle = can.Bus(interface="virtual", channel=channel)
+    codec = RoverCanCodec()
+
+    def pose(counter: int, t: float, x: float) -> None:
+        now[0] = t
+        for kind, signals in (
+            (FrameKind.POSE_POSITION, {"X": x, "Y": 0.0}),
+            (FrameKind.POSE_HEADING, {"Heading": 0.0, "MeasTime": round(t * 1e6)}),
+        ):
+            vehicle.send(as_message(codec.encode(kind, signals, counter)))
+        link.poll()
+
+    try:
+        pose(0, 1.0, 0.0)
+        for k in range(1, 6):  # the EKF re-based 500 m away: 5 poses over 0.5 s
+            pose(k, 1.0 + 0.125 * k, 500.0)
+        health = link.health()
+    finally:
+        vehicle.shutdown()
+        link.close()
+    assert health.rejected == {"teleport": 4} and health.rebased == 1
+    assert link.latest_pose().pose.x == pytest.approx(500.0)
