@@ -123,8 +123,9 @@ def _service(
     vehicle=FAST_VEHICLE,
     anchor="absolute",
     trajectory=None,
+    clock_start_s=0.0,
 ):
-    clock = LockStepClock()
+    clock = LockStepClock(clock_start_s)
     link = ScriptedLink(clock, pose_at)
     recorder = Recorder()
     service = Service(
@@ -465,12 +466,16 @@ def test_the_run_time_limit_ends_a_run_stuck_in_failsafe() -> None:
     params = ServiceParams(
         rate_hz=RATE_HZ, pose_timeout_s=0.25, resume_timeout_s=3600.0, max_run_s=5.0
     )
-    service, _, _ = _service(lambda now: on_the_line(now) if now < 1.0 else None, params=params)
+    service, _, _ = _service(
+        lambda now: on_the_line(now - 1000.0) if now < 1001.0 else None,
+        params=params,
+        clock_start_s=1000.0,  # a monotonic clock does not start at 0
+    )
     service.duration_s = 60.0
     result = service.run()
     assert result.reason is ExitReason.FAILSAFE_STOP
     assert result.transitions[-1][1:] == (DriverState.FINISHED, "run-time limit 5 s reached")
-    assert result.transitions[-1][0] == pytest.approx(5.1)
+    assert result.transitions[-1][0] == pytest.approx(1005.1)
 
 
 def test_an_exception_in_the_loop_sends_zero_setpoints_records_why_and_propagates() -> None:

@@ -261,11 +261,8 @@ class CanLink(LinkBase):
             self._time.accepted(pose.t, self._clock())
 
     def _take_status(self, signals: dict[str, float]) -> None:
-        number = int(signals["State"])
-        try:
-            state = VehicleState(number).name
-        except ValueError:
-            state = f"state {number}"
+        number = int(signals["State"])  # 0..4: the codec refused any other value
+        state = VehicleState(number).name
         flags = tuple(name for name in _STATUS_FLAGS if signals.get(name))
         with self._lock:
             self._vehicle_flags = (number, flags)

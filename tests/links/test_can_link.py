@@ -312,3 +312,24 @@ def test_a_rebased_pose_stream_is_followed_and_counted() -> None:
         link.close()
     assert health.rejected == {"teleport": 4} and health.rebased == 1
     assert link.latest_pose().pose.x == pytest.approx(500.0)
+
+
+def test_the_vehicle_status_lost_for_longer_than_its_timeout_makes_the_link_unhealthy() -> None:
+    channel = "status-lost"
+    now = [0.0]
+    link = _feedback_link(channel, now)
+    vehicle = can.Bus(interface="virtual", channel=channel)
+    codec = RoverCanCodec()
+    flags = {"SetpointTimeout": 0, "WheelLimit": 0, "MotorFault": 0, "EmergencyStop": 0}
+    try:
+        status = {"State": 1, "LocalisationLost": 0, **flags}
+        vehicle.send(as_message(codec.encode(FrameKind.VEHICLE_STATUS, status, 0)))
+        link.poll()
+        now[0] = 0.9
+        healthy_at_0_9 = link.problem()
+        now[0] = 1.5  # [link.can] status_timeout_s is 1 s
+        lost_at_1_5 = link.problem()
+    finally:
+        vehicle.shutdown()
+        link.close()
+    assert healthy_at_0_9 == "" and lost_at_1_5 == "vehicle status lost (1.5 s old)"

@@ -157,3 +157,22 @@ def test_after_a_rebase_the_next_pose_is_judged_from_the_newest_pose_of_the_trac
     verdicts = [gate.check(_still(0.125 * k, 50.0), 0.125 * k) for k in range(1, 6)]
     assert verdicts[-1] == REBASED  # the newest pose of the track was at 0.625 s
     assert gate.check(_still(0.6, 50.0), 0.7) == "time_backwards"
+
+
+def test_a_drift_faster_than_the_drift_bound_ends_in_clock_skew_and_a_rebase() -> None:
+    gate = _gate()
+    # poses at 100 Hz (local clock 5 % fast: far beyond any real clock): the latency grows
+    # 0.5 ms a pose while the offset may follow at 1 ms/s, 10.5 µs a pose; the skew passes
+    # 0.25 s at pose 511, and the rejected poses, consistent among themselves, re-base the
+    # gate once they span 0.5 s (48 poses of 10.5 ms)
+    verdicts = [gate.check(_still(0.01 * k), 0.01 * k * 1.05) for k in range(600)]
+    assert verdicts[:511] == [None] * 511
+    assert verdicts[511:559] == ["clock_skew"] * 48
+    assert verdicts[559] == REBASED and verdicts[560:] == [None] * 40
+
+
+def test_after_a_silence_the_skew_allowance_has_grown_by_the_drift_bound() -> None:
+    gate = _gate()
+    assert gate.check(_still(0.0), 0.0) is None
+    # 100 s without a pose: the clocks may have drifted 0.1 s apart, so 0.3 s is allowed
+    assert gate.check(_still(100.0), 100.3) is None
