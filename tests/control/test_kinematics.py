@@ -139,6 +139,29 @@ def test_a_rate_limited_corner_is_pulled_back_inside_the_wheel_limits() -> None:
 
 
 @pytest.mark.parametrize(
+    ("start", "asked", "v", "omega", "left", "right"),
+    [
+        # yaw steps of 2 rad/s: the corner (0.8, −10/7) has its left wheel at 81/7 rad/s;
+        # pulled back 7/18 of the way from (0.9, 0) to (0.9 − 0.1·7/18, −10/18)
+        (Twist(0.9, 0.0), Twist(0.9, -2.0), 0.9 - 0.7 / 18, -10 / 18, 10.0, 65 / 9),
+        (Twist(-0.9, 0.0), Twist(-0.9, 2.0), -0.9 + 0.7 / 18, 10 / 18, -10.0, -65 / 9),
+        (Twist(-0.9, 0.0), Twist(-0.9, -2.0), -0.9 + 0.7 / 18, -10 / 18, -65 / 9, -10.0),
+    ],
+)
+def test_the_pull_back_holds_either_wheel_in_either_direction(
+    start: Twist, asked: Twist, v: float, omega: float, left: float, right: float
+) -> None:
+    vehicle = dataclasses.replace(
+        VEHICLE, max_wheel_speed_radps=10.0, max_decel_mps2=1.0, max_yaw_accel_radps2=20.0
+    )
+    limiter = CommandLimiter(vehicle)
+    limiter.reset(start)
+    out = limiter.limit(asked, 0.1)
+    assert (out.twist.v, out.twist.omega) == pytest.approx((v, omega), abs=1e-12)
+    assert (out.wheels.left, out.wheels.right) == pytest.approx((left, right), abs=1e-9)
+
+
+@pytest.mark.parametrize(
     ("start", "asked", "expected"),
     [
         (Twist(-1.5, 0.0), Twist(-5.0, 0.0), Twist(-1.5, 0.0)),  # reverse, clamped to -1.5
