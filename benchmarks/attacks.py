@@ -10,9 +10,10 @@ this file on an older checkout gives the "before" figures of the closing note:
   an e-stop reported in forged status frames; one and two forged MeasTime values near the
   32-bit wrap; a reference the controller always rejects (waypoints at 1e300 m);
 - MAVLink, real time against the simulated ArduPilot Rover on UDP 127.0.0.1: an operator
-  switching to HOLD (and back to GUIDED 2 s later); one pose stamped 9 s ahead; one
-  signing-poisoning packet (garbage signature, the vehicle's stream ids, stamped ten
-  minutes ahead) sent to the driver.
+  switching to HOLD (and back to GUIDED 2 s later); one pose stamped 4.5 s ahead (inside
+  the old 5 s jump allowance); one signing-poisoning packet (garbage signature, stamped ten
+  minutes ahead) sent to the driver on the vehicle's stream, and one to the vehicle on the
+  driver's; SIGHUP to ``rover-driver run``.
 
 All traffic stays in this process or on the loopback interface.
 """
@@ -34,7 +35,13 @@ from typing import Any
 import can
 from rover_driver.app.config import load_config
 from rover_driver.app.stack import LockStepCanHooks, build_stack
-from rover_driver.links.can_codec import MEAS_TIME_WRAP_US, FrameKind, Rejection, RoverCanCodec
+from rover_driver.links.can_codec import (
+    MEAS_TIME_WRAP_US,
+    CanFrame,
+    FrameKind,
+    Rejection,
+    RoverCanCodec,
+)
 from rover_driver.links.mavlink_adapter import ROVER_MODES, MavlinkConnection
 from rover_driver.types import DriverState, Pose2D, Twist
 from sim_bridge.config import MavlinkVehicleParams
@@ -64,8 +71,6 @@ class _Attacker:
 
     def sniff(self) -> None:
         while (message := self.bus.recv(timeout=0.0)) is not None:
-            from rover_driver.links.can_codec import CanFrame  # noqa: PLC0415
-
             decoded = self.codec.decode(CanFrame(message.arbitration_id, bytes(message.data)))
             if not isinstance(decoded, Rejection):
                 self.next[decoded.kind] = (decoded.counter + 1) % 16
@@ -313,7 +318,7 @@ def _hold_then_guided(vehicle: MavlinkSimVehicle, port: int) -> None:
 
 def _forged_time(vehicle: MavlinkSimVehicle, port: int) -> None:
     forger = MavlinkConnection(f"udpout:127.0.0.1:{port}", 115200, 1, 1)
-    t_ms = round((vehicle.rover.state.t + 9.0) * 1000.0)
+    t_ms = round((vehicle.rover.state.t + 4.5) * 1000.0)
     forger.mav.local_position_ned_send(t_ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     forger.mav.attitude_send(t_ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     forger.close()
@@ -361,7 +366,7 @@ def mavlink_attacks() -> list[Row]:
         _hold_then_guided,
         "service.resume_when_obeyed=true",
     )
-    rows += _mavlink_attack("mavlink one pose stamped +9 s", _forged_time)
+    rows += _mavlink_attack("mavlink one pose stamped +4.5 s", _forged_time)
     with tempfile.TemporaryDirectory() as tmp:
         key = Path(tmp) / "rover.key"
         key.write_text("correct horse battery staple\n", encoding="utf-8")

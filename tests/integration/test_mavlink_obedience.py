@@ -175,14 +175,14 @@ def test_with_resume_when_obeyed_guided_again_resumes_where_the_trajectory_pause
     assert tracked[i + 1].trajectory_t - tracked[i].trajectory_t < 0.1
 
 
-def test_a_pose_stamped_nine_seconds_ahead_cannot_finish_the_run_early(drive) -> None:
+def test_a_pose_stamped_four_and_a_half_seconds_ahead_cannot_finish_the_run_early(drive) -> None:
     """Before: the trajectory clock followed the poses' timestamps, so one forged pose
     jumped the trajectory (a 30 s run ended at 21 s, exit 0)."""
 
     def forge(vehicle: MavlinkSimVehicle, port: int) -> None:
         forger = MavlinkConnection(f"udpout:127.0.0.1:{port}", 115200, 1, 1)  # "the vehicle"
         try:
-            t_ms = round((vehicle.rover.state.t + 9.0) * 1000.0)
+            t_ms = round((vehicle.rover.state.t + 4.5) * 1000.0)
             for _ in range(3):
                 forger.mav.local_position_ned_send(t_ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
                 forger.mav.attitude_send(t_ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
