@@ -217,7 +217,9 @@ def test_forged_setpoints_on_the_driver_ids_are_impersonation_and_end_the_run(ru
     finished_s, why = outcome.first(DriverState.FINISHED)
     assert finished_s == pytest.approx(2.0) and "impersonation" in why, why
     assert outcome.result.reason is ExitReason.FAILSAFE_STOP
-    assert outcome.rejected["impersonation"] >= 1
+    # every forged frame until the run ended is counted (the rover spinning under the
+    # attacker's setpoints adds one more, from the wheel feedback, after 0.5 s)
+    assert outcome.rejected["impersonation"] > 10
     outcome.assert_every_driver_setpoint_was_safe()
     after = outcome.hooks.attacker.driver_setpoints[-5:]
     assert after == [WheelSpeeds(0.0, 0.0)] * 5

@@ -152,11 +152,18 @@ def test_a_failing_bus_is_counted_and_marks_the_link_unhealthy(link, wait_until)
     def broken_recv(timeout=None):
         raise can.CanOperationError("interface went down")
 
-    link._bus._bus.recv = broken_recv  # the python-can bus: what it raises when a socket dies
+    python_can_bus = link._bus._bus
+    working_recv = python_can_bus.recv
+    python_can_bus.recv = broken_recv  # the python-can bus: what it raises when a socket dies
     assert wait_until(lambda: link.health().bus_errors >= 1)
     health = link.health()
     assert not health.healthy and "interface went down" in health.detail
     assert link.problem() == health.detail  # the control loop's cheap form says the same
+    python_can_bus.recv = working_recv  # the interface came back: the next valid frame says so
+    with can.Bus(interface=link.params.interface, channel=link.params.channel) as vehicle:
+        frame = RoverCanCodec().encode(FrameKind.WHEEL_FEEDBACK, {"Left": 0.0, "Right": 0.0}, 0)
+        vehicle.send(as_message(frame))
+        assert wait_until(lambda: link.problem() == "")
 
 
 def test_a_healthy_link_has_no_problem_and_a_closed_one_says_so(bus_params) -> None:
@@ -239,6 +246,8 @@ def test_an_empty_interface_and_channel_come_from_python_can_config(monkeypatch)
 def test_the_unwrap_follows_the_time_predicted_from_the_last_accepted_pose() -> None:
     unwrap = _TimeUnwrapper()
     assert unwrap.seconds(1_000_000, local_s=5.0) == 1.0  # nothing accepted yet: as it is
+    unwrap.accepted(0.0, local_s=0.0)
+    assert unwrap.seconds(2_200_000_000, local_s=2200.0) == 2200.0  # 36.7 min on: no wrap
     unwrap.accepted(4294.0, local_s=100.0)  # just before the 4294.967296 s wrap
     assert unwrap.seconds(32_704, local_s=101.0) == pytest.approx(4295.0)  # after it
     assert unwrap.seconds(4_294_000_000, local_s=100.1) == pytest.approx(4294.0)  # before it
@@ -323,13 +332,14 @@ def test_the_vehicle_status_lost_for_longer_than_its_timeout_makes_the_link_unhe
     flags = {"SetpointTimeout": 0, "WheelLimit": 0, "MotorFault": 0, "EmergencyStop": 0}
     try:
         status = {"State": 1, "LocalisationLost": 0, **flags}
+        now[0] = 10.0
         vehicle.send(as_message(codec.encode(FrameKind.VEHICLE_STATUS, status, 0)))
         link.poll()
-        now[0] = 0.9
-        healthy_at_0_9 = link.problem()
-        now[0] = 1.5  # [link.can] status_timeout_s is 1 s
-        lost_at_1_5 = link.problem()
+        now[0] = 10.9
+        before_the_timeout = link.problem()
+        now[0] = 11.5  # [link.can] status_timeout_s is 1 s
+        after_the_timeout = link.problem()
     finally:
         vehicle.shutdown()
         link.close()
-    assert healthy_at_0_9 == "" and lost_at_1_5 == "vehicle status lost (1.5 s old)"
+    assert before_the_timeout == "" and after_the_timeout == "vehicle status lost (1.5 s old)"
