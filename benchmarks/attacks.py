@@ -10,10 +10,10 @@ this file on an older checkout gives the "before" figures of the closing note:
   an e-stop reported in forged status frames; one and two forged MeasTime values near the
   32-bit wrap; a reference the controller always rejects (waypoints at 1e300 m);
 - MAVLink, real time against the simulated ArduPilot Rover on UDP 127.0.0.1: an operator
-  switching to HOLD (and back to GUIDED 2 s later); one pose stamped 4.5 s ahead (inside
-  the old 5 s jump allowance); one signing-poisoning packet (garbage signature, stamped ten
-  minutes ahead) sent to the driver on the vehicle's stream, and one to the vehicle on the
-  driver's; SIGHUP to ``rover-driver run``.
+  switching to HOLD (and back to GUIDED 2 s later); three chained poses each 4.5 s
+  ahead of the last (inside the old 5 s jump allowance); one signing-poisoning packet
+  (garbage signature, stamped ten minutes ahead) sent to the driver on the vehicle's
+  stream, and one to the vehicle on the driver's; SIGHUP to ``rover-driver run``.
 
 All traffic stays in this process or on the loopback interface.
 """
@@ -317,10 +317,15 @@ def _hold_then_guided(vehicle: MavlinkSimVehicle, port: int) -> None:
 
 
 def _forged_time(vehicle: MavlinkSimVehicle, port: int) -> None:
+    """Three forged poses 20 ms apart, each stamped 4.5 s after the one before (inside the
+    old gate's 5 s jump allowance): t + 4.5, + 9, + 13.5 s."""
     forger = MavlinkConnection(f"udpout:127.0.0.1:{port}", 115200, 1, 1)
-    t_ms = round((vehicle.rover.state.t + 4.5) * 1000.0)
-    forger.mav.local_position_ned_send(t_ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    forger.mav.attitude_send(t_ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    t_s = vehicle.rover.state.t
+    for k in range(1, 4):
+        t_ms = round((t_s + 4.5 * k) * 1000.0)
+        forger.mav.local_position_ned_send(t_ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        forger.mav.attitude_send(t_ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        time.sleep(0.02)
     forger.close()
 
 
@@ -366,7 +371,7 @@ def mavlink_attacks() -> list[Row]:
         _hold_then_guided,
         "service.resume_when_obeyed=true",
     )
-    rows += _mavlink_attack("mavlink one pose stamped +4.5 s", _forged_time)
+    rows += _mavlink_attack("mavlink 3 chained poses +4.5 s each", _forged_time)
     with tempfile.TemporaryDirectory() as tmp:
         key = Path(tmp) / "rover.key"
         key.write_text("correct horse battery staple\n", encoding="utf-8")
