@@ -140,14 +140,16 @@ def _received(receiver, packet: bytes) -> str:
 @pytest.mark.parametrize("verify_first", [False, True], ids=["pymavlink", "verify-first"])
 def test_one_poisoning_packet_with_a_future_timestamp(verify_first: bool) -> None:
     """One packet with a valid CRC, the vehicle's stream ids and a garbage signature,
-    stamped ten minutes ahead: pymavlink's own check stores its timestamp before it
-    verifies, so the genuine packets after it look replayed; verify-first ignores it."""
+    stamped ten minutes ahead, before the vehicle's own first packet: pymavlink's own check
+    stores its timestamp for the stream before it verifies, so every genuine packet after
+    it looks replayed; verify-first ignores it. (Since pymavlink's fix of #961 the same
+    happens on a stream already running; the end-to-end test below makes that attack.)"""
     key = bytes(range(32))
     genuine = _signed_mav(key, link_id=0, system=1, component=1, verify_first=False)
     forger = _signed_mav(bytes(32), link_id=0, system=1, component=1, verify_first=False)
     receiver = _signed_mav(key, link_id=1, system=1, component=191, verify_first=verify_first)
     receiver.robust_parsing = True
-    assert _received(receiver, _heartbeat(genuine)) == "HEARTBEAT"
+    _heartbeat(genuine)  # the vehicle's clock is running (not yet sent to the receiver)
     forger.signing.timestamp = genuine.signing.timestamp + _TEN_MINUTES
     assert _received(receiver, _heartbeat(forger)) == "BAD_DATA"  # refused either way
     after = [_received(receiver, _heartbeat(genuine)) for _ in range(3)]
