@@ -84,6 +84,12 @@ _EMERGENCY_ZERO_SPACING_S = 0.02
 _NOT_YET_RUNNING = (DriverState.WAITING_FOR_LINK, DriverState.WAITING_FOR_POSE)
 
 
+def _doubling_s(attempt: int, *, first_s: float, cap_s: float) -> float:
+    """The wait before retry ``attempt`` (1, 2, 3, ...): ``first_s``, doubling, at most
+    ``cap_s`` — the reconnect backoff and the failsafe's resume holdoff."""
+    return min(first_s * 2.0 ** (attempt - 1), cap_s)
+
+
 @dataclass(frozen=True, slots=True)
 class ServiceParams:
     """``[service]``: loop rate, timeouts and the failsafe policy."""
@@ -551,7 +557,7 @@ class Service:
         then 0.25, 0.5, 1, 2, 2, ... s, so a fault that comes straight back (a reference the
         controller always rejects) cannot flip the state every period."""
         repeats = self._episode_failsafes - 1
-        return 0.0 if repeats <= 0 else min(0.25 * 2.0 ** (repeats - 1), 2.0)
+        return 0.0 if repeats <= 0 else _doubling_s(repeats, first_s=0.25, cap_s=2.0)
 
     def _maybe_reconnect(self, now: float) -> None:
         """Reopen a link that stayed unhealthy in failsafe, with backoff 1, 2, 4, 8, 10 s.
@@ -563,7 +569,7 @@ class Service:
         if now < self._next_reconnect_s:
             return
         self._reconnects += 1
-        self._next_reconnect_s = now + min(2.0 ** (self._reconnects - 1), 10.0)
+        self._next_reconnect_s = now + _doubling_s(self._reconnects, first_s=1.0, cap_s=10.0)
         self.recorder.event(now, f"reconnecting the link (attempt {self._reconnects})", "warning")
         log.warning("link unhealthy in failsafe: reconnecting (attempt %d)", self._reconnects)
         self.link.close()
@@ -718,6 +724,6 @@ class Service:
             loop_rate_hz=loop_rate_hz,
             overruns=stats.overruns,
             recording_problem=self.recording_problem(),
-            rejected=dict(health.rejected),
+            rejected=health.rejected,
             failsafes=stats.failsafes,
         )
