@@ -422,8 +422,9 @@ class LinkBase:
 
     # --- for backends -------------------------------------------------------------------
 
-    def _deliver_pose(self, pose: Pose2D) -> bool:
-        """Gate a decoded pose into the slot; False when the gate rejected it (counted)."""
+    def _deliver_pose(self, pose: Pose2D) -> PoseSample | None:
+        """Gate a decoded pose into the slot: the sample it became, or None when the gate
+        rejected it (counted)."""
         now = self._clock()
         if self.pose_gate is not None:
             reason = self.pose_gate.check(pose, now)
@@ -433,12 +434,13 @@ class LinkBase:
                     self._rebased += 1
             elif reason is not None:
                 self._reject(reason)
-                return False
+                return None
+        sample = PoseSample(pose, now)
         with self._pose_arrived:
-            self._latest = PoseSample(pose, now)
+            self._latest = sample
             self._poses_received += 1
             self._pose_arrived.notify_all()
-        return True
+        return sample
 
     def _reject(self, reason: str) -> None:
         with self._lock:

@@ -104,7 +104,8 @@ class CanLink(LinkBase):
         self._contradicted_since_s: float | None = None
         self._contradiction = ""
         self._impersonated_s = -math.inf
-        self._contested_s: deque[float] = deque()
+        #: local times of the latest contested pose counters, as many as the limit
+        self._contested_s: deque[float] = deque(maxlen=self.params.contested_counters_per_s)
         self._vehicle_flags: tuple[int, tuple[str, ...]] | None = None  # (state, flags)
         self._send_lock = threading.Lock()
         self._bus: CanBus | None = None
@@ -143,12 +144,16 @@ class CanLink(LinkBase):
     def _condition(self, now: float) -> str:
         with self._lock:
             status_s = self._vehicle_state_s
-            contested = self._contested_count(now)
+            contested = self._contested_s
+            # the limit's worth of contested counters, the oldest of them within the window
+            flooded = len(contested) == contested.maxlen and now - contested[0] <= (
+                _CONTEST_WINDOW_S
+            )
         if status_s is not None and now - status_s > self.params.status_timeout_s:
             return f"vehicle status lost ({now - status_s:.1f} s old)"
-        if contested >= self.params.contested_counters_per_s:
+        if flooded:
             return (
-                f"pose counters contested: {contested} repeated or stale in the last "
+                f"pose counters contested: {contested.maxlen} repeated or stale in the last "
                 f"{_CONTEST_WINDOW_S:g} s (another node sends on the pose ids?)"
             )
         return ""
@@ -219,7 +224,6 @@ class CanLink(LinkBase):
             if decoded.kind in (FrameKind.POSE_POSITION, FrameKind.POSE_HEADING):
                 with self._lock:
                     self._contested_s.append(now)
-                    self._contested_count(now)
             return
         if self._failure:
             self._set_failure("")  # a valid frame: the bus works again
@@ -256,9 +260,9 @@ class CanLink(LinkBase):
         if pos is None or head is None or pos[0] != head[0]:
             return
         self._pending_position = self._pending_heading = None
-        pose = Pose2D(t=head[2], x=pos[1], y=pos[2], theta=head[1])
-        if self._deliver_pose(pose):
-            self._time.accepted(pose.t, self._clock())
+        sample = self._deliver_pose(Pose2D(t=head[2], x=pos[1], y=pos[2], theta=head[1]))
+        if sample is not None:
+            self._time.accepted(sample.pose.t, sample.received_s)
 
     def _take_status(self, signals: dict[str, float]) -> None:
         number = int(signals["State"])  # 0..4: the codec refused any other value
@@ -293,10 +297,3 @@ class CanLink(LinkBase):
                     f"{lasted_s:.1f} s"
                 )
                 log.warning("CAN link: %s", self._contradiction)
-
-    def _contested_count(self, now: float) -> int:
-        """Contested pose counters in the last window (call with the lock held)."""
-        window = self._contested_s
-        while window and now - window[0] > _CONTEST_WINDOW_S:
-            window.popleft()
-        return len(window)
