@@ -319,33 +319,33 @@ class MavlinkLink(LinkBase):
         """Ask for HEARTBEAT at ``heartbeat_rate_hz``: the obedience monitor sees a mode
         switch or a disarm only in the next heartbeat (1 Hz by default). Best effort: a
         refusal or no answer keeps the vehicle's rate, with a warning."""
-        rate = self.params.heartbeat_rate_hz
         try:
-            result = self.command_long(
-                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_HEARTBEAT, 1e6 / rate
+            granted = self._ask_interval(
+                mavlink.MAVLINK_MSG_ID_HEARTBEAT, self.params.heartbeat_rate_hz
             )
         except LinkError as exc:
-            result = None
+            granted = False
             log.warning("HEARTBEAT rate request unanswered (%s)", exc)
-        if result == mavlink.MAV_RESULT_ACCEPTED:
-            self._granted_hz["HEARTBEAT"] = rate
-        else:
+        if not granted:
             log.warning(
                 "the vehicle keeps its own HEARTBEAT rate: a mode change may take up to its "
                 "period to be seen"
             )
 
+    def _ask_interval(self, message_id: int, rate_hz: float) -> bool:
+        """MAV_CMD_SET_MESSAGE_INTERVAL for ``message_id`` at ``rate_hz``; True (and the rate
+        kept in :meth:`stream_rates`) when the vehicle accepts it."""
+        result = self.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, 1e6 / rate_hz)
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            return False
+        self._granted_hz[mavlink.mavlink_map[message_id].msgname] = rate_hz
+        return True
+
     def _request_pose_streams(self) -> None:
         for message_id in _POSE_MESSAGES[self.params.pose_source]:
             name = mavlink.mavlink_map[message_id].msgname
             rate = self.params.pose_rate_hz
-            while True:
-                result = self.command_long(
-                    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, 1e6 / rate
-                )
-                if result == mavlink.MAV_RESULT_ACCEPTED:
-                    self._granted_hz[name] = rate
-                    break
+            while not self._ask_interval(message_id, rate):
                 if rate / 2.0 < _MIN_STREAM_RATE_HZ:
                     raise LinkError(f"the vehicle refused to stream {name} even at {rate:g} Hz")
                 log.warning("vehicle refused %s at %g Hz; asking for %g Hz", name, rate, rate / 2)
