@@ -37,11 +37,16 @@ from typing import Any, TypeVar
 
 from sim_bridge.config import SimulatorParams
 
-from rover_driver.app.trajectory_catalog import TRAJECTORY_KINDS, checked_trajectory
+from rover_driver.app.trajectory_catalog import (
+    TRAJECTORY_KINDS,
+    build_trajectory,
+    check_reference,
+    resolve_duration_s,
+)
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import PaperAperiodic, Trajectory
-from rover_driver.errors import ConfigError
+from rover_driver.errors import ConfigError, TrajectoryError
 from rover_driver.links.base import LINK_KINDS, LinkNeeds, LinkParams, params_class
 from rover_driver.links.can import CanLinkParams
 from rover_driver.links.pose_gate import PoseGateParams
@@ -345,8 +350,14 @@ def vehicle_problem(config: Config) -> str:
 def checked_trajectory_of(config: Config) -> tuple[Trajectory, float]:
     """The config's trajectory and run length, its reference finite and inside the
     workspace (``run``, ``demo`` and ``check-config``)."""
-    t = config.trajectory
-    return checked_trajectory(t.params, config.base_dir, t.duration_s, t.workspace_m, config.source)
+    section = config.trajectory
+    trajectory = build_trajectory(section.params, config.base_dir)
+    duration_s = resolve_duration_s(section.duration_s, trajectory)
+    try:
+        check_reference(trajectory, duration_s, section.workspace_m)
+    except TrajectoryError as exc:
+        raise TrajectoryError(f"{config.source}: [trajectory] {exc}") from None
+    return trajectory, duration_s
 
 
 def link_needs(config: Config) -> LinkNeeds:

@@ -63,20 +63,6 @@ _CHECK_RATE_HZ = 20.0
 _MAX_CHECKED = 100_001
 
 
-def checked_trajectory(
-    params: object, base_dir: Path, duration_s: float, workspace_m: float, source: str
-) -> tuple[Trajectory, float]:
-    """The run's trajectory and duration, its reference checked against the workspace
-    (what ``run``, ``demo`` and ``check-config`` all use)."""
-    trajectory = build_trajectory(params, base_dir)
-    duration = resolve_duration_s(duration_s, trajectory)
-    try:
-        check_reference(trajectory, duration, workspace_m)
-    except TrajectoryError as exc:
-        raise TrajectoryError(f"{source}: [trajectory] {exc}") from None
-    return trajectory, duration
-
-
 def check_reference(trajectory: Trajectory, duration_s: float, workspace_m: float) -> None:
     """Refuse a reference the controller could never follow: a sample (every 0.05 s, and
     the end) that is not finite or lies further than ``workspace_m`` from the origin.
