@@ -148,6 +148,17 @@ def on_the_line(now: float) -> Pose2D:
     return Pose2D(now, now, 0.0, 0.0)
 
 
+def breaking_at(t_s: float, exc: BaseException) -> Callable[[float], Pose2D]:
+    """on_the_line until ``t_s``, then ``exc`` from inside the loop (a bug's stand-in)."""
+
+    def pose_at(now: float) -> Pose2D:
+        if now >= t_s:
+            raise exc
+        return on_the_line(now)
+
+    return pose_at
+
+
 def _states(recorder: Recorder) -> list[DriverState]:
     return [DriverState[p.state] for p in recorder.periods]
 
@@ -479,11 +490,7 @@ def test_the_run_time_limit_ends_a_run_stuck_in_failsafe() -> None:
 
 
 def test_an_exception_in_the_loop_sends_zero_setpoints_records_why_and_propagates() -> None:
-    def pose_at(now: float) -> Pose2D:
-        if now >= 1.0:
-            raise RuntimeError("boom")
-        return on_the_line(now)
-
+    pose_at = breaking_at(1.0, RuntimeError("boom"))
     service, link, recorder = _service(pose_at, vehicle=SLOW_VEHICLE)
     with pytest.raises(RuntimeError, match="boom"):
         service.run()
@@ -602,11 +609,7 @@ class WheelLink(ScriptedLink):
 def test_the_emergency_stop_sends_the_links_own_zero_and_tells_the_vehicle_once(
     caplog,
 ) -> None:
-    def pose_at(now: float) -> Pose2D:
-        if now >= 1.0:
-            raise RuntimeError  # no message: the reason is the type alone
-        return on_the_line(now)
-
+    pose_at = breaking_at(1.0, RuntimeError())  # no message: the reason is the type alone
     clock = LockStepClock()
     link = WheelLink(clock, pose_at)
     recorder = Recorder()
@@ -635,11 +638,7 @@ def test_the_emergency_stop_sends_the_links_own_zero_and_tells_the_vehicle_once(
 
 
 def test_the_emergency_stop_survives_a_recorder_that_fails_too() -> None:
-    def pose_at(now: float) -> Pose2D:
-        if now >= 1.0:
-            raise RuntimeError("boom")
-        return on_the_line(now)
-
+    pose_at = breaking_at(1.0, RuntimeError("boom"))
     service, link, recorder = _service(pose_at)
 
     def broken(now_s: float, text: str, level: str = "info") -> None:
@@ -653,11 +652,7 @@ def test_the_emergency_stop_survives_a_recorder_that_fails_too() -> None:
 
 
 def test_the_emergency_stop_goes_on_when_a_send_fails() -> None:
-    def pose_at(now: float) -> Pose2D:
-        if now >= 1.0:
-            raise RuntimeError("boom")
-        return on_the_line(now)
-
+    pose_at = breaking_at(1.0, RuntimeError("boom"))
     service, link, _ = _service(pose_at)
     send = link._send_command
     failing = {"on": False}

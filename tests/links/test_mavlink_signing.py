@@ -27,6 +27,17 @@ def key_file(tmp_path: Path) -> Path:
     return path
 
 
+def _signed_driving(connect: str, key: Path) -> MavlinkLinkParams:
+    """A signing link that puts the vehicle in GUIDED and arms it."""
+    return MavlinkLinkParams(
+        connect=connect,
+        signing_key_file=str(key),
+        set_guided=True,
+        arm=True,
+        connect_timeout_s=TIMEOUT_S,
+    )
+
+
 def _sim_args(key: Path) -> list[str]:
     return ["--lockstep", "0.01", "--set", f'simulator.mavlink.signing_key_file="{key}"']
 
@@ -48,21 +59,16 @@ def test_hex_keys_and_passphrases_are_both_accepted(tmp_path: Path, key_file: Pa
 
 
 def test_signed_link_and_vehicle_work_together(tmp_path: Path, key_file: Path) -> None:
-    with mavlink_sim(tmp_path / "sim.log", *_sim_args(key_file)) as sim:
-        params = MavlinkLinkParams(
-            connect=sim.connect,
-            signing_key_file=str(key_file),
-            set_guided=True,
-            arm=True,
-            connect_timeout_s=TIMEOUT_S,
-        )
-        with MavlinkLink(params) as link:
-            pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
-            for _ in range(10):
-                link.send(Twist(1.0, 0.0))
-                pose = link.wait_for_pose(pose.t, TIMEOUT_S).pose
-            assert pose.x == pytest.approx(0.1, abs=1e-4)  # 10 signed setpoints, 0.01 s each
-            assert link.health().rejected.get("bad_signature", 0) == 0
+    with (
+        mavlink_sim(tmp_path / "sim.log", *_sim_args(key_file)) as sim,
+        MavlinkLink(_signed_driving(sim.connect, key_file)) as link,
+    ):
+        pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
+        for _ in range(10):
+            link.send(Twist(1.0, 0.0))
+            pose = link.wait_for_pose(pose.t, TIMEOUT_S).pose
+        assert pose.x == pytest.approx(0.1, abs=1e-4)  # 10 signed setpoints, 0.01 s each
+        assert link.health().rejected.get("bad_signature", 0) == 0
 
 
 def test_a_vehicle_that_requires_signing_ignores_an_unsigned_driver(
@@ -159,25 +165,20 @@ def test_one_poisoning_packet_with_a_future_timestamp(verify_first: bool) -> Non
 def test_the_poisoning_packet_does_not_stop_the_genuine_vehicle_reaching_the_link(
     tmp_path: Path, key_file: Path, wait_until
 ) -> None:
-    with mavlink_sim(tmp_path / "sim.log", *_sim_args(key_file)) as sim:
-        params = MavlinkLinkParams(
-            connect=sim.connect,
-            signing_key_file=str(key_file),
-            set_guided=True,
-            arm=True,
-            connect_timeout_s=TIMEOUT_S,
-        )
-        with MavlinkLink(params) as link:
-            pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
-            forger = MavlinkConnection(f"udpout:127.0.0.1:{sim.port}", 115200, 1, 1)
-            forger.setup_signing(bytes(32), require=True, link_id=0)  # the vehicle's stream
-            try:
-                forger.mav.signing.timestamp += _TEN_MINUTES
-                forger.mav.heartbeat_send(0, 0, 0, 0, 0)
-                assert wait_until(lambda: link.health().rejected.get("bad_signature", 0) >= 1)
-                for _ in range(10):  # the genuine vehicle's signed poses keep coming
-                    link.send(Twist(1.0, 0.0))
-                    pose = link.wait_for_pose(pose.t, TIMEOUT_S).pose
-            finally:
-                forger.close()
-            assert link.problem() == "" and link.health().rejected["bad_signature"] == 1
+    with (
+        mavlink_sim(tmp_path / "sim.log", *_sim_args(key_file)) as sim,
+        MavlinkLink(_signed_driving(sim.connect, key_file)) as link,
+    ):
+        pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
+        forger = MavlinkConnection(f"udpout:127.0.0.1:{sim.port}", 115200, 1, 1)
+        forger.setup_signing(bytes(32), require=True, link_id=0)  # the vehicle's stream
+        try:
+            forger.mav.signing.timestamp += _TEN_MINUTES
+            forger.mav.heartbeat_send(0, 0, 0, 0, 0)
+            assert wait_until(lambda: link.health().rejected.get("bad_signature", 0) >= 1)
+            for _ in range(10):  # the genuine vehicle's signed poses keep coming
+                link.send(Twist(1.0, 0.0))
+                pose = link.wait_for_pose(pose.t, TIMEOUT_S).pose
+        finally:
+            forger.close()
+        assert link.problem() == "" and link.health().rejected["bad_signature"] == 1
