@@ -20,6 +20,7 @@ All traffic stays in this process or on the loopback interface.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import signal
@@ -108,11 +109,25 @@ def _can_attack(
                 *overrides,
             ],
         )
-        stack_context = build_stack(config)
-        stack = stack_context.__enter__()
     except Exception as exc:  # a refusal at start-up is an outcome too
         print(f"{name}: refused at start-up: {exc}")
         return [Row(name, "refused at start-up (1 = yes)", 1, "-")]
+    with contextlib.ExitStack() as running:
+        try:  # this version may refuse the config only when it builds the stack
+            stack = running.enter_context(build_stack(config))
+        except Exception as exc:
+            print(f"{name}: refused at start-up: {exc}")
+            return [Row(name, "refused at start-up (1 = yes)", 1, "-")]
+        return _attack_stack(name, stack, channel, attack, window)
+
+
+def _attack_stack(
+    name: str,
+    stack: Any,
+    channel: str,
+    attack: Callable[[_Attacker, Any, float], None],
+    window: tuple[float, float],
+) -> list[Row]:
     attacker = _Attacker(channel)
     inner = stack.service.hooks
     wheels_seen: list[float] = []
@@ -135,7 +150,6 @@ def _can_attack(
         result = stack.service.run()
     finally:
         attacker.bus.shutdown()
-        stack_context.__exit__(None, None, None)
     health = stack.service.link.health()
     stop = next(
         (
