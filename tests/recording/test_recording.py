@@ -243,12 +243,18 @@ def test_replaying_the_recorded_can_traffic_drives_a_fresh_service_the_same_way(
     ]
     assert result.tracking.samples > 100 and len(matched) > 0.9 * len(fresh_tracked)
     # the trajectory's clock is the fresh service's own (the local receive times of the
-    # replayed poses), so it follows the recorded one within the playback's jitter, and
-    # the same pose gets nearly the same reference and command
+    # replayed poses), so it follows the recorded one within the playback's jitter; the
+    # same pose gets the reference that many seconds along the same path (at most the
+    # recorded reference speed times the clock difference apart) and nearly the same command
     worst_dt = max(abs(new.trajectory_t - old.trajectory_t) for new, old in matched)
     assert worst_dt < 0.05, worst_dt
+    reference_speed_mps = max(
+        math.hypot(b.x_ref - a.x_ref, b.y_ref - a.y_ref) / (b.trajectory_t - a.trajectory_t)
+        for a, b in itertools.pairwise(tracked)
+    )
     for new, old in matched:
-        assert math.hypot(new.x_ref - old.x_ref, new.y_ref - old.y_ref) < 0.05
+        apart_m = math.hypot(new.x_ref - old.x_ref, new.y_ref - old.y_ref)
+        assert apart_m <= reference_speed_mps * abs(new.trajectory_t - old.trajectory_t) + 1e-3
         assert new.v_desired == pytest.approx(old.v_desired, abs=0.1)
 
 
