@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 from benchmarks import (
+    ardupilot_calibration,
     batch,
     can_loop,
     controller_step,
@@ -28,6 +29,7 @@ BENCHMARKS = (
     service_loop,
     soak,
     batch,
+    ardupilot_calibration,
 )
 
 

@@ -268,7 +268,7 @@ def _mavlink_attack(
     except Exception as exc:  # a key this version does not know
         print(f"{name}: not available: {exc}")
         return [Row(name, "not available in this version (1)", 1, "-")]
-    vehicle_params = MavlinkVehicleParams(signing_key_file=str(key) if key else "")
+    vehicle_params = _ready_vehicle(signing_key_file=str(key) if key else "")
     vehicle = MavlinkSimVehicle(
         SimulatedRover(PlantParams(), Pose2D(0.0, 0.0, 0.0, 0.0)),
         f"udpout:127.0.0.1:{port}",
@@ -399,13 +399,23 @@ def mavlink_attacks() -> list[Row]:
     return rows
 
 
+def _ready_vehicle(**keys: str) -> MavlinkVehicleParams:
+    """A simulated vehicle that is ready at once (older versions had no boot to skip)."""
+    try:
+        return MavlinkVehicleParams(boot_time_s=0.0, **keys)  # type: ignore[arg-type]
+    except TypeError:
+        return MavlinkVehicleParams(**keys)  # type: ignore[arg-type]
+
+
 def sighup() -> list[Row]:
     """SIGHUP (a dropped SSH session) to ``rover-driver run`` while it drives the simulated
     ArduPilot Rover: the last setpoint the vehicle saw, and how long the rover kept moving."""
     name = "mavlink SIGHUP to rover-driver run"
     port = free_udp_port()
     vehicle = MavlinkSimVehicle(
-        SimulatedRover(PlantParams(), Pose2D(0.0, 0.0, 0.0, 0.0)), f"udpout:127.0.0.1:{port}"
+        SimulatedRover(PlantParams(), Pose2D(0.0, 0.0, 0.0, 0.0)),
+        f"udpout:127.0.0.1:{port}",
+        _ready_vehicle(),
     )
     received: list[float] = []
     handle = vehicle._on_setpoint

@@ -26,6 +26,8 @@ SIM_ARGS = (
     "simulator.mavlink.max_turn_rate_radps=10",
     "--set",
     "simulator.plant.max_wheel_speed_radps=300",
+    "--set",
+    "simulator.mavlink.ideal=true",  # against the offline (ideal) simulation
 )
 
 

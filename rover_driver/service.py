@@ -18,8 +18,11 @@ removes the wait for the next tick from the
 pose-to-setpoint latency; there is no fixed schedule then, and no overruns are counted.
 
 States (:class:`~rover_driver.types.DriverState`): WAITING_FOR_LINK (opening the link,
-retried every second for ``link_timeout_s``) → WAITING_FOR_POSE (zero setpoints until a
-fresh valid pose from an obeying vehicle, for at most ``pose_wait_timeout_s``) → TRACKING →
+retried every second for ``link_timeout_s``: is there a vehicle at all?) →
+WAITING_FOR_POSE (zero setpoints until a fresh valid pose from an obeying vehicle; while
+the link says the vehicle is not ready — a booting autopilot refusing to arm — for up to
+``ready_timeout_s``, its reason on the status line; once ready, ``pose_wait_timeout_s``
+more) → TRACKING →
 FINISHED (the trajectory's duration is over: brake to zero, hold ``finish_hold_s``, exit).
 
 The trajectory's clock is the service's own: the local receive time of the poses since
@@ -40,6 +43,13 @@ fault or e-stop, impersonation) commands zero at once, without a ramp, and ends 
 (exit 4) — or, with ``resume_when_obeyed``, is a failsafe that resumes once the vehicle
 obeys again. ``max_run_s`` bounds a run in every state (exit 4).
 
+A link that stays unhealthy in failsafe is reopened on its own thread (opening waits for
+the vehicle): the loop keeps its rate and keeps sending zero meanwhile; identical warnings
+("setpoint not sent: ...") are throttled with a count.
+
+When the run ends the link's :meth:`~rover_driver.links.base.LinkBase.finish` leaves the
+vehicle as configured (MAVLink ``on_finish``: HOLD, then disarm once stopped).
+
 Every transition is logged with its reason (a failsafe at WARNING). A stop request
 (SIGINT/SIGTERM/SIGHUP) brakes within the limits, sends zero setpoints and returns; an
 exception anywhere in the loop sends zero setpoints (bounded, best effort), is recorded
@@ -51,6 +61,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -65,6 +76,7 @@ from rover_driver.control.trajectories import Anchored, Trajectory
 from rover_driver.errors import LinkError
 from rover_driver.links.base import LinkBase, LinkHealth, PoseSample
 from rover_driver.params import param
+from rover_driver.throttle import ThrottledLog
 from rover_driver.tracking import TrackingStats, TrackingTrace
 from rover_driver.types import DriverState, Pose2D, Twist, WheelSpeeds
 
@@ -80,6 +92,8 @@ _STABLE_TRACKING_S = 1.0
 _EMERGENCY_ZERO_SENDS = 5
 #: ... this far apart (s): bounded in time, and spread so one lost frame does not matter
 _EMERGENCY_ZERO_SPACING_S = 0.02
+#: at the end of a run, wait at most this long for a reconnect that is still running
+_RECONNECT_JOIN_S = 2.0
 #: states in which a late period is not an overrun: nothing is being controlled yet
 _NOT_YET_RUNNING = (DriverState.WAITING_FOR_LINK, DriverState.WAITING_FOR_POSE)
 
@@ -138,13 +152,25 @@ class ServiceParams:
         ge=0.0,
         le=1e6,
         description="end the run (exit 4) after this long in any state; 0: twice the "
-        "trajectory's duration + 60 s",
+        "trajectory's duration + 60 s + ready_timeout_s",
     )
     link_timeout_s: float = param(
         30.0, unit="s", ge=0.0, le=3600.0, description="keep trying to open the link this long"
     )
     pose_wait_timeout_s: float = param(
-        30.0, unit="s", gt=0.0, le=3600.0, description="wait this long for the first pose"
+        30.0,
+        unit="s",
+        gt=0.0,
+        le=3600.0,
+        description="wait this long for the first pose once the vehicle is ready",
+    )
+    ready_timeout_s: float = param(
+        120.0,
+        unit="s",
+        gt=0.0,
+        le=3600.0,
+        description="wait this long for a vehicle that says it is not ready (booting, arming "
+        "refused): a cold ArduPilot needs ~45 s",
     )
     finish_hold_s: float = param(
         0.5, unit="s", ge=0.0, le=60.0, description="hold still this long after the end"
@@ -319,7 +345,10 @@ class Service:
         self._state_since = 0.0
         self._reconnects = 0
         self._next_reconnect_s = -math.inf
-        self._max_run_s = params.max_run_s or 2.0 * duration_s + 60.0
+        self._max_run_s = params.max_run_s or 2.0 * duration_s + 60.0 + params.ready_timeout_s
+        self._reconnecting: threading.Thread | None = None
+        self._ready_since: float | None = None  # when the link first said it was ready
+        self._throttled = ThrottledLog(log)
         self._run_started_s = 0.0
         # a failsafe episode: from the first failsafe until tracking held _STABLE_TRACKING_S
         self._episode_since_s: float | None = None
@@ -359,6 +388,9 @@ class Service:
             stats.ended_s = self.clock.now()
             stats.wall_s = time.monotonic() - wall_start
             self._final_health()
+            if self._reconnecting is not None:
+                self._reconnecting.join(_RECONNECT_JOIN_S)  # bounded: it may be waiting
+            self._finish_link()
             self.link.close()
             self.recorder.close()
         if self.keep_trace and self._rows:
@@ -516,16 +548,28 @@ class Service:
         return now - self._result.stats.started_s
 
     def _await_first_pose(self, now: float, sample: PoseSample | None, waiting_for: str) -> None:
-        if sample is not None:
+        not_ready = self.link.readiness()
+        if sample is not None and not not_ready:
             self._start_tracking(sample)
             return
+        waiting_for = not_ready or waiting_for
         if waiting_for and waiting_for != self._waiting_for:
             log.info("waiting for the first pose: %s", waiting_for)
             self.recorder.event(now, f"waiting: {waiting_for}")
         self._waiting_for = waiting_for
-        if now - self._state_since > self.params.pose_wait_timeout_s:
+        why = f" (last: {self._waiting_for})" if self._waiting_for else ""
+        if not_ready:
+            if now - self._state_since > self.params.ready_timeout_s:
+                self._result.reason = ExitReason.LINK_FAILED
+                self._enter(
+                    DriverState.FINISHED,
+                    f"vehicle not ready within {self.params.ready_timeout_s:g} s{why}",
+                )
+            return
+        if self._ready_since is None:
+            self._ready_since = now
+        if now - self._ready_since > self.params.pose_wait_timeout_s:
             self._result.reason = ExitReason.LINK_FAILED
-            why = f" (last: {self._waiting_for})" if self._waiting_for else ""
             self._enter(
                 DriverState.FINISHED,
                 f"no pose within {self.params.pose_wait_timeout_s:g} s{why}",
@@ -568,15 +612,28 @@ class Service:
             return
         if now < self._next_reconnect_s:
             return
+        if self._reconnecting is not None and self._reconnecting.is_alive():
+            return  # the last attempt is still waiting for the vehicle
         self._reconnects += 1
         self._next_reconnect_s = now + _doubling_s(self._reconnects, first_s=1.0, cap_s=10.0)
         self.recorder.event(now, f"reconnecting the link (attempt {self._reconnects})", "warning")
         log.warning("link unhealthy in failsafe: reconnecting (attempt %d)", self._reconnects)
+        self._reconnecting = threading.Thread(
+            target=self._reopen_link, name="link reconnect", daemon=True
+        )
+        self._reconnecting.start()
+        if isinstance(self.clock, LockStepClock):
+            self._reconnecting.join()  # lock-step: nothing moves while the link reopens
+
+    def _reopen_link(self) -> None:
+        """Close and reopen the link (its own thread: opening waits for the vehicle)."""
         self.link.close()
         try:
             self.link.open()
         except LinkError as exc:
-            log.warning("reconnect failed: %s", exc)
+            self._throttled.warning(f"reconnect failed: {exc}")
+        except Exception as exc:  # the thread must not die silently
+            log.error("reconnect failed unexpectedly: %s", exc)
 
     # --- states -------------------------------------------------------------------------
 
@@ -664,8 +721,8 @@ class Service:
             else:
                 self.link.send(Twist(row.v, row.omega))
         except LinkError as exc:
-            log.warning("setpoint not sent: %s", exc)
-            self.recorder.event(self.clock.now(), f"setpoint not sent: {exc}", "warning")
+            if self._throttled.warning(f"setpoint not sent: {exc}"):  # repeats: counted
+                self.recorder.event(self.clock.now(), f"setpoint not sent: {exc}", "warning")
 
     def _emergency_stop(self, exc: BaseException) -> None:
         """Something broke inside the loop: zero setpoints to the vehicle, best effort and
@@ -688,6 +745,13 @@ class Service:
         self._result.stats.failsafes += 1
         with contextlib.suppress(Exception):
             self.recorder.event(self.clock.now(), f"emergency stop: {why}", "error")
+
+    def _finish_link(self) -> None:
+        """The link's end-of-run policy (MAVLink ``on_finish``); never raises."""
+        try:
+            self.link.finish()
+        except Exception as exc:
+            log.warning("finishing the link failed: %s", exc)
 
     def _final_health(self) -> None:
         """The link's health as the run ends, so the log's last record is not a second old."""

@@ -26,10 +26,13 @@ from rover_driver.params import (
 )
 from rover_driver.types import Pose2D
 
+from sim_bridge.ardupilot_response import ResponseParams
 from sim_bridge.plant import PlantParams
 
 #: the Rover modes the simulated vehicle supports
 SUPPORTED_MODES = ("MANUAL", "HOLD", "GUIDED")
+#: custom mode while ArduPilot initialises (before "ArduPilot Ready")
+INITIALISING_MODE = 16
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,23 +72,74 @@ class CanNodeParams:
 
 @dataclass(frozen=True, slots=True)
 class MavlinkVehicleParams:
-    """``[simulator.mavlink]``: the simulated ArduPilot Rover."""
+    """``[simulator.mavlink]``: the simulated ArduPilot Rover. The defaults are the real
+    autopilot's (ArduPilot Rover 4.8, skid-steer, as recorded in
+    ``../shared/data/ardupilot-rover-skid/``); each key named after a parameter is served
+    under that ArduPilot name (PARAM_REQUEST_LIST / PARAM_SET)."""
 
-    system_id: int = param(1, ge=1, le=255, description="the vehicle's system id")
+    system_id: int = param(1, ge=1, le=255, description="the vehicle's system id (SYSID_THISMAV)")
     component_id: int = param(1, ge=1, le=255, description="the autopilot's component id")
-    initial_mode: str = param("HOLD", choices=SUPPORTED_MODES, description="mode at boot")
-    max_stream_rate_hz: float = param(
-        50.0, unit="Hz", ge=1.0, le=1000.0, description="faster stream requests are refused"
+    initial_mode: str = param(
+        "MANUAL", choices=SUPPORTED_MODES, description="mode after boot (INITIAL_MODE)"
+    )
+    ideal: bool = param(
+        False,
+        description="true: today's instant vehicle (setpoints applied at once, no boot, "
+        "streams at any rate); false: ArduPilot's controllers, loop, boot and limits",
+    )
+    boot_time_s: float = param(
+        41.999,
+        unit="s",
+        ge=0.0,
+        le=600.0,
+        description="boot until the position estimate (arming possible); the recorded boot "
+        "is scaled to it; 0: ready at once",
+    )
+    loop_rate_hz: float = param(
+        50.0,
+        unit="Hz",
+        ge=10.0,
+        le=400.0,
+        description="SCHED_LOOP_RATE: the vehicle loop; a stream interval under 1.25 loop "
+        "periods is refused",
+    )
+    stream_rate_hz: float = param(
+        1.0,
+        unit="Hz",
+        ge=0.0,
+        le=50.0,
+        description="MAV1_POSITION / MAV1_EXTRA1 / MAV1_EXT_STAT: default telemetry without "
+        "any request",
     )
     guided_timeout_s: float = param(
         3.0, unit="s", gt=0.0, le=60.0, description="stop when setpoints stop this long"
     )
-    max_speed_mps: float = param(2.0, unit="m/s", gt=0.0, le=50.0, description="speed clamp")
+    max_speed_mps: float = param(3.0, unit="m/s", gt=0.0, le=50.0, description="WP_SPEED")
     max_turn_rate_radps: float = param(
-        3.0, unit="rad/s", gt=0.0, le=50.0, description="turn rate clamp"
+        math.radians(120.0), unit="rad/s", gt=0.0, le=50.0, description="ATC_STR_RAT_MAX"
+    )
+    accel_max_mps2: float = param(1.0, unit="m/s²", ge=0.0, le=100.0, description="ATC_ACCEL_MAX")
+    decel_max_mps2: float = param(
+        0.0, unit="m/s²", ge=0.0, le=100.0, description="ATC_DECEL_MAX; 0: = ATC_ACCEL_MAX"
+    )
+    turn_accel_max_radps2: float = param(
+        math.radians(120.0), unit="rad/s²", ge=0.0, le=1000.0, description="ATC_STR_ACC_MAX"
+    )
+    turn_decel_max_radps2: float = param(
+        0.0, unit="rad/s²", ge=0.0, le=1000.0, description="ATC_STR_DEC_MAX; 0: = ATC_STR_ACC_MAX"
+    )
+    home_lat_deg: float = param(
+        -35.3632621, unit="deg", ge=-90.0, le=90.0, description="home / EKF origin latitude"
+    )
+    home_lon_deg: float = param(
+        149.1652374, unit="deg", ge=-180.0, le=180.0, description="home / EKF origin longitude"
+    )
+    home_alt_m: float = param(584.0, unit="m", ge=-500.0, le=10000.0, description="home altitude")
+    response: ResponseParams = param(
+        default_factory=ResponseParams, description="the speed and turn-rate controllers' fit"
     )
     arming_refused_reason: str = param(
-        "", description="non-empty: refuse to arm with 'PreArm: <this>'"
+        "", description="non-empty: refuse to arm with 'PreArm: <this>' (after the boot)"
     )
     signing_key_file: str = param(
         "", description="MAVLink 2 signing key file (mode 600); empty: no signing"

@@ -38,10 +38,11 @@ class SimProcess:
 
 @contextlib.contextmanager
 def mavlink_sim(
-    log_path: Path | None, *args: str, lifetime_s: float = 60.0
+    log_path: Path | None, *args: str, lifetime_s: float = 60.0, boot_time_s: float = 0.0
 ) -> Iterator[SimProcess]:
     """Start the simulated vehicle with extra ``sim-bridge mavlink`` arguments. Its output
-    goes to ``log_path`` (or nowhere)."""
+    goes to ``log_path`` (or nowhere). It boots in ``boot_time_s`` (default 0: ready at
+    once; the real autopilot's 42 s is ``simulator.mavlink.boot_time_s``'s default)."""
     port = free_udp_port()
     command = [
         sys.executable,
@@ -52,6 +53,8 @@ def mavlink_sim(
         f"udpout:127.0.0.1:{port}",
         "--duration",
         str(lifetime_s),
+        "--set",
+        f"simulator.mavlink.boot_time_s={boot_time_s}",
         *args,
     ]
     with contextlib.ExitStack() as stack:

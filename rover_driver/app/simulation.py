@@ -90,6 +90,7 @@ def simulate_over_link(
     and ``vehicle`` must be open; a missing pose or setpoint raises :class:`LinkError`
     after ``timeout_s``.
     """
+    link.wait_until_ready(timeout_s)  # a MAVLink vehicle being set to GUIDED and armed
     dt = 1.0 / setup.rate_hz
     steps = round(setup.duration_s * setup.rate_hz)
     cycle = setup.cycle()

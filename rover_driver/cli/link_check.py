@@ -51,6 +51,8 @@ def run(args: argparse.Namespace) -> int:
     link = make_link(config.link.kind, config.link.params, setup)
     print(f"link {config.link.kind}: {link.describe()}")
     with link:
+        if args.guided or args.arm:  # the vehicle may still be booting: wait as run does
+            link.wait_until_ready(config.service.ready_timeout_s)
         for line in link.report():
             print(line)
         start = time.monotonic()

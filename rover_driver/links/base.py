@@ -374,6 +374,25 @@ class LinkBase:
         obeys as far as the link can tell: the obedience monitor."""
         return self._disobedience(self._clock())
 
+    def readiness(self) -> str:
+        """What the vehicle still needs before it can be driven ("" when it is ready): a
+        booting autopilot's own reason (e.g. "arming refused: ... Need Position
+        Estimate"). The service waits for it up to ``[service] ready_timeout_s``."""
+        return self._readiness_now()
+
+    def wait_until_ready(self, timeout_s: float) -> None:
+        """Block until :meth:`readiness` is "" (for tools and tests; the service waits
+        without blocking). LinkError with the vehicle's last reason after ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while reason := self.readiness():
+            if time.monotonic() >= deadline:
+                raise LinkError(f"vehicle not ready within {timeout_s:g} s: {reason}")
+            time.sleep(0.05)
+
+    def finish(self) -> None:
+        """Leave the vehicle as the end of a run should (MAVLink: ``on_finish``); best
+        effort and bounded in time, never raises. Called once, after the last setpoint."""
+
     def health(self) -> LinkHealth:
         now = self._clock()
         condition = self._condition(now)
@@ -483,6 +502,10 @@ class LinkBase:
     def _disobedience(self, now: float) -> str:
         """A backend's reason to think the vehicle does not obey right now; ""."""
         del now
+        return ""
+
+    def _readiness_now(self) -> str:
+        """A backend's "not ready yet" reason; ""."""
         return ""
 
     def _open(self) -> None:

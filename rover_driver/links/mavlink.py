@@ -16,6 +16,8 @@ from rover_driver.params import param
 
 #: the pose sources: LOCAL_POSITION_NED paired with ATTITUDE, or ODOMETRY
 POSE_SOURCES = ("local_position", "odometry")
+#: what the link leaves the vehicle in when the run ends (if it is still GUIDED)
+FINISH_POLICIES = ("disarm", "hold", "keep")
 #: bytes of a MAVLink 2 SET_POSITION_TARGET_LOCAL_NED on the wire (51 payload + 12 framing)
 SETPOINT_BYTES = 63
 #: pymavlink's network connection forms, each followed by HOST:PORT (no baud-rate budget)
@@ -67,7 +69,12 @@ class MavlinkLinkParams:
         description="local_position: LOCAL_POSITION_NED + ATTITUDE; odometry: ODOMETRY",
     )
     pose_rate_hz: float = param(
-        50.0, unit="Hz", ge=1.0, le=1000.0, description="pose stream rate to ask for"
+        40.0,
+        unit="Hz",
+        ge=1.0,
+        le=1000.0,
+        description="pose stream rate to ask for; more than the vehicle's SCHED_LOOP_RATE / "
+        "1.25 is lowered to that (ArduPilot Rover: 50 Hz loop, 40 Hz streams)",
     )
     pair_window_s: float = param(
         0.05, unit="s", gt=0.0, le=1.0, description="largest position–attitude time gap paired"
@@ -97,8 +104,32 @@ class MavlinkLinkParams:
         True, description="with a key: ignore unsigned and wrongly signed messages"
     )
     signing_link_id: int = param(1, ge=0, le=255, description="our signing link id")
-    set_guided: bool = param(False, description="switch the vehicle to GUIDED on open")
-    arm: bool = param(False, description="arm the vehicle on open (after GUIDED)")
+    set_guided: bool = param(
+        False, description="switch the vehicle to GUIDED once it is up (again if it falls back)"
+    )
+    arm: bool = param(
+        False, description="arm the vehicle as soon as it accepts (after GUIDED); first open only"
+    )
+    arm_retry_s: float = param(
+        2.0,
+        unit="s",
+        gt=0.0,
+        le=60.0,
+        description="while the vehicle boots, ask for GUIDED / arming again this often",
+    )
+    on_finish: str = param(
+        FINISH_POLICIES[0],
+        choices=FINISH_POLICIES,
+        description="when the run ends with the vehicle still in GUIDED: disarm: HOLD, then "
+        "disarm once stopped; hold: HOLD, stay armed; keep: leave it in GUIDED",
+    )
+    finish_timeout_s: float = param(
+        5.0,
+        unit="s",
+        gt=0.0,
+        le=60.0,
+        description="on_finish = disarm: wait this long for the vehicle to stop in HOLD",
+    )
 
     @property
     def expected_pose_rate_hz(self) -> float | None:

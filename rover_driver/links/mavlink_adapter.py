@@ -10,6 +10,14 @@ internals it handles: the order of pymavlink's signature check
 receive path adds every sender to ``clients`` while our thread sends to them all), and
 signing set-up.
 
+A lost vehicle stays quiet: pymavlink prints on its own (a TCP connection that the
+vehicle closed prints "EOF on TCP socket" on every read, in a busy loop; a refused connect
+prints "Connection refused sleeping" and sleeps a second per retry). Here its module-level
+prints go to the ``pymavlink`` logger, identical lines throttled; a TCP connection is
+opened with one attempt (no sleeping retries: the caller retries, off the control loop);
+and an end of file or a reset ends the connection once (:class:`LinkError`), after which
+it reports nothing instead of spinning.
+
 Everything else uses the documented surface: ``connection.mav.<message>_send(...)`` and
 the received message objects (``get_type()``, fields), and :data:`mavlink` for constants.
 The driver's link (:mod:`rover_driver.links.mavlink_link`), the simulated vehicle
@@ -20,7 +28,9 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import logging
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -29,6 +39,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from rover_driver.errors import LinkError
+from rover_driver.throttle import ThrottledLog
 
 __all__ = [
     "ROVER_MODES",
@@ -44,6 +55,22 @@ SIGNATURE_BYTES = 13
 
 #: ArduPilot Rover's custom modes by name (mavutil.mode_mapping_rover, reversed)
 ROVER_MODES: dict[str, int] = {name: number for number, name in mavutil.mode_mapping_rover.items()}
+
+
+_pymavlink_log = ThrottledLog(logging.getLogger("pymavlink"), interval_s=10.0)
+
+
+def _print_to_log(*args: object, **kwargs: object) -> None:
+    """pymavlink's ``print`` (its module's global name), as a throttled log line."""
+    del kwargs
+    _pymavlink_log.log(logging.INFO, " ".join(str(a) for a in args))
+
+
+mavutil.print = _print_to_log  # shadows the builtin in that module only
+
+
+class PeerClosedError(ConnectionError):
+    """The vehicle closed (or reset) the TCP connection."""
 
 
 def rover_mode_name(number: int) -> str:
@@ -134,10 +161,19 @@ class MavlinkConnection:
     def __init__(self, connect: str, baud: int, system_id: int, component_id: int) -> None:
         try:
             conn = mavutil.mavlink_connection(
-                connect, baud=baud, source_system=system_id, source_component=component_id
+                connect,
+                baud=baud,
+                source_system=system_id,
+                source_component=component_id,
+                retries=0,  # one connect attempt; pymavlink's retries sleep and print
             )
         except (OSError, ValueError, OverflowError) as exc:
             raise LinkError(f"cannot open MAVLink connection {connect!r}: {exc}") from exc
+        self._peer_closed = False
+        if isinstance(conn, mavutil.mavtcp):
+            # pymavlink's EOF / reset hooks print and (without autoreconnect) return, so
+            # every later read hits EOF again: end the connection instead, once
+            conn.handle_eof = conn.handle_disconnect = self._on_peer_closed
         # MAVLink 2 on this connection, whatever the environment says (see the module doc)
         conn.mav = VerifyFirstMAVLink(conn, srcSystem=system_id, srcComponent=component_id)
         conn.mav.robust_parsing = True
@@ -169,8 +205,21 @@ class MavlinkConnection:
             key, sign_outgoing=True, allow_unsigned_callback=allow_unsigned, link_id=link_id
         )
 
+    def _on_peer_closed(self) -> None:
+        self._peer_closed = True
+        raise PeerClosedError("the vehicle closed the connection")
+
+    @property
+    def peer_closed(self) -> bool:
+        return self._peer_closed
+
     def receive(self, timeout_s: float) -> Any:
-        """The next message (waiting up to ``timeout_s``; 0: only what is there), or None."""
+        """The next message (waiting up to ``timeout_s``; 0: only what is there), or None.
+        Once the vehicle closed a TCP connection: LinkError once, then always None after
+        waiting ``timeout_s`` (the connection must be reopened)."""
+        if self._peer_closed:
+            time.sleep(timeout_s)
+            return None
         try:
             if timeout_s > 0.0:
                 return self._conn.recv_match(blocking=True, timeout=timeout_s)

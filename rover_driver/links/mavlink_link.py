@@ -7,13 +7,28 @@ Any pymavlink connection string works (``udpin:127.0.0.1:14550``, ``udpout:...``
 1. waits for a HEARTBEAT from the configured ``target_system`` / ``target_component``
    and from then on ignores (and counts) every other sender;
 2. sends its own HEARTBEAT at 1 Hz as ``MAV_TYPE_ONBOARD_CONTROLLER`` with its own ids;
-3. asks for the pose messages at ``pose_rate_hz`` with MAV_CMD_SET_MESSAGE_INTERVAL and
-   checks each COMMAND_ACK; when the vehicle refuses (ArduPilot refuses intervals shorter
-   than its loop allows) it asks for half the rate, down to 1 Hz, and keeps what is
-   granted (``granted_rates_hz`` in :meth:`stream_rates`);
-4. optionally sets GUIDED (MAV_CMD_DO_SET_MODE) and arms (MAV_CMD_COMPONENT_ARM_DISARM),
-   waiting for the ACK *and* for the HEARTBEAT to show the new mode and armed state; a
-   refusal raises :class:`LinkError` with the vehicle's STATUSTEXT.
+3. asks for the pose messages with MAV_CMD_SET_MESSAGE_INTERVAL at ``pose_rate_hz``, but
+   no faster than the vehicle's loop allows (ArduPilot refuses an interval under 1.25
+   periods of SCHED_LOOP_RATE, read with PARAM_REQUEST_READ when it answers); a refusal
+   steps down to the next lower common rate (40, 25, 20, 10, ... Hz), not to half, and
+   the granted rates are kept (:meth:`stream_rates`);
+4. returns: the vehicle is there. Getting it ready is :meth:`readiness`'s business: on the
+   link's first open, with ``set_guided`` / ``arm``, a preparation thread asks for GUIDED
+   (again whenever the heartbeat shows another mode: ArduPilot drops back to its
+   INITIAL_MODE when its boot ends) and for arming every ``arm_retry_s`` until the
+   heartbeat shows GUIDED and armed; meanwhile :meth:`readiness` is the vehicle's own
+   reason (the STATUSTEXT after a refused arming, e.g. "Arm: Need Position Estimate").
+   A reopened link (after a reconnect) never changes the mode or arms: whether the vehicle
+   still obeys is the obedience monitor's call.
+
+At the end of a run :meth:`finish` applies ``on_finish`` (only while the vehicle is still
+in GUIDED: an operator who took it over keeps it): HOLD, then disarm once stopped.
+
+STATUSTEXT chunks (MAVLink 2 ``id`` / ``chunk_seq``) are joined into whole messages. A
+vehicle that goes away is quiet: pymavlink's own prints go to the ``pymavlink`` logger
+(throttled), a closed TCP connection ends the connection once (see
+:mod:`~rover_driver.links.mavlink_adapter`), and repeated identical warnings are
+throttled with a count.
 
 Poses come from LOCAL_POSITION_NED paired with ATTITUDE (the attitude closest in time
 within ``pair_window_s``, its yaw carried to the position's time with its yaw rate), or
@@ -50,6 +65,8 @@ from rover_driver.links.mavlink_adapter import (
     rover_mode_name,
 )
 from rover_driver.links.signing import load_signing_key
+from rover_driver.links.statustext import StatustextJoiner
+from rover_driver.throttle import ThrottledLog
 from rover_driver.types import DriverState, Pose2D, Twist
 
 log = logging.getLogger(__name__)
@@ -63,8 +80,16 @@ _POSE_MESSAGES = {
     ),
     "odometry": (mavlink.MAVLINK_MSG_ID_ODOMETRY,),
 }
-_MIN_STREAM_RATE_HZ = 1.0
+#: the rates tried, highest first, after a refusal (ArduPilot's loop rates divided by
+#: whole numbers of periods: what a 50, 100, 200 or 400 Hz loop can send)
+STREAM_RATE_STEPS_HZ = (400.0, 200.0, 100.0, 80.0, 50.0, 40.0, 25.0, 20.0, 10.0, 5.0, 2.0, 1.0)
+#: ArduPilot refuses a message interval shorter than this many loop periods
+_LOOP_PERIODS_PER_MESSAGE = 1.25
 _STATUSTEXT_KEPT = 20
+#: after a refused command, wait this long for the STATUSTEXT that says why
+_REASON_WAIT_S = 0.5
+#: "stopped" for on_finish = disarm
+_STOPPED_MPS = 0.05
 _DRIVER_TO_MAV_STATE = {
     DriverState.IDLE: mavlink.MAV_STATE_STANDBY,
     DriverState.WAITING_FOR_LINK: mavlink.MAV_STATE_STANDBY,
@@ -109,9 +134,16 @@ class MavlinkLink(LinkBase):
         self._driver_state = DriverState.IDLE
         self._position: tuple[float, float, float] | None = None  # (t, x, y)
         self._attitude: tuple[float, float, float] | None = None  # (t, yaw, yaw rate)
-        self._statustext: deque[str] = deque(maxlen=_STATUSTEXT_KEPT)
+        self._statustext: deque[tuple[int, str]] = deque(maxlen=_STATUSTEXT_KEPT)  # (n, text)
+        self._statustexts_seen = 0
+        self._joiner = StatustextJoiner()
+        self._parameters: dict[str, float] = {}
         self._granted_hz: dict[str, float] = {}
         self._started_s = time.monotonic()
+        self._readiness = ""
+        self._prepared_once = False
+        self._speed_mps: float | None = None  # |LOCAL_POSITION_NED velocity|
+        self._throttled = ThrottledLog(log)
 
     # --- LinkBase ---------------------------------------------------------------------
 
@@ -127,27 +159,33 @@ class MavlinkLink(LinkBase):
             )
         self._stop.clear()
         self._started_s = time.monotonic()
-        thread = threading.Thread(
-            target=self._heartbeat_loop, name="mavlink heartbeat", daemon=True
-        )
-        thread.start()
-        self._threads.append(thread)
+        with self._events:
+            self._heartbeat = None  # a reopened link waits for a fresh one
+        self._position = self._attitude = None
+        self._start_thread(self._heartbeat_loop, "mavlink heartbeat")
         self._receiver.start()  # the vehicle's answers are needed before open() returns
         try:
             self._wait_for_vehicle()
             self._request_heartbeat_rate()
             self._request_pose_streams()
-            if p.set_guided:
-                self.set_mode("GUIDED")
-            if p.arm:
-                self.set_armed(True)
         except BaseException:
             self._receiver.stop()
             self._close()
             raise
+        if not self._prepared_once and (p.set_guided or p.arm):
+            self._readiness = "waiting for the vehicle's heartbeat to show GUIDED and armed"
+            self._start_thread(self._prepare_loop, "mavlink prepare")
+        self._prepared_once = True
+
+    def _start_thread(self, target: Callable[[], None], name: str) -> None:
+        thread = threading.Thread(target=target, name=name, daemon=True)
+        thread.start()
+        self._threads.append(thread)
 
     def _close(self) -> None:
         self._stop.set()
+        with self._events:
+            self._events.notify_all()  # a preparation waiting for an ACK gives up now
         for thread in self._threads:
             thread.join(timeout=2.0)
         self._threads.clear()
@@ -213,6 +251,9 @@ class MavlinkLink(LinkBase):
             return "vehicle disarmed"
         return ""
 
+    def _readiness_now(self) -> str:
+        return self._readiness
+
     def describe(self) -> str:
         p = self.params
         return (
@@ -262,9 +303,10 @@ class MavlinkLink(LinkBase):
 
     def set_armed(self, armed: bool) -> None:
         """Arm or disarm and wait until the heartbeat shows it."""
+        seen = self._statustexts_seen
         result = self.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if armed else 0.0)
         what = "arming" if armed else "disarming"
-        self._require_accepted(result, what)
+        self._require_accepted(result, what, seen)
         self._wait_for_heartbeat(lambda mode, now_armed: now_armed == armed, what)
 
     def stream_rates(self) -> dict[str, float]:
@@ -272,9 +314,13 @@ class MavlinkLink(LinkBase):
         return dict(self._granted_hz)
 
     def statustexts(self) -> list[str]:
-        """The vehicle's last STATUSTEXT messages, oldest first."""
+        """The vehicle's last STATUSTEXT messages (chunks joined), oldest first."""
         with self._events:
-            return list(self._statustext)
+            return [text for _, text in self._statustext]
+
+    def _texts_since(self, seen: int) -> list[str]:
+        with self._events:
+            return [text for n, text in self._statustext if n > seen]
 
     def vehicle_mode(self) -> tuple[str, bool] | None:
         """(mode name, armed) from the last heartbeat, if any."""
@@ -284,13 +330,26 @@ class MavlinkLink(LinkBase):
             return None
         return rover_mode_name(heartbeat[1]), heartbeat[2]
 
-    def _require_accepted(self, result: int, what: str) -> None:
+    def _require_accepted(self, result: int, what: str, seen: int | None = None) -> None:
         if result == mavlink.MAV_RESULT_ACCEPTED:
             return
+        raise LinkError(self._refusal(result, what, seen))
+
+    def _refusal(self, result: int, what: str, seen: int | None = None) -> str:
+        """ "the vehicle refused arming: MAV_RESULT_FAILED (Arm: Need Position Estimate)":
+        the vehicle's reason is what it said after the command was sent (``seen``: the
+        STATUSTEXT count then), waiting briefly for it; arming and pre-arm reasons first."""
         names = mavlink.enums["MAV_RESULT"]
         name = names[result].name if result in names else str(result)
-        said = "; ".join(self.statustexts()[-3:])
-        raise LinkError(f"the vehicle refused {what}: {name}" + (f" ({said})" if said else ""))
+        if seen is None:
+            texts = self.statustexts()[-3:]
+        else:
+            with self._events:
+                self._events.wait_for(lambda: self._statustexts_seen > seen, _REASON_WAIT_S)
+            texts = self._texts_since(seen)
+        reasons = [t for t in texts if t.startswith(("Arm:", "PreArm:"))] or texts[-3:]
+        said = "; ".join(dict.fromkeys(reasons))  # each reason once, in order
+        return f"the vehicle refused {what}: {name}" + (f" ({said})" if said else "")
 
     def _wait_for_vehicle(self) -> None:
         with self._events:
@@ -342,15 +401,148 @@ class MavlinkLink(LinkBase):
         return True
 
     def _request_pose_streams(self) -> None:
+        """Each pose message at the highest rate the vehicle grants, up to ``pose_rate_hz``:
+        first capped by SCHED_LOOP_RATE / 1.25 when the vehicle tells its loop rate, then
+        down :data:`STREAM_RATE_STEPS_HZ` while it refuses."""
+        wanted = self.params.pose_rate_hz
+        loop_hz = self.read_parameter("SCHED_LOOP_RATE")
+        if loop_hz is not None and loop_hz > 0.0 and wanted > loop_hz / _LOOP_PERIODS_PER_MESSAGE:
+            capped = loop_hz / _LOOP_PERIODS_PER_MESSAGE
+            log.info(
+                "asking for %g Hz, not %g Hz: the vehicle's loop runs at SCHED_LOOP_RATE = %g Hz",
+                capped,
+                wanted,
+                loop_hz,
+            )
+            wanted = capped
+        rates = [wanted, *(r for r in STREAM_RATE_STEPS_HZ if r < wanted)]
         for message_id in _POSE_MESSAGES[self.params.pose_source]:
             name = mavlink.mavlink_map[message_id].msgname
-            rate = self.params.pose_rate_hz
-            while not self._ask_interval(message_id, rate):
-                if rate / 2.0 < _MIN_STREAM_RATE_HZ:
-                    raise LinkError(f"the vehicle refused to stream {name} even at {rate:g} Hz")
-                log.warning("vehicle refused %s at %g Hz; asking for %g Hz", name, rate, rate / 2)
-                rate /= 2.0
+            for rate in rates:
+                if self._ask_interval(message_id, rate):
+                    break
+                log.warning("vehicle refused %s at %g Hz", name, rate)
+            else:
+                raise LinkError(f"the vehicle refused to stream {name} even at {rates[-1]:g} Hz")
             log.info("streaming %s at %g Hz", name, rate)
+
+    def read_parameter(self, name: str) -> float | None:
+        """A vehicle parameter (PARAM_REQUEST_READ, one attempt of ``command_timeout_s``),
+        or None when the vehicle does not answer."""
+        p = self.params
+        with self._events:
+            self._parameters.pop(name, None)
+        self._send(
+            lambda mav: mav.param_request_read_send(
+                p.target_system, p.target_component, name.encode(), -1
+            )
+        )
+        with self._events:
+            self._events.wait_for(lambda: name in self._parameters, p.command_timeout_s)
+            return self._parameters.get(name)
+
+    # --- getting the vehicle ready (first open only, its own thread) --------------------
+
+    def _prepare_loop(self) -> None:
+        """Ask for GUIDED and arming until the heartbeat shows both; :meth:`readiness`
+        says what is missing. Ends when ready or when the link closes."""
+        p = self.params
+        while not self._stop.is_set():
+            mode = self.vehicle_mode()
+            if mode is None:
+                self._readiness = "no vehicle heartbeat"
+                self._stop.wait(0.2)
+                continue
+            name, armed = mode
+            try:
+                if p.set_guided and name != "GUIDED":
+                    self._readiness = f"vehicle in {name}: asking for GUIDED"
+                    if self._ask_quietly(self._try_guided):
+                        continue
+                elif p.arm and not armed:
+                    if self._ask_quietly(self._try_arming):
+                        continue
+                else:
+                    self._readiness = ""
+                    log.info("vehicle ready: %s %s", name, "armed" if armed else "disarmed")
+                    return
+            except LinkError as exc:  # no ACK: the vehicle is busy or gone; ask again later
+                self._readiness = str(exc)
+            self._stop.wait(p.arm_retry_s)
+
+    def _ask_quietly(self, attempt: Callable[[], str]) -> bool:
+        """Run one attempt; True when it worked (go on at once), else keep its reason."""
+        refusal = attempt()
+        if refusal:
+            if refusal != self._readiness:
+                log.info("vehicle not ready: %s", refusal)
+            self._readiness = refusal
+            return False
+        return True
+
+    def _try_guided(self) -> str:
+        seen = self._statustexts_seen
+        result = self.command_long(
+            mavlink.MAV_CMD_DO_SET_MODE,
+            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            ROVER_MODES["GUIDED"],
+        )
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            return self._refusal(result, "GUIDED", seen)
+        self._await_heartbeat(lambda mode, armed: mode == ROVER_MODES["GUIDED"])
+        return ""
+
+    def _try_arming(self) -> str:
+        seen = self._statustexts_seen
+        result = self.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            return self._refusal(result, "arming", seen)
+        self._await_heartbeat(lambda mode, armed: armed)
+        return ""
+
+    def _await_heartbeat(self, test: Callable[[int, bool], bool]) -> bool:
+        with self._events:
+            return self._events.wait_for(
+                lambda: (
+                    self._stop.is_set()
+                    or (
+                        self._heartbeat is not None and test(self._heartbeat[1], self._heartbeat[2])
+                    )
+                ),
+                self.params.command_timeout_s * 2,
+            )
+
+    # --- the end of a run ---------------------------------------------------------------
+
+    def finish(self) -> None:
+        """``on_finish``: HOLD (and, for "disarm", disarm once stopped) — only while the
+        vehicle is in GUIDED, i.e. still ours. Best effort: a failure is logged."""
+        policy = self.params.on_finish
+        mode = self.vehicle_mode()
+        if policy == "keep" or not self._is_open or mode is None:
+            return
+        if mode[0] != "GUIDED":
+            log.info("on_finish = %s: vehicle in %s, left as it is", policy, mode[0])
+            return
+        try:
+            self.set_mode("HOLD")
+            if policy == "disarm" and mode[1]:
+                self._wait_until_stopped(self.params.finish_timeout_s)
+                self.set_armed(False)
+            now = self.vehicle_mode()
+            state = f"{now[0]} {'armed' if now[1] else 'disarmed'}" if now else "unknown"
+            log.info("on_finish = %s: vehicle now %s", policy, state)
+        except LinkError as exc:
+            self._throttled.warning(f"on_finish = {policy} not completed: {exc}")
+
+    def _wait_until_stopped(self, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            speed = self._speed_mps
+            if speed is not None and speed < _STOPPED_MPS:
+                return
+            time.sleep(0.05)
+        log.warning("on_finish: the vehicle did not report a stop within %g s", timeout_s)
 
     # --- threads ------------------------------------------------------------------------
 
@@ -367,7 +559,7 @@ class MavlinkLink(LinkBase):
         except (OSError, ValueError, TypeError, RuntimeError) as exc:
             self._count_sent(ok=False)
             self._set_failure(f"send failed: {exc}")
-            log.warning("MAVLink send failed: %s", exc)
+            self._throttled.warning(f"MAVLink send failed: {exc}")
             return
         self._count_sent(ok=True)
 
@@ -386,6 +578,10 @@ class MavlinkLink(LinkBase):
 
             self._send(send)
             self._stop.wait(1.0)
+
+    def _on_receive_error(self, exc: LinkError) -> None:
+        self._set_failure(str(exc))
+        self._throttled.warning(f"mavlink link: {exc}")
 
     def _receive(self, timeout_s: float) -> Any:
         conn = self._conn
@@ -431,16 +627,27 @@ class MavlinkLink(LinkBase):
             self._events.notify_all()
 
     def _on_statustext(self, msg: Any) -> None:
-        text = str(msg.text).rstrip("\x00")
-        log.info("vehicle says: %s", text)
+        chunk = str(msg.text)
+        for text in self._joiner.feed(chunk, int(msg.id), int(msg.chunk_seq)):
+            log.info("vehicle says: %s", text)
+            with self._events:
+                self._statustexts_seen += 1
+                self._statustext.append((self._statustexts_seen, text))
+                self._events.notify_all()
+
+    def _on_param_value(self, msg: Any) -> None:
+        name = str(msg.param_id).split("\x00", 1)[0]
         with self._events:
-            self._statustext.append(text)
+            self._parameters[name] = float(msg.param_value)
+            self._events.notify_all()
 
     def _on_local_position(self, msg: Any) -> None:
         if not _finite(msg.x, msg.y):
             self._reject("non_finite")
             return
         self._position = (msg.time_boot_ms * 1e-3, float(msg.x), float(msg.y))
+        if _finite(msg.vx, msg.vy):
+            self._speed_mps = math.hypot(msg.vx, msg.vy)
         self._pair()
 
     def _on_attitude(self, msg: Any) -> None:
@@ -476,6 +683,7 @@ class MavlinkLink(LinkBase):
         "HEARTBEAT": _on_heartbeat,
         "COMMAND_ACK": _on_command_ack,
         "STATUSTEXT": _on_statustext,
+        "PARAM_VALUE": _on_param_value,
         "LOCAL_POSITION_NED": _on_local_position,
         "ATTITUDE": _on_attitude,
         "ODOMETRY": _on_odometry,

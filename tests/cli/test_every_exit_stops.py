@@ -23,6 +23,7 @@ from typing import Any
 import pytest
 from rover_driver.recording.reader import read_log
 from rover_driver.types import Pose2D
+from sim_bridge.config import MavlinkVehicleParams
 from sim_bridge.mavlink_node import MavlinkSimVehicle
 from sim_bridge.plant import PlantParams, SimulatedRover
 from sim_bridge.process import free_udp_port
@@ -48,7 +49,9 @@ class Vehicle:
 def vehicle() -> Iterator[Vehicle]:
     port = free_udp_port()
     sim = MavlinkSimVehicle(
-        SimulatedRover(PlantParams(), Pose2D(0.0, 0.0, 0.0, 0.0)), f"udpout:127.0.0.1:{port}"
+        SimulatedRover(PlantParams(), Pose2D(0.0, 0.0, 0.0, 0.0)),
+        f"udpout:127.0.0.1:{port}",
+        MavlinkVehicleParams(boot_time_s=0.0),
     )
     setpoints: list[tuple[float, float]] = []
     handle = sim._on_setpoint

@@ -21,7 +21,7 @@ def test_link_check_reports_a_mavlink_vehicle(capsys, tmp_path: Path) -> None:
         ]
         assert main(argv) == 0
     out = capsys.readouterr().out
-    assert "vehicle heartbeat: HOLD disarmed" in out
+    assert "vehicle heartbeat: MANUAL disarmed" in out
     assert (
         "stream rates granted: {'HEARTBEAT': 10.0, 'LOCAL_POSITION_NED': 20.0, 'ATTITUDE': 20.0}"
         in out

@@ -1,5 +1,6 @@
 """The whole MAVLink path: controller → MAVLink link → UDP on 127.0.0.1 → the simulated
-ArduPilot-like rover in another process (lock-step), tracking the paper's aperiodic case."""
+ArduPilot-like rover in another process (lock-step, the ideal vehicle: the comparison is
+with the offline simulation's ideal unicycle), tracking the paper's aperiodic case."""
 
 from pathlib import Path
 
@@ -19,6 +20,8 @@ SIM_ARGS = (
     "simulator.mavlink.max_turn_rate_radps=10",
     "--set",
     "simulator.plant.max_wheel_speed_radps=300",
+    "--set",
+    "simulator.mavlink.ideal=true",
 )
 
 

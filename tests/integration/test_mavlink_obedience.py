@@ -19,6 +19,7 @@ from rover_driver.control.cycle import ControlRow
 from rover_driver.links.mavlink_adapter import MavlinkConnection
 from rover_driver.service import ExitReason, RunResult
 from rover_driver.types import DriverState, Pose2D, Twist
+from sim_bridge.config import MavlinkVehicleParams
 from sim_bridge.mavlink_node import MavlinkSimVehicle
 from sim_bridge.plant import PlantParams, SimulatedRover
 from sim_bridge.process import free_udp_port
@@ -73,6 +74,7 @@ def drive() -> Iterator[Callable[..., Run]]:
         vehicle = MavlinkSimVehicle(
             SimulatedRover(PlantParams(), Pose2D(0.0, 0.0, 0.0, 0.0)),
             f"udpout:127.0.0.1:{port}",
+            MavlinkVehicleParams(boot_time_s=0.0),
         )
         vehicle.open()
         runner = RealTimeRunner(vehicle, step_s=0.002)

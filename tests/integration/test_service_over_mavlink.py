@@ -39,7 +39,9 @@ def test_run_tracks_the_simulated_rover_over_mavlink_in_real_time(tmp_path: Path
     result = json.loads(capsys.readouterr().out)
     assert result["exit_reason"] == "finished"
     assert result["samples"] > 100  # about 150 tracked periods at 50 Hz
-    assert result["max_error_m"] < 0.3  # the figure-eight from where the rover stands
+    # the figure-eight from where the rover stands: the calibrated vehicle's speed loop
+    # (≤ 1 m/s², 40 ms + 0.14 s lag) leaves it up to ~0.4 m behind while it starts
+    assert result["max_error_m"] < 0.5
     assert 30.0 < result["loop_rate_hz"] <= 51.0  # 50 Hz less the VM's stalls
 
 

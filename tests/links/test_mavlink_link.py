@@ -12,7 +12,11 @@ from rover_driver.links.mavlink import MavlinkLinkParams
 from rover_driver.links.mavlink_adapter import ROVER_MODES, MavlinkConnection, mavlink
 from rover_driver.links.mavlink_link import MavlinkLink
 from rover_driver.types import Twist, WheelSpeeds
+from sim_bridge.config import MavlinkVehicleParams
+from sim_bridge.mavlink_node import MavlinkSimVehicle
+from sim_bridge.plant import SimulatedRover
 from sim_bridge.process import free_udp_port, mavlink_sim
+from sim_bridge.runner import RealTimeRunner
 
 TIMEOUT_S = 5.0
 START = [
@@ -35,6 +39,8 @@ def test_handshake_sets_guided_and_arms_with_acks(tmp_path: Path) -> None:
         mavlink_sim(tmp_path / "sim.log") as sim,
         MavlinkLink(_params(sim.port, set_guided=True, arm=True)) as link,
     ):
+        link.wait_until_ready(TIMEOUT_S)
+        assert link.readiness() == ""
         assert link.vehicle_mode() == ("GUIDED", True)
         health = link.health()
         assert health.healthy and health.vehicle_state == "GUIDED armed"
@@ -45,19 +51,20 @@ def test_handshake_sets_guided_and_arms_with_acks(tmp_path: Path) -> None:
         assert link.vehicle_mode() == ("HOLD", False)
 
 
-def test_stream_rates_fall_back_to_what_the_vehicle_grants(tmp_path: Path) -> None:
-    sim = ["--set", "simulator.mavlink.max_stream_rate_hz=30"]
+def test_stream_rates_are_capped_by_the_vehicles_loop_rate(tmp_path: Path) -> None:
+    # SCHED_LOOP_RATE 30 Hz: ArduPilot refuses intervals under 1.25 loop periods, so the
+    # link asks for 30 / 1.25 = 24 Hz instead of 100, and gets it at once
+    sim = ["--set", "simulator.mavlink.loop_rate_hz=30"]
     with (
         mavlink_sim(tmp_path / "sim.log", *sim) as sim,
         MavlinkLink(_params(sim.port, pose_rate_hz=100)) as link,
     ):
-        # 100 Hz refused, 50 Hz refused, 25 Hz granted
         assert link.stream_rates() == {
             "HEARTBEAT": 10.0,
-            "LOCAL_POSITION_NED": 25.0,
-            "ATTITUDE": 25.0,
+            "LOCAL_POSITION_NED": 24.0,
+            "ATTITUDE": 24.0,
         }
-        assert any("faster than 30 Hz refused" in text for text in link.statustexts())
+        assert not any("too fast" in text for text in link.statustexts())
 
 
 def test_a_rate_the_vehicle_allows_is_granted_as_asked(tmp_path: Path) -> None:
@@ -72,15 +79,16 @@ def test_a_rate_the_vehicle_allows_is_granted_as_asked(tmp_path: Path) -> None:
         }
 
 
-def test_a_refused_arming_is_a_clear_error(tmp_path: Path) -> None:
-    sim = ["--set", 'simulator.mavlink.arming_refused_reason="EKF origin not set"']
+def test_a_refused_arming_keeps_the_link_waiting_with_the_vehicles_reason(tmp_path: Path) -> None:
+    sim = ["--set", 'simulator.mavlink.arming_refused_reason="Hardware safety switch"']
     with (
         mavlink_sim(tmp_path / "sim.log", *sim) as sim,
-        pytest.raises(
-            LinkError, match=r"refused arming: MAV_RESULT_FAILED \(PreArm: EKF origin not set\)"
-        ),
+        MavlinkLink(_params(sim.port, set_guided=True, arm=True, arm_retry_s=0.2)) as link,
     ):
-        MavlinkLink(_params(sim.port, set_guided=True, arm=True)).open()
+        reason = r"refused arming: MAV_RESULT_FAILED \(PreArm: Hardware safety switch\)"
+        with pytest.raises(LinkError, match=r"vehicle not ready within 2 s: the vehicle " + reason):
+            link.wait_until_ready(2.0)
+        assert link.vehicle_mode() == ("GUIDED", False)
 
 
 def test_poses_carry_the_vehicles_values_and_its_time(tmp_path: Path) -> None:
@@ -106,16 +114,19 @@ def test_odometry_is_a_pose_source_too(tmp_path: Path) -> None:
     ):
         pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
         assert (pose.x, pose.y, pose.theta) == pytest.approx((1.5, -2.0, 0.5), abs=1e-6)
-        assert link.stream_rates() == {"HEARTBEAT": 10.0, "ODOMETRY": 50.0}
+        assert link.stream_rates() == {"HEARTBEAT": 10.0, "ODOMETRY": 40.0}
 
 
 def test_setpoints_move_the_plant_as_turn_rate_and_speed(tmp_path: Path) -> None:
-    # lock-step: each setpoint is 0.01 s of driving. 100 × (1 m/s, 0.5 rad/s) from the origin
-    # heading north is an arc of radius 2 m: x = 2 sin 0.5, y = 2 (1 − cos 0.5), θ = 0.5
+    # lock-step, the ideal vehicle: each setpoint is 0.01 s of driving. 100 × (1 m/s,
+    # 0.5 rad/s) from the origin heading north is an arc of radius 2 m: x = 2 sin 0.5,
+    # y = 2 (1 − cos 0.5), θ = 0.5 (the setpoint's frame, mask and signs end to end)
+    ideal = ["--set", "simulator.mavlink.ideal=true"]
     with (
-        mavlink_sim(tmp_path / "sim.log", "--lockstep", "0.01") as sim,
+        mavlink_sim(tmp_path / "sim.log", "--lockstep", "0.01", *ideal) as sim,
         MavlinkLink(_params(sim.port, set_guided=True, arm=True)) as link,
     ):
+        link.wait_until_ready(TIMEOUT_S)
         pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
         for _ in range(100):
             link.send(Twist(1.0, 0.5))
@@ -127,14 +138,22 @@ def test_setpoints_move_the_plant_as_turn_rate_and_speed(tmp_path: Path) -> None
 
 
 def test_the_guided_timeout_stops_the_rover(tmp_path: Path, wait_until) -> None:
-    sim = ["--set", "simulator.mavlink.guided_timeout_s=0.3"]
+    # the ideal vehicle (instant speed); the calibrated one's braking: test_ardupilot_vehicle
+    sim = [
+        "--set",
+        "simulator.mavlink.guided_timeout_s=0.3",
+        "--set",
+        "simulator.mavlink.ideal=true",
+    ]
     with (
         mavlink_sim(tmp_path / "sim.log", *sim) as sim,
         MavlinkLink(_params(sim.port, set_guided=True, arm=True)) as link,
     ):
+        link.wait_until_ready(TIMEOUT_S)
         start = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
         link.send(Twist(1.0, 0.0))
-        assert wait_until(lambda: any("no setpoint, stopping" in t for t in link.statustexts()))
+        said = "target not received last 0.3secs, stopping"
+        assert wait_until(lambda: said in link.statustexts())
         time.sleep(0.1)  # let the poses published before the stop arrive
         stopped = link.latest_pose().pose
         time.sleep(0.3)
@@ -143,13 +162,18 @@ def test_the_guided_timeout_stops_the_rover(tmp_path: Path, wait_until) -> None:
         assert later.x == pytest.approx(stopped.x, abs=1e-6)
 
 
-def test_setpoints_outside_guided_are_refused_with_a_statustext(tmp_path: Path, wait_until) -> None:
+def test_setpoints_outside_guided_are_ignored_as_ardupilot_does(tmp_path: Path) -> None:
     with (
-        mavlink_sim(tmp_path / "sim.log") as sim,
+        mavlink_sim(tmp_path / "sim.log", *START) as sim,
         MavlinkLink(_params(sim.port)) as link,
-    ):  # HOLD, disarmed
-        link.send(Twist(1.0, 0.0))
-        assert wait_until(lambda: "setpoint ignored: not in GUIDED" in link.statustexts())
+    ):  # MANUAL, disarmed: ArduPilot drops the setpoints without a word
+        start = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
+        for _ in range(25):
+            link.send(Twist(1.0, 0.0))
+            time.sleep(0.02)
+        later = link.wait_for_pose(start.t, TIMEOUT_S).pose
+        assert (later.x, later.y) == pytest.approx((start.x, start.y), abs=1e-9)
+        assert link.vehicle_mode() == ("MANUAL", False)
 
 
 def test_messages_from_a_foreign_system_are_ignored_and_counted(tmp_path: Path, wait_until) -> None:
@@ -168,7 +192,7 @@ def test_messages_from_a_foreign_system_are_ignored_and_counted(tmp_path: Path, 
             intruder.close()
         pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
         assert pose.x == pytest.approx(1.5, abs=1e-6)
-        assert link.vehicle_mode() == ("HOLD", False)  # the intruder's "armed GUIDED" is ignored
+        assert link.vehicle_mode() == ("MANUAL", False)  # the intruder's "armed GUIDED" ignored
 
 
 def test_no_vehicle_is_a_clear_error_after_the_timeout() -> None:
@@ -216,3 +240,20 @@ def test_the_obedience_monitor_reads_mode_and_arming_from_the_heartbeat(
     health = link.health()
     assert health.obeying is (not disobedience)
     assert not health.healthy and health.detail == disobedience  # (never opened, too)
+
+
+def test_without_the_loop_rate_a_refused_rate_steps_down_to_the_next_common_one() -> None:
+    # a vehicle that does not answer PARAM_REQUEST_READ: 100, 80 and 50 Hz are refused by
+    # its 50 Hz loop, 40 Hz is granted (halving would have given 25 Hz); the refusal's two
+    # STATUSTEXT chunks arrive as one sentence
+    port = free_udp_port()
+    vehicle = MavlinkSimVehicle(
+        SimulatedRover(), f"udpout:127.0.0.1:{port}", MavlinkVehicleParams(boot_time_s=0.0)
+    )
+    vehicle._on_param_request_read = lambda msg: None  # type: ignore[method-assign]
+    params = _params(port, pose_rate_hz=100, command_timeout_s=0.3)
+    with vehicle, RealTimeRunner(vehicle, step_s=0.002), MavlinkLink(params) as link:
+        assert link.stream_rates()["LOCAL_POSITION_NED"] == 40.0
+        assert link.stream_rates()["ATTITUDE"] == 40.0
+        refusal = "Requested rate for message ID 32 too fast. Increase SCHED_LOOP_RATE"
+        assert refusal in link.statustexts()

@@ -39,7 +39,15 @@ def _signed_driving(connect: str, key: Path) -> MavlinkLinkParams:
 
 
 def _sim_args(key: Path) -> list[str]:
-    return ["--lockstep", "0.01", "--set", f'simulator.mavlink.signing_key_file="{key}"']
+    # the ideal vehicle: a setpoint is exactly 0.01 s of its speed
+    return [
+        "--lockstep",
+        "0.01",
+        "--set",
+        f'simulator.mavlink.signing_key_file="{key}"',
+        "--set",
+        "simulator.mavlink.ideal=true",
+    ]
 
 
 def test_a_key_readable_by_others_is_refused(key_file: Path) -> None:
@@ -63,6 +71,7 @@ def test_signed_link_and_vehicle_work_together(tmp_path: Path, key_file: Path) -
         mavlink_sim(tmp_path / "sim.log", *_sim_args(key_file)) as sim,
         MavlinkLink(_signed_driving(sim.connect, key_file)) as link,
     ):
+        link.wait_until_ready(TIMEOUT_S)
         pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
         for _ in range(10):
             link.send(Twist(1.0, 0.0))

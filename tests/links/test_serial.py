@@ -16,6 +16,7 @@ from rover_driver.links.mavlink import MavlinkLinkParams
 from rover_driver.links.mavlink_link import MavlinkLink
 from rover_driver.types import Pose2D, Twist, WheelSpeeds
 from sim_bridge.can_node import CanSimNode
+from sim_bridge.config import MavlinkVehicleParams
 from sim_bridge.mavlink_node import MavlinkSimVehicle
 from sim_bridge.plant import PlantParams, SimulatedRover
 from sim_bridge.runner import RealTimeRunner
@@ -28,7 +29,7 @@ pytestmark = pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs pseudo
 def test_mavlink_over_a_serial_port_arms_streams_and_takes_setpoints(pty_pair) -> None:
     driver_port, vehicle_port = pty_pair
     rover = SimulatedRover(PlantParams(), Pose2D(0.0, 2.0, -1.0, 0.5))
-    vehicle = MavlinkSimVehicle(rover, vehicle_port)
+    vehicle = MavlinkSimVehicle(rover, vehicle_port, MavlinkVehicleParams(boot_time_s=0.0))
     params = MavlinkLinkParams(
         connect=driver_port, baud=115200, pose_rate_hz=20, set_guided=True, arm=True
     )
