@@ -272,6 +272,7 @@ class Status:
     recording_problem: str = ""
     rejected: Mapping[str, int] = field(default_factory=dict)  # the link's, by reason
     failsafes: int = 0
+    waiting_for: str = ""  # WAITING_FOR_POSE: what for (e.g. the vehicle's arming refusal)
 
     def line(self) -> str:
         t = "-" if self.trajectory_t is None else f"{self.trajectory_t:7.2f}"
@@ -283,6 +284,8 @@ class Status:
             f"loop {rate}  overruns {self.overruns}  failsafes {self.failsafes}  "
             f"rejected {self._rejected_text()}"
         )
+        if self.waiting_for:
+            line += f"  waiting: {self.waiting_for}"
         return line + (f"  RECORDING: {self.recording_problem}" if self.recording_problem else "")
 
     def _rejected_text(self) -> str:
@@ -790,4 +793,5 @@ class Service:
             recording_problem=self.recording_problem(),
             rejected=health.rejected,
             failsafes=stats.failsafes,
+            waiting_for=self._waiting_for if self._state is DriverState.WAITING_FOR_POSE else "",
         )

@@ -1,7 +1,8 @@
 """Run ``sim-bridge mavlink`` in its own process, for tests, benchmarks and demos.
 
 The vehicle sends to ``udpout:127.0.0.1:PORT`` (loopback only) and the driver listens on
-``udpin:127.0.0.1:PORT``. Every process started here ends by itself after
+``udpin:127.0.0.1:PORT``; or (``tcp=True``) the vehicle serves ``tcpin:127.0.0.1:PORT``, as
+SITL's SERIAL0 does, and the driver connects with ``tcp:127.0.0.1:PORT``. Every process started here ends by itself after
 ``lifetime_s`` whatever happens to its parent, and is stopped when the context exits.
 """
 
@@ -23,34 +24,46 @@ def free_udp_port() -> int:
         return int(sock.getsockname()[1])
 
 
+def free_tcp_port() -> int:
+    """A TCP port of 127.0.0.1 that is free now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
 @dataclass
 class SimProcess:
     """A running simulated vehicle: the port to listen on, and its process."""
 
     port: int
     process: subprocess.Popen[bytes]
+    tcp: bool = False
 
     @property
     def connect(self) -> str:
         """The driver's connection string for it."""
-        return f"udpin:127.0.0.1:{self.port}"
+        return f"{'tcp' if self.tcp else 'udpin'}:127.0.0.1:{self.port}"
 
 
 @contextlib.contextmanager
 def mavlink_sim(
-    log_path: Path | None, *args: str, lifetime_s: float = 60.0, boot_time_s: float = 0.0
+    log_path: Path | None,
+    *args: str,
+    lifetime_s: float = 60.0,
+    boot_time_s: float = 0.0,
+    tcp: bool = False,
 ) -> Iterator[SimProcess]:
     """Start the simulated vehicle with extra ``sim-bridge mavlink`` arguments. Its output
     goes to ``log_path`` (or nowhere). It boots in ``boot_time_s`` (default 0: ready at
     once; the real autopilot's 42 s is ``simulator.mavlink.boot_time_s``'s default)."""
-    port = free_udp_port()
+    port = free_tcp_port() if tcp else free_udp_port()
     command = [
         sys.executable,
         "-m",
         "sim_bridge",
         "mavlink",
         "--connect",
-        f"udpout:127.0.0.1:{port}",
+        f"{'tcpin' if tcp else 'udpout'}:127.0.0.1:{port}",
         "--duration",
         str(lifetime_s),
         "--set",
@@ -61,7 +74,7 @@ def mavlink_sim(
         log = stack.enter_context(log_path.open("w")) if log_path else subprocess.DEVNULL
         process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
         try:
-            yield SimProcess(port, process)
+            yield SimProcess(port, process, tcp)
         finally:
             process.terminate()
             try:

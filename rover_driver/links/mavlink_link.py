@@ -524,6 +524,10 @@ class MavlinkLink(LinkBase):
         if mode[0] != "GUIDED":
             log.info("on_finish = %s: vehicle in %s, left as it is", policy, mode[0])
             return
+        gone = self._failure or self._condition(self._clock())
+        if gone:
+            self._throttled.warning(f"on_finish = {policy} not applied: {gone}")
+            return
         try:
             self.set_mode("HOLD")
             if policy == "disarm" and mode[1]:

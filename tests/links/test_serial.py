@@ -34,6 +34,7 @@ def test_mavlink_over_a_serial_port_arms_streams_and_takes_setpoints(pty_pair) -
         connect=driver_port, baud=115200, pose_rate_hz=20, set_guided=True, arm=True
     )
     with vehicle, RealTimeRunner(vehicle), MavlinkLink(params) as link:
+        link.wait_until_ready(TIMEOUT_S)
         sample = link.wait_for_pose(-math.inf, TIMEOUT_S)
         assert (sample.pose.x, sample.pose.y) == pytest.approx((2.0, -1.0), abs=1e-3)
         assert link.vehicle_mode() == ("GUIDED", True)

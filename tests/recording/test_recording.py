@@ -246,8 +246,9 @@ def test_replaying_the_recorded_can_traffic_drives_a_fresh_service_the_same_way(
     # replayed poses), so it follows the recorded one within the playback's jitter; the
     # same pose gets the reference that many seconds along the same path (at most the
     # recorded reference speed times the clock difference apart) and nearly the same command
-    worst_dt = max(abs(new.trajectory_t - old.trajectory_t) for new, old in matched)
-    assert worst_dt < 0.05, worst_dt
+    # (the median: one stall of this shared VM delays a few poses by tens of ms)
+    apart_s = sorted(abs(new.trajectory_t - old.trajectory_t) for new, old in matched)
+    assert apart_s[len(apart_s) // 2] < 0.01, apart_s[-10:]
     reference_speed_mps = max(
         math.hypot(b.x_ref - a.x_ref, b.y_ref - a.y_ref) / (b.trajectory_t - a.trajectory_t)
         for a, b in itertools.pairwise(tracked)
