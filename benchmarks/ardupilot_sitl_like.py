@@ -69,7 +69,6 @@ def _run(
             f'link.mavlink.connect="udpin:127.0.0.1:{port}"',
             f"trajectory.name={trajectory}",
             f"trajectory.duration_s={duration_s:g}",
-            "service.pose_timeout_s=0.3",
             "service.resume_timeout_s=8",
             "recording.enabled=false",
         ],
@@ -99,8 +98,10 @@ def run(quick: bool = False) -> list[Row]:
     duration_s = 20.0 if quick else 60.0
     rows: list[Row] = []
     for trajectory, real_m in (("circle", 0.027), ("figure_eight", 0.056)):
-        _, control, _ = _run(trajectory, duration_s)
+        result, control, _ = _run(trajectory, duration_s)
         trace = TrackingTrace.from_rows(control)
+        failsafes = result.stats.failsafes  # type: ignore[attr-defined]
+        rows.append(Row(NAME, f"{trajectory}: failsafes (VM stalls)", failsafes, "-"))
         late = trace.position_error_m[trace.t > 10.0]
         rms = float(np.sqrt(np.mean(late**2)))
         rows.append(Row(NAME, f"{trajectory}: RMS error t > 10 s, calibrated sim", rms, "m"))

@@ -609,8 +609,8 @@ class Service:
     def _maybe_reconnect(self, now: float) -> None:
         """Reopen a link that stayed unhealthy in failsafe, with backoff 1, 2, 4, 8, 10 s.
 
-        Opening can block (a MAVLink link waits for the heartbeat): the rover is already
-        commanded to zero and the vehicle's own timeout stops it meanwhile."""
+        Opening can block (a MAVLink link waits for the heartbeat), so it runs on its own
+        thread and the loop keeps its rate, commanding zero; one attempt at a time."""
         if not self.link.problem() or now - self._state_since < self.params.reconnect_after_s:
             return
         if now < self._next_reconnect_s:

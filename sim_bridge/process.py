@@ -2,8 +2,9 @@
 
 The vehicle sends to ``udpout:127.0.0.1:PORT`` (loopback only) and the driver listens on
 ``udpin:127.0.0.1:PORT``; or (``tcp=True``) the vehicle serves ``tcpin:127.0.0.1:PORT``, as
-SITL's SERIAL0 does, and the driver connects with ``tcp:127.0.0.1:PORT``. Every process started here ends by itself after
-``lifetime_s`` whatever happens to its parent, and is stopped when the context exits.
+SITL's SERIAL0 does, and the driver connects with ``tcp:127.0.0.1:PORT``. Every process
+started here ends by itself after ``lifetime_s`` whatever happens to its parent, and is
+stopped when the context exits.
 """
 
 from __future__ import annotations

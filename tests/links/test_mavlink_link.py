@@ -3,6 +3,7 @@ UDP on 127.0.0.1 only. Every simulator process is bounded (``--duration``) and s
 the test."""
 
 import math
+import socket
 import time
 from pathlib import Path
 
@@ -257,3 +258,35 @@ def test_without_the_loop_rate_a_refused_rate_steps_down_to_the_next_common_one(
         assert link.stream_rates()["ATTITUDE"] == 40.0
         refusal = "Requested rate for message ID 32 too fast. Increase SCHED_LOOP_RATE"
         assert refusal in link.statustexts()
+
+
+def test_a_tcp_connection_the_vehicle_closes_ends_once_and_prints_nothing(capsys) -> None:
+    # pymavlink alone prints "EOF on TCP socket" on every read after the peer closed, in a
+    # busy loop; the adapter ends the connection once and then reports nothing
+    with socket.create_server(("127.0.0.1", 0)) as server:
+        port = server.getsockname()[1]
+        conn = MavlinkConnection(f"tcp:127.0.0.1:{port}", 115200, 1, 191)
+        peer, _ = server.accept()
+        peer.close()
+        try:
+            with pytest.raises(LinkError, match="the vehicle closed the connection"):
+                for _ in range(50):
+                    conn.receive(0.05)
+            assert conn.peer_closed
+            started = time.monotonic()
+            assert [conn.receive(0.05) for _ in range(3)] == [None, None, None]
+            assert time.monotonic() - started >= 0.15  # waits, does not spin
+        finally:
+            conn.close()
+    assert capsys.readouterr().out == ""
+
+
+def test_a_refused_tcp_connect_fails_at_once_without_printing(capsys) -> None:
+    with socket.socket() as free:
+        free.bind(("127.0.0.1", 0))
+        port = free.getsockname()[1]
+    started = time.monotonic()
+    with pytest.raises(LinkError, match="cannot open MAVLink connection"):
+        MavlinkConnection(f"tcp:127.0.0.1:{port}", 115200, 1, 191)
+    assert time.monotonic() - started < 0.9  # pymavlink's retries would sleep 1 s each
+    assert capsys.readouterr().out == ""
