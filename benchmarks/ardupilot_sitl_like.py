@@ -1,5 +1,6 @@
 """``rover-driver run`` with ``configs/ardupilot-sitl.toml`` against the calibrated
-simulated ArduPilot Rover (in this process, real time, UDP on 127.0.0.1), for the figures
+simulated ArduPilot Rover (``sim-bridge mavlink`` in its own process, real time, UDP on
+127.0.0.1), for the figures
 the real SITL was measured with:
 
 * tracking RMS for t > 10 s of the circle and the figure-eight (real SITL: 0.027 m and
@@ -25,12 +26,9 @@ from rover_driver.app.config import load_config
 from rover_driver.app.stack import build_stack
 from rover_driver.control.cycle import ControlRow
 from rover_driver.tracking import TrackingTrace
-from rover_driver.types import DriverState, Pose2D
+from rover_driver.types import DriverState
 from sim_bridge.config import MavlinkVehicleParams
-from sim_bridge.mavlink_node import MavlinkSimVehicle
-from sim_bridge.plant import PlantParams, SimulatedRover
-from sim_bridge.process import free_udp_port
-from sim_bridge.runner import RealTimeRunner
+from sim_bridge.process import mavlink_sim
 
 from benchmarks.common import Row, report
 
@@ -54,28 +52,17 @@ class _Rows:
 def _run(
     trajectory: str, duration_s: float, *, boot_time_s: float = 0.0, kill_at_s: float = -1.0
 ) -> tuple[object, list[ControlRow], float]:
-    port = free_udp_port()
-    vehicle = MavlinkSimVehicle(
-        SimulatedRover(PlantParams(), Pose2D(0.0, 0.0, 0.0, 0.0)),
-        f"udpout:127.0.0.1:{port}",
-        MavlinkVehicleParams(boot_time_s=boot_time_s),
-    )
-    vehicle.open()
-    runner = RealTimeRunner(vehicle, step_s=0.002)
-    runner.start()
-    config = load_config(
-        CONFIG,
-        [
-            f'link.mavlink.connect="udpin:127.0.0.1:{port}"',
-            f"trajectory.name={trajectory}",
-            f"trajectory.duration_s={duration_s:g}",
-            "service.resume_timeout_s=8",
-            "recording.enabled=false",
-        ],
-    )
+    """One ``run`` against ``sim-bridge mavlink`` in its own process, as the real SITL ran."""
+    config_args = [
+        f"trajectory.name={trajectory}",
+        f"trajectory.duration_s={duration_s:g}",
+        "service.resume_timeout_s=8",
+        "recording.enabled=false",
+    ]
     recorder = _Rows()
-    started = time.monotonic()
-    try:
+    with mavlink_sim(None, boot_time_s=boot_time_s, lifetime_s=duration_s + 120.0) as sim:
+        config = load_config(CONFIG, [f'link.mavlink.connect="{sim.connect}"', *config_args])
+        started = time.monotonic()
         with build_stack(config, recorder=recorder) as stack:
             if kill_at_s >= 0.0:
 
@@ -83,14 +70,10 @@ def _run(
                     while stack.service.state is not DriverState.TRACKING:
                         time.sleep(0.01)
                     time.sleep(kill_at_s)
-                    runner.stop()
-                    vehicle.close()
+                    sim.process.kill()
 
                 threading.Thread(target=kill, daemon=True).start()
             result = stack.service.run()
-    finally:
-        runner.stop()
-        vehicle.close()
     return result, recorder.rows, started
 
 
