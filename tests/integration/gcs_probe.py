@@ -5,6 +5,7 @@ way MAVProxy uses them: MAVLink 2 via ``MAVLINK20=1``, nothing of rover_driver i
 ``python gcs_probe.py tcp:127.0.0.1:PORT`` prints one JSON object of what it saw.
 """
 
+import itertools
 import json
 import os
 import sys
@@ -60,14 +61,16 @@ def main(connect: str) -> None:
         if heartbeat is not None:
             mode = mavutil.mode_mapping_rover.get(heartbeat.custom_mode)
     seen["mode_after_set_mode"] = mode
-    # REQUEST_DATA_STREAM: every stream at 4 Hz; count ATTITUDE over 2 s
+    # REQUEST_DATA_STREAM: every stream at 4 Hz; the ATTITUDE interval on the vehicle clock
     gcs.mav.request_data_stream_send(1, 1, mavutil.mavlink.MAV_DATA_STREAM_ALL, 4, 1)
-    time.sleep(0.3)
-    start, attitudes = time.monotonic(), 0
-    while time.monotonic() - start < 2.0:
-        if gcs.recv_match(type="ATTITUDE", blocking=True, timeout=0.5) is not None:
-            attitudes += 1
-    seen["attitude_per_s_after_request_data_stream"] = attitudes / 2.0
+    times_ms = []
+    deadline = time.monotonic() + TIMEOUT_S
+    while len(times_ms) < 10 and time.monotonic() < deadline:
+        attitude = gcs.recv_match(type="ATTITUDE", blocking=True, timeout=1.0)
+        if attitude is not None:
+            times_ms.append(attitude.time_boot_ms)
+    gaps = sorted(b - a for a, b in itertools.pairwise(times_ms[3:]))  # the first: queued
+    seen["attitude_interval_ms_after_request_data_stream"] = gaps[len(gaps) // 2] if gaps else None
     gcs.close()
     print(json.dumps(seen))
 

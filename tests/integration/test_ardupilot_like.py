@@ -197,4 +197,5 @@ def test_a_ground_station_lists_parameters_and_sees_position_without_asking(
     assert seen["autopilot_version"] and seen["home_position"]
     assert seen["flight_sw_version"] == (4 << 24) | (8 << 16)  # 4.8.0-dev
     assert seen["set_mode_ack"] == [11, 0] and seen["mode_after_set_mode"] == "HOLD"
-    assert 3.0 <= seen["attitude_per_s_after_request_data_stream"] <= 5.0
+    # 4 Hz from the 50 Hz loop: 240 / 260 ms apart (the default was 1 Hz)
+    assert 240 <= seen["attitude_interval_ms_after_request_data_stream"] <= 260
