@@ -69,17 +69,24 @@ class Stack:
     log_path: Path | None = None
 
 
-def open_recorder(config: Config, clock: Clock, link: LinkBase) -> McapRecorder | None:
-    """The run's MCAP recorder per ``[recording]`` (None when disabled), tapped into the
-    link's wire traffic."""
+def open_recorder(
+    config: Config, clock: Clock, link: LinkBase, live: Any = None
+) -> McapRecorder | None:
+    """The run's MCAP recorder per ``[recording]`` and the live view (None when neither is
+    wanted), tapped into the link's wire traffic."""
     from rover_driver.recording.recorder import McapRecorder, log_file_name  # noqa: PLC0415
 
     params = config.recording
-    if not params.enabled:
+    if not params.enabled and live is None:
         return None
-    path = Path(params.directory) / log_file_name(datetime.now(UTC))
+    path = Path(params.directory) / log_file_name(datetime.now(UTC)) if params.enabled else None
     recorder = McapRecorder(
-        path, params, clock=clock.now, config=config_as_dict(config), source=config.source
+        path,
+        params,
+        clock=clock.now,
+        config=config_as_dict(config),
+        source=config.source,
+        live=live,
     )  # raises RecordingError when the file cannot be created
     wire = {direction: topics.wire_topic(link.kind, direction) for direction in ("rx", "tx")}
 
@@ -91,7 +98,7 @@ def open_recorder(config: Config, clock: Clock, link: LinkBase) -> McapRecorder 
 
 
 def _recording(
-    config: Config, clock: Clock, link: LinkBase, recorder: Recorder | None
+    config: Config, clock: Clock, link: LinkBase, recorder: Recorder | None, live: Any
 ) -> tuple[Recorder | None, Path | None, Callable[[], str] | None]:
     """The run's recorder, where its log goes, and how to ask it what went wrong."""
     if recorder is not None:
@@ -99,7 +106,7 @@ def _recording(
         path: Path | None = getattr(given, "path", None)  # an MCAP recorder says where
         return given, path, lambda: str(getattr(given, "error", ""))
     try:
-        mcap = open_recorder(config, clock, link)
+        mcap = open_recorder(config, clock, link, live)
     except RecordingError as exc:  # drive on without a log, and keep saying so
         log.error("%s; running without recording", exc)
         problem = f"off ({exc})"
@@ -116,11 +123,14 @@ def build_stack(
     recorder: Recorder | None = None,
     on_status: Callable[[Status], None] | None = None,
     keep_trace: bool = False,
+    live: Any = None,
 ) -> Iterator[Stack]:
     """The service for ``config``; the in-process simulated rover, if configured, runs
     for as long as the context does (real time on its own thread, or in lock-step). Without
     an explicit ``recorder`` the ``[recording]`` section decides (an MCAP log in ``logs/``
-    by default); ``stack.log_path`` says where."""
+    by default); ``stack.log_path`` says where. ``live`` (a
+    :class:`~rover_driver.recording.live.LiveView`) gets every message the file gets; it is
+    closed with the stack."""
     check_link(config)
     lockstep = config.service.clock == "lockstep"
     clock: Clock = LockStepClock() if lockstep else MonotonicClock()
@@ -133,7 +143,7 @@ def build_stack(
     link = make_link(config.link.kind, config.link.params, setup)
     link.pose_gate = PoseGate(config.link.options.gate())
     trajectory, duration_s = checked_trajectory_of(config)
-    recorder, log_path, recording_problem = _recording(config, clock, link, recorder)
+    recorder, log_path, recording_problem = _recording(config, clock, link, recorder, live)
     node = runner = hooks = None
     sim = config.simulator
     if sim.in_process:  # on the link's bus (config checks it is an in-process CAN bus)
@@ -171,3 +181,5 @@ def build_stack(
         if node is not None:
             node.close()
         link.close()
+        if live is not None:
+            live.close()

@@ -17,7 +17,13 @@ from pathlib import Path
 from rover_driver.app.config import load_config
 from rover_driver.app.plotting import plot_tracking
 from rover_driver.app.stack import build_stack
-from rover_driver.cli.output import ProgressBar, StatusPrinter, print_run_result
+from rover_driver.cli.output import (
+    ProgressBar,
+    StatusPrinter,
+    add_live_arguments,
+    live_view_from_args,
+    print_run_result,
+)
 from rover_driver.service import ExitReason
 
 HELP = "the whole stack on the paper's trajectory: simulated rover on virtual CAN, summary, figure"
@@ -52,6 +58,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="where the figure goes (default: logs)",
     )
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    add_live_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -61,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
     config = load_config(None, overrides)
     progress = StatusPrinter() if args.realtime else ProgressBar()
     try:
-        with build_stack(config, on_status=progress, keep_trace=True) as stack:
+        live = live_view_from_args(args)
+        with build_stack(config, on_status=progress, keep_trace=True, live=live) as stack:
             stack.service.status_interval_s = 1.0 if args.realtime else 0.25
             result = stack.service.run()
         if isinstance(progress, ProgressBar) and result.reason is ExitReason.FINISHED:

@@ -7,7 +7,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 from tqdm import tqdm
 from tqdm.contrib.logging import logging_redirect_tqdm
@@ -67,6 +67,34 @@ def flag_overrides(args: argparse.Namespace) -> list[str]:
         if value is not None:
             overrides.append(_override(key, value))
     return overrides
+
+
+def add_live_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--live [HOST:PORT]`` and ``--live-allow-remote`` (run, demo)."""
+    parser.add_argument(
+        "--live",
+        nargs="?",
+        const="127.0.0.1:8765",
+        metavar="HOST:PORT",
+        help="serve the run live over the Foxglove WebSocket protocol (default 127.0.0.1:8765)",
+    )
+    parser.add_argument(
+        "--live-allow-remote",
+        action="store_true",
+        help="let --live bind an address that is not loopback (it exposes the vehicle's data)",
+    )
+
+
+def live_view_from_args(args: argparse.Namespace) -> Any:
+    """The LiveView ``--live`` asks for, or None (loads foxglove-sdk only then)."""
+    if args.live is None:
+        return None
+    from rover_driver.recording.live import LiveView, parse_address  # noqa: PLC0415
+
+    host, port = parse_address(args.live, allow_remote=args.live_allow_remote)
+    view = LiveView(host, port)
+    print(f"live view: ws://{host}:{view.port}", file=sys.stderr, flush=True)
+    return view
 
 
 def config_from_args(args: argparse.Namespace) -> Config:

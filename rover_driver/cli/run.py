@@ -23,7 +23,9 @@ from rover_driver.app.trajectory_catalog import TRAJECTORY_KINDS
 from rover_driver.cli.output import (
     StatusPrinter,
     add_config_argument,
+    add_live_arguments,
     config_from_args,
+    live_view_from_args,
     print_run_result,
 )
 from rover_driver.errors import LinkError
@@ -43,6 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--quiet", action="store_true", help="no status line on stderr")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    add_live_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -51,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
     if problem:
         raise LinkError(problem)
     on_status = None if args.quiet else StatusPrinter()
-    with build_stack(config, on_status=on_status) as stack:
+    live = live_view_from_args(args)
+    with build_stack(config, on_status=on_status, live=live) as stack:
         service = stack.service
 
         def stop(signum: int, frame: FrameType | None) -> None:

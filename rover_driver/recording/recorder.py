@@ -10,6 +10,10 @@ on first use (as ``mcap-protobuf-support`` does; protobuf schemas with its
 ``register_schema``), numbers each channel's messages, and closes the open chunk at least
 every ``flush_interval_s`` so a killed process loses at most that much. A clean close
 writes the chunk index and statistics. Chunks are zstd (or lz4) compressed.
+
+Each message is built once and goes to every sink: the file (unless ``path`` is None) and a
+:class:`~rover_driver.recording.live.LiveView` (``live``), which gets the same topic,
+schema and payload on the same thread.
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf.timestamp_pb2 import Timestamp
 from mcap.writer import CompressionType, IndexType, Writer
-from mcap_protobuf.schema import register_schema
+from mcap_protobuf.schema import build_file_descriptor_set, register_schema
 
 from rover_driver import __version__
 from rover_driver.control.cycle import ControlRow
@@ -106,19 +110,29 @@ class _Wire(NamedTuple):
 _Item = _Period | _Event | _Plan | _Health | _Wire
 
 
+class _NoFile:
+    """Where the messages go when only the live view wants them."""
+
+    def close(self) -> None:
+        pass
+
+
 class McapRecorder:
-    """Implements the service's ``Recorder``; also takes wire frames from the links."""
+    """Implements the service's ``Recorder``; also takes wire frames from the links. Writes
+    the MCAP file at ``path`` (None: no file) and feeds ``live`` (a live view), if any."""
 
     def __init__(
         self,
-        path: Path,
+        path: Path | None,
         params: RecordingParams,
         *,
         clock: Callable[[], float],
         config: dict[str, Any] | None = None,
         source: str = "",
+        live: Any = None,
     ) -> None:
         self.path = path
+        self.live = live
         self.params = params
         self._clock = clock
         self._clock_start_s = clock()
@@ -127,9 +141,32 @@ class McapRecorder:
         self.written = 0
         self.error = ""
         self._queue: queue.Queue[_Item | None] = queue.Queue(params.queue_size)
+        self._file: IO[bytes] | _NoFile = _NoFile()
+        self._writer: Writer | None = None
+        self._topic_schemas: dict[str, tuple[tuple[str, str, bytes], str]] = {}
+        self._write_item = {
+            _Period: self._write_period,
+            _Event: self._write_event,
+            _Plan: self._write_plan,
+            _Health: self._write_health,
+            _Wire: self._write_wire,
+        }
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[bytes, int] = {}  # one schema record per distinct schema
+        self._protobuf_schemas: dict[type, int] = {}
+        self._sequence: dict[int, int] = {}  # per channel
+        if path is not None:
+            self._open_file(path, params, config, source)
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="mcap recorder", daemon=True)
+        self._thread.start()
+
+    def _open_file(
+        self, path: Path, params: RecordingParams, config: dict[str, Any] | None, source: str
+    ) -> None:
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            self._file: IO[bytes] = path.open("wb")
+            self._file = path.open("wb")
         except OSError as exc:
             raise RecordingError(f"{path}: cannot create the log: {exc}") from exc
         self._writer = Writer(
@@ -148,20 +185,6 @@ class McapRecorder:
                 "started_utc": datetime.now(UTC).isoformat(),
             },
         )
-        self._channels: dict[str, int] = {}
-        self._schemas: dict[bytes, int] = {}  # one schema record per distinct schema
-        self._protobuf_schemas: dict[type, int] = {}
-        self._sequence: dict[int, int] = {}  # per channel
-        self._write_item = {
-            _Period: self._write_period,
-            _Event: self._write_event,
-            _Plan: self._write_plan,
-            _Health: self._write_health,
-            _Wire: self._write_wire,
-        }
-        self._closed = False
-        self._thread = threading.Thread(target=self._run, name="mcap recorder", daemon=True)
-        self._thread.start()
 
     # --- the service's Recorder protocol (called from the control loop) -----------------
 
@@ -226,9 +249,11 @@ class McapRecorder:
                 if item:
                     self._write_item[type(item)](item)  # type: ignore[operator]
                 if time.monotonic() - last_flush >= self.params.flush_interval_s:
-                    self._writer.flush()
+                    if self._writer is not None:
+                        self._writer.flush()
                     last_flush = time.monotonic()
-            self._writer.finish()
+            if self._writer is not None:
+                self._writer.finish()
         except Exception as exc:
             self.error = f"{self.path}: writing the log failed: {type(exc).__name__}: {exc}"
             log.error("%s; the run goes on without recording", self.error)
@@ -238,11 +263,11 @@ class McapRecorder:
             except OSError as exc:
                 self.error = self.error or f"{self.path}: closing the log failed: {exc}"
 
-    def _schema_id(self, name: str, encoding: str, data: bytes) -> int:
+    def _schema_id(self, writer: Writer, name: str, encoding: str, data: bytes) -> int:
         key = b"%s\0%s\0%s" % (name.encode(), encoding.encode(), data)
         schema_id = self._schemas.get(key)
         if schema_id is None:
-            schema_id = self._writer.register_schema(name=name, encoding=encoding, data=data)
+            schema_id = writer.register_schema(name=name, encoding=encoding, data=data)
             self._schemas[key] = schema_id
         return schema_id
 
@@ -253,7 +278,7 @@ class McapRecorder:
             return topics.health_schema()
         return topics.wire_schema(type(record))
 
-    def _channel(self, topic: str, message: Any = None, record: Any = None) -> int:
+    def _channel(self, writer: Writer, topic: str, message: Any = None, record: Any = None) -> int:
         channel = self._channels.get(topic)
         if channel is not None:
             return channel
@@ -261,26 +286,51 @@ class McapRecorder:
             schema = self._protobuf_schemas.get(type(message))
             if schema is None:  # one record per message type (/rover/pose and /rover/reference)
                 schema = self._protobuf_schemas[type(message)] = register_schema(
-                    self._writer, type(message)
+                    writer, type(message)
                 )
-            channel = self._writer.register_channel(topic, "protobuf", schema)
+            channel = writer.register_channel(topic, "protobuf", schema)
         else:
             data = self._json_schema(topic, record)
-            schema = self._schema_id(json.loads(data)["title"], "jsonschema", data)
-            channel = self._writer.register_channel(topic, "json", schema)
+            schema = self._schema_id(writer, json.loads(data)["title"], "jsonschema", data)
+            channel = writer.register_channel(topic, "json", schema)
         self._channels[topic] = channel
         return channel
+
+    def _topic_schema(
+        self, topic: str, message: Any, record: Any
+    ) -> tuple[tuple[str, str, bytes], str]:
+        """(schema name, schema encoding, schema data) and the message encoding of a topic,
+        for the live view: the same schema the file's channel has."""
+        known = self._topic_schemas.get(topic)
+        if known is None:
+            if message is not None:
+                descriptor = build_file_descriptor_set(type(message)).SerializeToString()
+                name = type(message).DESCRIPTOR.full_name
+                known = ((name, "protobuf", descriptor), "protobuf")
+            else:
+                data = self._json_schema(topic, record)
+                known = ((json.loads(data)["title"], "jsonschema", data), "json")
+            self._topic_schemas[topic] = known
+        return known
 
     def _add(
         self, topic: str, log_ns: int, message: Any = None, data: bytes = b"", record: Any = None
     ) -> None:
-        channel = self._channel(topic, message, record)
         payload = message.SerializeToString() if message is not None else data
-        sequence = self._sequence.get(channel, 0)
-        self._sequence[channel] = sequence + 1
-        self._writer.add_message(
-            channel, log_time=log_ns, data=payload, publish_time=log_ns, sequence=sequence
-        )
+        if self._writer is not None:
+            channel = self._channel(self._writer, topic, message, record)
+            sequence = self._sequence.get(channel, 0)
+            self._sequence[channel] = sequence + 1
+            self._writer.add_message(
+                channel, log_time=log_ns, data=payload, publish_time=log_ns, sequence=sequence
+            )
+        if self.live is not None:
+            schema, encoding = self._topic_schema(topic, message, record)
+            try:
+                self.live.add(topic, schema, encoding, payload, log_ns)
+            except Exception as exc:  # the live view must never end the recording
+                log.warning("live view dropped: %s", exc)
+                self.live = None
         self.written += 1
 
     def _json(self, topic: str, log_ns: int, record: Any, data: bytes | None = None) -> None:
@@ -361,15 +411,8 @@ class McapRecorder:
 
     def _write_plan(self, item: _Plan) -> None:
         log_ns, start, points = item.log_ns, item.start, item.points
-        self._writer.add_metadata(
-            topics.METADATA_START,
-            {
-                "t": repr(start.t),
-                "x": repr(start.x),
-                "y": repr(start.y),
-                "theta": repr(start.theta),
-            },
-        )
+        if self._writer is not None:
+            self._add_start_metadata(start)
         line = LinePrimitive(
             type=LinePrimitive.Type.LINE_STRIP,
             thickness=0.03,
@@ -382,3 +425,15 @@ class McapRecorder:
             timestamp=_stamp(log_ns), frame_id=topics.WORLD_FRAME, id="path", lines=[line]
         )
         self._add(topics.PATH, log_ns, SceneUpdate(entities=[entity]))
+
+    def _add_start_metadata(self, start: Pose2D) -> None:
+        assert self._writer is not None
+        self._writer.add_metadata(
+            topics.METADATA_START,
+            {
+                "t": repr(start.t),
+                "x": repr(start.x),
+                "y": repr(start.y),
+                "theta": repr(start.theta),
+            },
+        )

@@ -1,0 +1,127 @@
+"""The live view: a Foxglove WebSocket client (the `websockets` package speaking the
+protocol's v1 framing, nothing of foxglove-sdk on this side) watches a run and gets the
+same messages the MCAP file gets; addresses that are not loopback need a flag."""
+
+import json
+import struct
+import threading
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+from rover_driver.app.config import load_config
+from rover_driver.app.stack import build_stack
+from rover_driver.errors import ConfigError
+from rover_driver.recording import topics
+from rover_driver.recording.live import LiveView, parse_address
+from websockets.sync.client import connect
+
+SUBPROTOCOL = "foxglove.sdk.v1"  # what foxglove-sdk servers accept (the v1 framing)
+MESSAGE_DATA = 0x01
+WATCHED = (topics.POSE, topics.CONTROL, topics.PATH)
+
+
+def _watch(port: int, received: dict, ready: threading.Event, stop: threading.Event) -> None:
+    """Subscribe to every advertised channel we watch; keep (topic, log_time) → payload."""
+    with connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], open_timeout=5) as ws:
+        ready.set()
+        by_subscription: dict[int, str] = {}
+        while not stop.is_set():
+            try:
+                frame = ws.recv(timeout=0.2)
+            except TimeoutError:
+                continue
+            except Exception:  # the server went away at the end of the run
+                return
+            if isinstance(frame, str):
+                message = json.loads(frame)
+                if message["op"] == "advertise":
+                    subscriptions = []
+                    for channel in message["channels"]:
+                        if channel["topic"] in WATCHED:
+                            sub_id = len(by_subscription) + 1
+                            by_subscription[sub_id] = channel["topic"]
+                            subscriptions.append({"id": sub_id, "channelId": channel["id"]})
+                    if subscriptions:
+                        ws.send(json.dumps({"op": "subscribe", "subscriptions": subscriptions}))
+            elif frame[0] == MESSAGE_DATA:
+                sub_id, log_ns = struct.unpack_from("<IQ", frame, 1)
+                received[(by_subscription[sub_id], log_ns)] = bytes(frame[13:])
+
+
+def test_a_live_client_gets_the_same_messages_as_the_file(tmp_path: Path) -> None:
+    config = load_config(
+        None,
+        [
+            "simulator.in_process=true",
+            'link.can.channel="live-1"',
+            "service.clock=realtime",
+            "service.rate_hz=50",
+            "trajectory.duration_s=2",
+            f'recording.directory="{tmp_path}"',
+        ],
+    )
+    live = LiveView("127.0.0.1", 0)
+    received: dict = {}
+    ready, stop = threading.Event(), threading.Event()
+    client = threading.Thread(target=_watch, args=(live.port, received, ready, stop))
+    client.start()
+    assert ready.wait(5)
+    with build_stack(config, live=live) as stack:
+        stack.service.run()
+    stop.set()
+    client.join(5)
+    with stack.log_path.open("rb") as f:
+        recorded = {
+            (channel.topic, message.log_time): message.data
+            for _, channel, message in make_reader(f).iter_messages(topics=list(WATCHED))
+        }
+    got = {topic for topic, _ in received}
+    assert {topics.POSE, topics.CONTROL} <= got
+    poses = [key for key in received if key[0] == topics.POSE]
+    assert len(poses) > 50  # ~100 periods; the first few go by before the subscription
+    for key, payload in received.items():
+        assert recorded[key] == payload, key  # the same bytes at the same log time
+    control = json.loads(received[next(k for k in received if k[0] == topics.CONTROL)])
+    assert {"state", "x", "x_ref", "v", "omega"} <= set(control)
+
+
+def test_a_late_joiner_gets_the_planned_path_at_once(tmp_path: Path) -> None:
+    live = LiveView("127.0.0.1", 0)
+    try:
+        schema = ("foxglove.SceneUpdate", "protobuf", b"")
+        live.add(topics.PATH, schema, "protobuf", b"the plan", 123)
+        received: dict = {}
+        ready, stop = threading.Event(), threading.Event()
+        client = threading.Thread(target=_watch, args=(live.port, received, ready, stop))
+        client.start()
+        assert ready.wait(5)
+        for _ in range(50):
+            if (topics.PATH, 123) in received:
+                break
+            stop.wait(0.1)
+        stop.set()
+        client.join(5)
+        assert received[(topics.PATH, 123)] == b"the plan"
+    finally:
+        live.close()
+
+
+@pytest.mark.parametrize(
+    ("text", "allowed", "expected"),
+    [
+        ("127.0.0.1:8765", False, ("127.0.0.1", 8765)),
+        ("9000", False, ("127.0.0.1", 9000)),
+        ("[::1]:8765", False, ("::1", 8765)),
+        ("0.0.0.0:8765", True, ("0.0.0.0", 8765)),
+    ],
+)
+def test_live_addresses(text, allowed, expected) -> None:
+    assert parse_address(text, allow_remote=allowed) == expected
+
+
+def test_a_live_address_off_loopback_needs_the_flag() -> None:
+    with pytest.raises(ConfigError, match=r"not loopback.*--live-allow-remote"):
+        parse_address("0.0.0.0:8765")
+    with pytest.raises(ConfigError, match="port must be a number"):
+        parse_address("127.0.0.1:http")
