@@ -8,10 +8,10 @@ vehicle drove the original run.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from typing import Any
 
+from rover_driver.app.pacing import play_timed
 from rover_driver.errors import LinkError
 from rover_driver.links.can import CanLinkParams
 from rover_driver.links.can_bus import CanBus
@@ -75,20 +75,4 @@ def _play(
     should_stop: Callable[[], bool],
     progress: Callable[[float], None] | None,
 ) -> int:
-    if not speed > 0.0:
-        raise ValueError(f"speed must be > 0, got {speed!r}")
-    first_ns = items[0][0]
-    start = time.monotonic()
-    sent = 0
-    for ns, record in items:
-        due = start + (ns - first_ns) * 1e-9 / speed
-        delay = due - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
-        if should_stop():
-            break
-        send(record)
-        sent += 1
-        if progress is not None and sent % 200 == 0:
-            progress(sent / len(items))
-    return sent
+    return play_timed(items, lambda record, ns: send(record), speed, should_stop, progress)

@@ -4,13 +4,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from rover_driver.app.config import load_config
 from rover_driver.app.plotting import plot_tracking
 from rover_driver.app.replay import replay_rows
-from rover_driver.cli.output import ProgressBar, print_summary
+from rover_driver.cli.output import (
+    ProgressBar,
+    add_live_arguments,
+    live_view_from_args,
+    print_summary,
+)
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.errors import RecordingError, UsageError
@@ -157,7 +163,10 @@ def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--interface", help="--to-bus on CAN: python-can interface")
     parser.add_argument("--channel", help="--to-bus on CAN: channel (default: the recorded one)")
     parser.add_argument("--connect", help="--to-bus on MAVLink: where to send, e.g. udpout:...")
-    parser.add_argument("--speed", type=float, default=1.0, help="--to-bus: time factor")
+    parser.add_argument(
+        "--speed", type=float, default=1.0, help="--to-bus / --live: time factor (2: twice as fast)"
+    )
+    add_live_arguments(parser)  # instead: play the whole log into the live view
 
 
 def run_to_bus(args: argparse.Namespace, contents: LogContents) -> int:
@@ -184,7 +193,28 @@ def run_to_bus(args: argparse.Namespace, contents: LogContents) -> int:
     return 0
 
 
+def run_live(args: argparse.Namespace) -> int:
+    from rover_driver.app.live_replay import play_live  # noqa: PLC0415 - foxglove-sdk
+
+    if not (math.isfinite(args.speed) and args.speed > 0.0):
+        raise UsageError(f"--speed must be > 0, got {args.speed}")
+    live = live_view_from_args(args)
+    try:
+        bar = ProgressBar()
+        progress = None if not bar.enabled else (lambda f: bar.fraction(f, "playing"))
+        sent = play_live(args.log, live, speed=args.speed, progress=progress)
+        bar.finish()
+    finally:
+        live.close()
+    print(f"played {sent} messages from {args.log} into the live view at {args.speed:g}×")
+    return 0
+
+
 def run_replay(args: argparse.Namespace) -> int:
+    if args.live is not None:
+        if args.to_bus:
+            raise UsageError("--live and --to-bus: one at a time")
+        return run_live(args)
     contents = read_with_progress(args.log, wire=args.to_bus)
     if args.to_bus:
         return run_to_bus(args, contents)

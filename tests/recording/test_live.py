@@ -10,7 +10,9 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 from rover_driver.app.config import load_config
+from rover_driver.app.live_replay import play_live
 from rover_driver.app.stack import build_stack
+from rover_driver.cli import main
 from rover_driver.errors import ConfigError
 from rover_driver.recording import topics
 from rover_driver.recording.live import LiveView, parse_address
@@ -125,3 +127,51 @@ def test_a_live_address_off_loopback_needs_the_flag() -> None:
         parse_address("0.0.0.0:8765")
     with pytest.raises(ConfigError, match="port must be a number"):
         parse_address("127.0.0.1:http")
+
+
+@pytest.fixture(scope="module")
+def recorded_run(tmp_path_factory) -> Path:
+    directory = tmp_path_factory.mktemp("live-replay")
+    config = load_config(
+        None,
+        [
+            "simulator.in_process=true",
+            'link.can.channel="live-2"',
+            "service.clock=lockstep",
+            "service.rate_hz=50",
+            "trajectory.duration_s=3",
+            f'recording.directory="{directory}"',
+        ],
+    )
+    with build_stack(config) as stack:
+        stack.service.run()
+    return stack.log_path
+
+
+def test_replay_live_plays_a_recorded_run_into_the_live_view(recorded_run: Path) -> None:
+    live = LiveView("127.0.0.1", 0)
+    received: dict = {}
+    ready, stop = threading.Event(), threading.Event()
+    client = threading.Thread(target=_watch, args=(live.port, received, ready, stop))
+    client.start()
+    try:
+        assert ready.wait(5)
+        sent = play_live(recorded_run, live, speed=2.0)  # 3 s of run in 1.5 s
+    finally:
+        stop.set()
+        client.join(5)
+        live.close()
+    with recorded_run.open("rb") as f:
+        messages = [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages()]
+    assert sent == len(messages)  # every message of the file, wire frames and logs included
+    recorded = {(topic, ns): data for topic, ns, data in messages if topic in WATCHED}
+    assert sum(1 for topic, _ in received if topic == topics.POSE) > 100  # of ~150
+    assert all(recorded[key] == payload for key, payload in received.items())
+
+
+def test_replay_live_from_the_command_line(recorded_run: Path, capsys) -> None:
+    argv = ["replay", str(recorded_run), "--live", "127.0.0.1:0", "--speed", "100"]
+    assert main(argv) == 0
+    out = capsys.readouterr()
+    assert "into the live view at 100×" in out.out and "live view: ws://127.0.0.1:" in out.err
+    assert main(["replay", str(recorded_run), "--live", "--to-bus"]) == 2
