@@ -15,7 +15,17 @@ from dataclasses import dataclass
 from types import ModuleType
 
 from rover_driver import __version__
-from rover_driver.cli import check_config, demo, export, link_check, logs, run, simulate, sweep
+from rover_driver.cli import (
+    check_config,
+    demo,
+    export,
+    layout,
+    link_check,
+    logs,
+    run,
+    simulate,
+    sweep,
+)
 from rover_driver.console import add_logging_arguments, run_command
 
 
@@ -42,6 +52,7 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "plot": Subcommand(logs.PLOT_HELP, logs.add_plot_arguments, logs.run_plot),
     "replay": Subcommand(logs.REPLAY_HELP, logs.add_replay_arguments, logs.run_replay),
     "export": _module(export),
+    "layout": _module(layout),
 }
 
 

@@ -3,6 +3,7 @@ protocol's v1 framing, nothing of foxglove-sdk on this side) watches a run and g
 same messages the MCAP file gets; addresses that are not loopback need a flag."""
 
 import json
+import re
 import struct
 import threading
 from pathlib import Path
@@ -13,8 +14,11 @@ from rover_driver.app.config import load_config
 from rover_driver.app.live_replay import play_live
 from rover_driver.app.stack import build_stack
 from rover_driver.cli import main
+from rover_driver.cli.layout import shipped_layout
+from rover_driver.control.cycle import ControlRow
 from rover_driver.errors import ConfigError
 from rover_driver.recording import topics
+from rover_driver.recording.layout import layout_json
 from rover_driver.recording.live import LiveView, parse_address
 from websockets.sync.client import connect
 
@@ -175,3 +179,23 @@ def test_replay_live_from_the_command_line(recorded_run: Path, capsys) -> None:
     out = capsys.readouterr()
     assert "into the live view at 100×" in out.out and "live view: ws://127.0.0.1:" in out.err
     assert main(["replay", str(recorded_run), "--live", "--to-bus"]) == 2
+
+
+def test_the_shipped_layout_is_the_generated_one() -> None:
+    assert shipped_layout() == layout_json()
+
+
+def test_the_layout_names_only_topics_a_run_publishes(recorded_run: Path) -> None:
+    named = set(re.findall(r'"(/[a-z_/]+)', layout_json()))
+    with recorded_run.open("rb") as f:
+        published = {channel.topic for channel in make_reader(f).get_summary().channels.values()}
+    assert named and named <= published, named - published
+    assert {topics.PATH, topics.POSE, topics.REFERENCE, topics.CONTROL, topics.LOG} <= named
+    fields = set(re.findall(r'"/rover/control\.([a-z_]+)', layout_json()))
+    assert {"x_e", "y_e", "theta_e", "v", "omega", "state"} <= fields <= set(ControlRow._fields)
+
+
+def test_the_layout_command_writes_it(tmp_path: Path) -> None:
+    out = tmp_path / "layout.json"
+    assert main(["layout", "-o", str(out)]) == 0
+    assert json.loads(out.read_text())["content"]["type"] == "split"
