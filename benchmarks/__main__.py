@@ -9,6 +9,7 @@ from benchmarks import (
     batch,
     can_loop,
     controller_step,
+    live_view,
     mavlink_loop,
     paper_cases,
     recording,
@@ -30,6 +31,7 @@ BENCHMARKS = (
     soak,
     batch,
     ardupilot_calibration,
+    live_view,
 )
 
 

@@ -6,8 +6,10 @@ from dataclasses import dataclass
 
 from rover_driver.params import param
 
-#: chunk compressions the writer offers
+#: chunk compressions the writers offer
 COMPRESSIONS = ("zstd", "lz4", "none")
+#: the MCAP writers (rover_driver.recording.sinks)
+WRITERS = ("mcap", "foxglove-sdk")
 
 
 @dataclass(frozen=True, slots=True)
@@ -17,10 +19,19 @@ class RecordingParams:
     enabled: bool = param(True, description="write an MCAP log of every run")
     directory: str = param("logs", description="folder for the logs; relative: from the cwd")
     compression: str = param("zstd", choices=COMPRESSIONS, description="chunk compression")
+    writer: str = param(
+        WRITERS[0],
+        choices=WRITERS,
+        description="the MCAP writer: mcap (the Python library) or foxglove-sdk (Rust)",
+    )
     queue_size: int = param(
         20_000, ge=100, le=10_000_000, description="items waiting for the writer; more drop"
     )
     flush_interval_s: float = param(
-        1.0, unit="s", gt=0.0, le=10.0, description="close the open chunk at least this often"
+        0.5,
+        unit="s",
+        gt=0.0,
+        le=10.0,
+        description="close the open chunk at least this often: what a SIGKILL can lose",
     )
     raw_wire: bool = param(True, description="record every CAN frame / MAVLink message")

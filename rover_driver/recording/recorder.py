@@ -27,7 +27,7 @@ import time
 from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import IO, Any, NamedTuple
+from typing import Any, NamedTuple
 
 from foxglove_schemas_protobuf.Color_pb2 import Color
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
@@ -41,25 +41,19 @@ from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf.timestamp_pb2 import Timestamp
-from mcap.writer import CompressionType, IndexType, Writer
-from mcap_protobuf.schema import build_file_descriptor_set, register_schema
+from mcap_protobuf.schema import build_file_descriptor_set
 
 from rover_driver import __version__
 from rover_driver.control.cycle import ControlRow
-from rover_driver.errors import RecordingError
 from rover_driver.links.base import LinkHealth
 from rover_driver.recording import topics
 from rover_driver.recording.params import RecordingParams
 from rover_driver.recording.schema import as_json
+from rover_driver.recording.sinks import FileSink, Schema, open_file_sink
 from rover_driver.types import Pose2D
 
 log = logging.getLogger(__name__)
 
-_COMPRESSION = {  # the keys are RecordingParams.compression's choices
-    "zstd": CompressionType.ZSTD,
-    "lz4": CompressionType.LZ4,
-    "none": CompressionType.NONE,
-}
 _LOG_LEVELS = {"info": Log.Level.INFO, "warning": Log.Level.WARNING, "error": Log.Level.ERROR}
 
 
@@ -110,13 +104,6 @@ class _Wire(NamedTuple):
 _Item = _Period | _Event | _Plan | _Health | _Wire
 
 
-class _NoFile:
-    """Where the messages go when only the live view wants them."""
-
-    def close(self) -> None:
-        pass
-
-
 class McapRecorder:
     """Implements the service's ``Recorder``; also takes wire frames from the links. Writes
     the MCAP file at ``path`` (None: no file) and feeds ``live`` (a live view), if any."""
@@ -141,9 +128,8 @@ class McapRecorder:
         self.written = 0
         self.error = ""
         self._queue: queue.Queue[_Item | None] = queue.Queue(params.queue_size)
-        self._file: IO[bytes] | _NoFile = _NoFile()
-        self._writer: Writer | None = None
-        self._topic_schemas: dict[str, tuple[tuple[str, str, bytes], str]] = {}
+        self._file: FileSink | None = None
+        self._topic_schemas: dict[str, tuple[Schema, str]] = {}
         self._write_item = {
             _Period: self._write_period,
             _Event: self._write_event,
@@ -151,40 +137,22 @@ class McapRecorder:
             _Health: self._write_health,
             _Wire: self._write_wire,
         }
-        self._channels: dict[str, int] = {}
-        self._schemas: dict[bytes, int] = {}  # one schema record per distinct schema
-        self._protobuf_schemas: dict[type, int] = {}
-        self._sequence: dict[int, int] = {}  # per channel
         if path is not None:
-            self._open_file(path, params, config, source)
+            self._file = open_file_sink(
+                params.writer, path, params.compression, f"rover-driver {__version__}"
+            )  # RecordingError when it cannot be created
+            self._file.metadata(
+                topics.METADATA_RUN,
+                {
+                    "version": __version__,
+                    "source": source,
+                    "config": json.dumps(config or {}, default=str, sort_keys=True),
+                    "started_utc": datetime.now(UTC).isoformat(),
+                },
+            )
         self._closed = False
         self._thread = threading.Thread(target=self._run, name="mcap recorder", daemon=True)
         self._thread.start()
-
-    def _open_file(
-        self, path: Path, params: RecordingParams, config: dict[str, Any] | None, source: str
-    ) -> None:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = path.open("wb")
-        except OSError as exc:
-            raise RecordingError(f"{path}: cannot create the log: {exc}") from exc
-        self._writer = Writer(
-            self._file,
-            compression=_COMPRESSION[params.compression],
-            # no attachments are written: no (empty) attachment index for readers to trip on
-            index_types=IndexType.ALL & ~IndexType.ATTACHMENT,
-        )
-        self._writer.start(profile="", library=f"rover-driver {__version__}")
-        self._writer.add_metadata(
-            topics.METADATA_RUN,
-            {
-                "version": __version__,
-                "source": source,
-                "config": json.dumps(config or {}, default=str, sort_keys=True),
-                "started_utc": datetime.now(UTC).isoformat(),
-            },
-        )
 
     # --- the service's Recorder protocol (called from the control loop) -----------------
 
@@ -249,27 +217,21 @@ class McapRecorder:
                 if item:
                     self._write_item[type(item)](item)  # type: ignore[operator]
                 if time.monotonic() - last_flush >= self.params.flush_interval_s:
-                    if self._writer is not None:
-                        self._writer.flush()
+                    if self._file is not None:
+                        self._file.flush()
                     last_flush = time.monotonic()
-            if self._writer is not None:
-                self._writer.finish()
+            if self._file is not None:
+                self._file.finish()
+                self._file = None
         except Exception as exc:
             self.error = f"{self.path}: writing the log failed: {type(exc).__name__}: {exc}"
             log.error("%s; the run goes on without recording", self.error)
         finally:
-            try:
-                self._file.close()
-            except OSError as exc:
-                self.error = self.error or f"{self.path}: closing the log failed: {exc}"
-
-    def _schema_id(self, writer: Writer, name: str, encoding: str, data: bytes) -> int:
-        key = b"%s\0%s\0%s" % (name.encode(), encoding.encode(), data)
-        schema_id = self._schemas.get(key)
-        if schema_id is None:
-            schema_id = writer.register_schema(name=name, encoding=encoding, data=data)
-            self._schemas[key] = schema_id
-        return schema_id
+            if self._file is not None:
+                try:
+                    self._file.abandon()
+                except Exception as exc:
+                    self.error = self.error or f"{self.path}: closing the log failed: {exc}"
 
     def _json_schema(self, topic: str, record: Any) -> bytes:
         if topic == topics.CONTROL:
@@ -278,29 +240,10 @@ class McapRecorder:
             return topics.health_schema()
         return topics.wire_schema(type(record))
 
-    def _channel(self, writer: Writer, topic: str, message: Any = None, record: Any = None) -> int:
-        channel = self._channels.get(topic)
-        if channel is not None:
-            return channel
-        if message is not None:
-            schema = self._protobuf_schemas.get(type(message))
-            if schema is None:  # one record per message type (/rover/pose and /rover/reference)
-                schema = self._protobuf_schemas[type(message)] = register_schema(
-                    writer, type(message)
-                )
-            channel = writer.register_channel(topic, "protobuf", schema)
-        else:
-            data = self._json_schema(topic, record)
-            schema = self._schema_id(writer, json.loads(data)["title"], "jsonschema", data)
-            channel = writer.register_channel(topic, "json", schema)
-        self._channels[topic] = channel
-        return channel
-
-    def _topic_schema(
-        self, topic: str, message: Any, record: Any
-    ) -> tuple[tuple[str, str, bytes], str]:
-        """(schema name, schema encoding, schema data) and the message encoding of a topic,
-        for the live view: the same schema the file's channel has."""
+    def _topic_schema(self, topic: str, message: Any, record: Any) -> tuple[Schema, str]:
+        """(schema name, schema encoding, schema data) and the message encoding of a topic:
+        a protobuf message's file descriptor set (as ``mcap-protobuf-support`` registers
+        it), or the JSON schema generated from the record type."""
         known = self._topic_schemas.get(topic)
         if known is None:
             if message is not None:
@@ -317,15 +260,10 @@ class McapRecorder:
         self, topic: str, log_ns: int, message: Any = None, data: bytes = b"", record: Any = None
     ) -> None:
         payload = message.SerializeToString() if message is not None else data
-        if self._writer is not None:
-            channel = self._channel(self._writer, topic, message, record)
-            sequence = self._sequence.get(channel, 0)
-            self._sequence[channel] = sequence + 1
-            self._writer.add_message(
-                channel, log_time=log_ns, data=payload, publish_time=log_ns, sequence=sequence
-            )
+        schema, encoding = self._topic_schema(topic, message, record)
+        if self._file is not None:
+            self._file.add(topic, schema, encoding, payload, log_ns)
         if self.live is not None:
-            schema, encoding = self._topic_schema(topic, message, record)
             try:
                 self.live.add(topic, schema, encoding, payload, log_ns)
             except Exception as exc:  # the live view must never end the recording
@@ -411,7 +349,7 @@ class McapRecorder:
 
     def _write_plan(self, item: _Plan) -> None:
         log_ns, start, points = item.log_ns, item.start, item.points
-        if self._writer is not None:
+        if self._file is not None:
             self._add_start_metadata(start)
         line = LinePrimitive(
             type=LinePrimitive.Type.LINE_STRIP,
@@ -427,8 +365,8 @@ class McapRecorder:
         self._add(topics.PATH, log_ns, SceneUpdate(entities=[entity]))
 
     def _add_start_metadata(self, start: Pose2D) -> None:
-        assert self._writer is not None
-        self._writer.add_metadata(
+        assert self._file is not None
+        self._file.metadata(
             topics.METADATA_START,
             {
                 "t": repr(start.t),

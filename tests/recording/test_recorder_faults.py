@@ -79,7 +79,7 @@ def test_any_failure_of_the_writer_thread_is_reported_and_the_run_goes_on(
     def missing_flush() -> None:
         raise AttributeError("'Writer' object has no attribute 'flush'")
 
-    monkeypatch.setattr(recorder._writer, "flush", missing_flush)
+    monkeypatch.setattr(recorder._file._writer, "flush", missing_flush)  # the mcap Writer
     statuses: list[Status] = []
     with build_stack(config, on_status=statuses.append, recorder=recorder) as stack:
         stack.service.status_interval_s = 0.5
