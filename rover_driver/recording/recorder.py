@@ -286,7 +286,12 @@ class McapRecorder:
     def _write_health(self, item: _Health) -> None:
         health, log_ns = item.health, item.log_ns
         record = json.loads(as_json(health))
-        record.update(frames_rejected=health.frames_rejected, recorder_dropped=self.dropped)
+        live_messages = 0 if self.live is None else int(self.live.sent)
+        record.update(
+            frames_rejected=health.frames_rejected,
+            recorder_dropped=self.dropped,
+            live_messages=live_messages,
+        )
         self._json(topics.HEALTH, log_ns, health, json.dumps(record).encode())
         text = (
             f"{health.kind} {'healthy' if health.healthy else 'UNHEALTHY'}: "

@@ -49,12 +49,13 @@ def control_schema() -> bytes:
     )
 
 
-#: what the recorder adds to each LinkHealth record
-HEALTH_EXTRAS = ("frames_rejected", "recorder_dropped")
+#: what the recorder adds to each LinkHealth record: rejections, items its queue dropped
+#: (file and live view alike: both are fed from it), messages handed to the live view
+HEALTH_EXTRAS = ("frames_rejected", "recorder_dropped", "live_messages")
 
 
 def health_schema() -> bytes:
-    """LinkHealth's schema, with the recorder's two counters."""
+    """LinkHealth's schema, with the recorder's counters."""
     schema = json.loads(json_schema(LinkHealth, HEALTH_TITLE))
     schema["properties"].update({name: {"type": "integer"} for name in HEALTH_EXTRAS})
     return json.dumps(schema).encode()

@@ -20,6 +20,7 @@ from rover_driver.errors import ConfigError
 from rover_driver.recording import topics
 from rover_driver.recording.layout import layout_json
 from rover_driver.recording.live import LiveView, parse_address
+from rover_driver.recording.reader import read_log
 from websockets.sync.client import connect
 
 SUBPROTOCOL = "foxglove.sdk.v1"  # what foxglove-sdk servers accept (the v1 framing)
@@ -90,6 +91,8 @@ def test_a_live_client_gets_the_same_messages_as_the_file(tmp_path: Path) -> Non
         assert recorded[key] == payload, key  # the same bytes at the same log time
     control = json.loads(received[next(k for k in received if k[0] == topics.CONTROL)])
     assert {"state", "x", "x_ref", "v", "omega"} <= set(control)
+    health = read_log(stack.log_path).last_health  # what the live view was handed
+    assert health["live_messages"] > len(poses) and health["recorder_dropped"] == 0
 
 
 def test_a_late_joiner_gets_the_planned_path_at_once(tmp_path: Path) -> None:

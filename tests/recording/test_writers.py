@@ -59,6 +59,9 @@ def test_the_sdk_writers_file_reads_with_the_mcap_library(logs) -> None:
         summary = reader.get_summary()
         messages = list(reader.iter_messages(topics=[topics.CONTROL]))
     assert summary is not None and summary.statistics.message_count > 400
-    assert len(messages) == summary.statistics.channel_message_counts[
-        next(i for i, c in summary.channels.items() if c.topic == topics.CONTROL)
-    ]
+    assert (
+        len(messages)
+        == summary.statistics.channel_message_counts[
+            next(i for i, c in summary.channels.items() if c.topic == topics.CONTROL)
+        ]
+    )
