@@ -38,7 +38,8 @@ def _client(port: int, *, reads: bool) -> Iterator[None]:
     subscribed_to: list[dict[str, int]] = []
 
     def run() -> None:
-        with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"]) as ws:
+        url = f"ws://127.0.0.1:{port}"
+        with connect(url, subprotocols=["foxglove.sdk.v1"], close_timeout=0.5) as ws:
             next_id = itertools.count(1)
             while not stop.is_set():
                 try:
