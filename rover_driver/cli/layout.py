@@ -1,10 +1,13 @@
-"""``rover-driver layout [-o FILE]``: the Foxglove layout for a run (file or live view)."""
+"""``rover-driver layout [-o FILE] [--config FILE]``: the Foxglove layout for a run (file
+or live view); with a config, its plots span that config's ``[vehicle]`` limits."""
 
 from __future__ import annotations
 
 import argparse
 from importlib import resources
 from pathlib import Path
+
+from rover_driver.cli.output import add_config_argument, config_path
 
 HELP = "write the Foxglove layout that shows a run (3D path, errors, commands, state, log)"
 
@@ -17,6 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=Path("rover-driver-layout.json"),
         help="where to write it (default: rover-driver-layout.json); import it in Foxglove",
     )
+    add_config_argument(
+        parser, required=False, help="take the plots' [vehicle] limits from this config"
+    )
 
 
 def shipped_layout() -> str:
@@ -26,6 +32,14 @@ def shipped_layout() -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    args.output.write_text(shipped_layout())
+    path = config_path(args)
+    if path is None:
+        text = shipped_layout()
+    else:
+        from rover_driver.app.config import load_config  # noqa: PLC0415
+        from rover_driver.recording.layout import layout_json  # noqa: PLC0415 - foxglove-sdk
+
+        text = layout_json(load_config(path).vehicle)
+    args.output.write_text(text)
     print(f"Foxglove layout written to {args.output} (Foxglove: Layouts → Import from file)")
     return 0

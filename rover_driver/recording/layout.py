@@ -7,7 +7,9 @@ it in Foxglove (Layouts → Import from file), then open a log or the live view.
 
 Panels: a 3D view in the world frame (planned path, reference and measured pose, the rover's
 frame from ``/tf``); plots of the errors x_e, y_e, θe and of the command v, ω beside what the
-controller asked for before the limits (the gap is the limits at work); the driver's state
+controller asked for before the limits, their y axes spanning exactly ± the vehicle's
+limits (``[vehicle]``: the shipped file has the defaults; ``rover-driver layout --config``
+uses a config's), so a command at its limit runs along the plot's edge; the driver's state
 as a timeline; the log.
 """
 
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 from foxglove import layouts as fl
 
+from rover_driver.control.kinematics import VehicleParams
 from rover_driver.recording import topics
 
 __all__ = ["LAYOUT_TOPICS", "layout", "layout_json"]
@@ -27,18 +30,23 @@ def _field(name: str) -> str:
     return f"{topics.CONTROL}.{name}"
 
 
-def _plot(title: str, series: list[tuple[str, str]], y_label: str) -> fl.PlotPanel:
+def _plot(
+    title: str, series: list[tuple[str, str]], y_label: str, limit: float | None = None
+) -> fl.PlotPanel:
     return fl.PlotPanel(
         title=title,
         config=fl.PlotConfig(
             paths=[fl.PlotSeries(value=_field(name), label=label) for name, label in series],
             y_axis_label=y_label,
             show_legend=True,
+            min_y_value=None if limit is None else -limit,
+            max_y_value=limit,
         ),
     )
 
 
-def layout() -> fl.Layout:
+def layout(vehicle: VehicleParams | None = None) -> fl.Layout:
+    limits = vehicle or VehicleParams()
     scene = fl.ThreeDeePanel(
         title="rover in the world frame",
         config=fl.ThreeDeeConfig(
@@ -61,14 +69,16 @@ def layout() -> fl.Layout:
         "m, rad",
     )
     speed = _plot(
-        "speed: command vs asked (limits between)",
+        f"speed: sent vs asked (axis: ±{limits.max_speed_mps:g} m/s, the limit)",
         [("v", "v sent [m/s]"), ("v_desired", "v asked [m/s]")],
         "m/s",
+        limits.max_speed_mps,
     )
     turn = _plot(
-        "turn rate: command vs asked (limits between)",
+        f"turn rate: sent vs asked (axis: ±{limits.max_yaw_rate_radps:g} rad/s, the limit)",
         [("omega", "ω sent [rad/s]"), ("omega_desired", "ω asked [rad/s]")],
         "rad/s",
+        limits.max_yaw_rate_radps,
     )
     state = fl.StateTransitionsPanel(
         title="driver state (failsafes)",
@@ -97,6 +107,6 @@ def layout() -> fl.Layout:
     )
 
 
-def layout_json() -> str:
+def layout_json(vehicle: VehicleParams | None = None) -> str:
     """The layout as Foxglove imports it (JSON text, ending with a newline)."""
-    return layout().to_json().rstrip("\n") + "\n"
+    return layout(vehicle).to_json().rstrip("\n") + "\n"

@@ -30,7 +30,8 @@ WATCHED = (topics.POSE, topics.CONTROL, topics.PATH)
 
 def _watch(port: int, received: dict, ready: threading.Event, stop: threading.Event) -> None:
     """Subscribe to every advertised channel we watch; keep (topic, log_time) → payload."""
-    with connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], open_timeout=5) as ws:
+    url = f"ws://127.0.0.1:{port}"
+    with connect(url, subprotocols=[SUBPROTOCOL], open_timeout=5, close_timeout=0.5) as ws:
         ready.set()
         by_subscription: dict[int, str] = {}
         while not stop.is_set():
@@ -71,7 +72,7 @@ def test_a_live_client_gets_the_same_messages_as_the_file(tmp_path: Path) -> Non
     live = LiveView("127.0.0.1", 0)
     received: dict = {}
     ready, stop = threading.Event(), threading.Event()
-    client = threading.Thread(target=_watch, args=(live.port, received, ready, stop))
+    client = threading.Thread(target=_watch, args=(live.port, received, ready, stop), daemon=True)
     client.start()
     assert ready.wait(5)
     with build_stack(config, live=live) as stack:
@@ -102,7 +103,9 @@ def test_a_late_joiner_gets_the_planned_path_at_once(tmp_path: Path) -> None:
         live.add(topics.PATH, schema, "protobuf", b"the plan", 123)
         received: dict = {}
         ready, stop = threading.Event(), threading.Event()
-        client = threading.Thread(target=_watch, args=(live.port, received, ready, stop))
+        client = threading.Thread(
+            target=_watch, args=(live.port, received, ready, stop), daemon=True
+        )
         client.start()
         assert ready.wait(5)
         for _ in range(50):
@@ -159,7 +162,7 @@ def test_replay_live_plays_a_recorded_run_into_the_live_view(recorded_run: Path)
     live = LiveView("127.0.0.1", 0)
     received: dict = {}
     ready, stop = threading.Event(), threading.Event()
-    client = threading.Thread(target=_watch, args=(live.port, received, ready, stop))
+    client = threading.Thread(target=_watch, args=(live.port, received, ready, stop), daemon=True)
     client.start()
     try:
         assert ready.wait(5)
@@ -202,3 +205,13 @@ def test_the_layout_command_writes_it(tmp_path: Path) -> None:
     out = tmp_path / "layout.json"
     assert main(["layout", "-o", str(out)]) == 0
     assert json.loads(out.read_text())["content"]["type"] == "split"
+
+
+def test_the_layouts_command_plots_span_the_configs_limits(tmp_path: Path) -> None:
+    config = tmp_path / "rover.toml"
+    config.write_text("[vehicle]\nmax_speed_mps = 0.8\nmax_yaw_rate_radps = 1.2\n")
+    out = tmp_path / "layout.json"
+    assert main(["layout", "--config", str(config), "-o", str(out)]) == 0
+    text = out.read_text()
+    assert '"minYValue":-0.8,"maxYValue":0.8' in text.replace(" ", "")
+    assert '"minYValue":-1.2,"maxYValue":1.2' in text.replace(" ", "")
