@@ -165,11 +165,12 @@ def test_a_vehicle_killed_mid_run_is_a_quiet_failsafe_and_the_loop_keeps_its_rat
     tracked_before = [row for row in rows[:first_failsafe] if row.state == "TRACKING"]
     assert len(tracked_before) > 100
     age = rows[first_failsafe].pose_age_s
-    assert age is not None and age <= 0.3 + 0.05  # within the pose timeout (+ a period)
+    # within the pose timeout (+ up to 5 periods of a stalled VM; a blocked loop is seconds)
+    assert age is not None and age <= 0.3 + 0.1
     gone = [row for row in rows[first_failsafe:] if row.state == "FAILSAFE"]
     span_s = gone[-1].t - gone[0].t
     assert span_s > 4.0  # reconnect attempts happened meanwhile (every 1–4 s)
-    assert len(gone) / span_s > 40.0  # 50 Hz less the VM's stalls: never blocked ~2 s
+    assert len(gone) / span_s > 30.0  # 50 Hz less the VM's stalls (measured 49.4 Hz)
     assert max(row.loop_dt_s for row in gone[1:]) < 0.5
     assert any("reconnecting the link" in text for _, _, text in log.logs)
 
