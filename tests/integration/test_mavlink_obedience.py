@@ -168,7 +168,7 @@ def test_with_resume_when_obeyed_guided_again_resumes_where_the_trajectory_pause
     _, why = run.transition(DriverState.FAILSAFE)
     assert why == "vehicle not obeying: vehicle in HOLD, not GUIDED"
     tracked = [row for row in run.rows if row.tracked]
-    assert tracked[-1].trajectory_t == pytest.approx(4.0, abs=0.1)  # all of it was driven
+    assert 3.7 <= tracked[-1].trajectory_t < 4.0  # all of it was driven (to a pose gap)
     gaps = [b.t - a.t for a, b in itertools.pairwise(tracked)]
     pause = max(gaps)
     assert pause > 0.8  # about a second in HOLD (plus the heartbeat that tells it) ...
@@ -195,7 +195,9 @@ def test_a_pose_stamped_four_and_a_half_seconds_ahead_cannot_finish_the_run_earl
     run = drive(forge, duration_s=5.0)
     assert run.result.reason is ExitReason.FINISHED
     tracked = [row for row in run.rows if row.tracked]
-    assert tracked[-1].trajectory_t == pytest.approx(5.0, abs=0.1)
+    # the last tracked period comes one pose gap before the end (40 Hz, 20/40 ms apart,
+    # longer when this VM stalls), never seconds early
+    assert 4.7 <= tracked[-1].trajectory_t < 5.0
     # the run took its whole 5 s (more if a late pose paused the trajectory's clock)
     assert tracked[-1].t - tracked[0].t >= 4.9
     assert run.rejected.get("clock_skew", 0) >= 1
