@@ -165,12 +165,10 @@ class GuidedResponse:
         """The reported (speed, turn rate) after ``dt`` with ``target`` held."""
         speed = min(max(target.v, -limits.max_speed_mps), limits.max_speed_mps)
         turn = min(max(target.omega, -limits.max_turn_rate_radps), limits.max_turn_rate_radps)
-        decel = limits.decel_mps2 if limits.decel_mps2 > 0.0 else limits.accel_mps2
-        turn_decel = (
-            limits.turn_decel_radps2 if limits.turn_decel_radps2 > 0.0 else limits.turn_accel_radps2
-        )
-        v = self.speed.step(speed, dt, limits.accel_mps2, decel)
-        omega = self.turn.step(turn, dt, limits.turn_accel_radps2, turn_decel)
+        v = self.speed.step(speed, dt, limits.accel_mps2, limits.decel_mps2 or limits.accel_mps2)
+        omega = self.turn.step(
+            turn, dt, limits.turn_accel_radps2, limits.turn_decel_radps2 or limits.turn_accel_radps2
+        )  # (ArduPilot: a deceleration limit of 0 is the acceleration limit)
         return Twist(v, omega)
 
     def reset(self) -> None:

@@ -364,15 +364,20 @@ class MavlinkLink(LinkBase):
 
     def _wait_for_heartbeat(self, test: Callable[[int, bool], bool], what: str) -> None:
         timeout_s = self.params.command_timeout_s * self.params.command_retries + 1.0
-        with self._events:
-            ok = self._events.wait_for(
-                lambda: (
-                    self._heartbeat is not None and test(self._heartbeat[1], self._heartbeat[2])
-                ),
-                timeout_s,
-            )
-        if not ok:
+        if not self._heartbeat_shows(test, timeout_s):
             raise LinkError(f"the vehicle acknowledged {what} but its heartbeat never showed it")
+
+    def _heartbeat_shows(self, test: Callable[[int, bool], bool], timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` (less if the link closes) for a heartbeat whose (mode,
+        armed) pass ``test``; whether the last one does."""
+
+        def shown() -> bool:
+            heartbeat = self._heartbeat
+            return heartbeat is not None and test(heartbeat[1], heartbeat[2])
+
+        with self._events:
+            self._events.wait_for(lambda: self._stop.is_set() or shown(), timeout_s)
+            return shown()
 
     def _request_heartbeat_rate(self) -> None:
         """Ask for HEARTBEAT at ``heartbeat_rate_hz``: the obedience monitor sees a mode
@@ -489,7 +494,9 @@ class MavlinkLink(LinkBase):
         )
         if result != mavlink.MAV_RESULT_ACCEPTED:
             return self._refusal(result, "GUIDED", seen)
-        self._await_heartbeat(lambda mode, armed: mode == ROVER_MODES["GUIDED"])
+        self._heartbeat_shows(
+            lambda mode, armed: mode == ROVER_MODES["GUIDED"], self.params.command_timeout_s * 2
+        )
         return ""
 
     def _try_arming(self) -> str:
@@ -497,20 +504,8 @@ class MavlinkLink(LinkBase):
         result = self.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
         if result != mavlink.MAV_RESULT_ACCEPTED:
             return self._refusal(result, "arming", seen)
-        self._await_heartbeat(lambda mode, armed: armed)
+        self._heartbeat_shows(lambda mode, armed: armed, self.params.command_timeout_s * 2)
         return ""
-
-    def _await_heartbeat(self, test: Callable[[int, bool], bool]) -> bool:
-        with self._events:
-            return self._events.wait_for(
-                lambda: (
-                    self._stop.is_set()
-                    or (
-                        self._heartbeat is not None and test(self._heartbeat[1], self._heartbeat[2])
-                    )
-                ),
-                self.params.command_timeout_s * 2,
-            )
 
     # --- the end of a run ---------------------------------------------------------------
 
