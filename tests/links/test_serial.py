@@ -70,9 +70,11 @@ def test_the_slcan_interface_opens_a_serial_port_and_writes_its_ascii_frames(pty
     fd = os.open(adapter_port, os.O_RDWR | os.O_NOCTTY)
     try:
         with CanLink(CanLinkParams(interface="slcan", channel=driver_port), LinkSetup()) as link:
-            link.send(WheelSpeeds(0.0, 0.0))
             deadline, written = time.monotonic() + TIMEOUT_S, b""
             while b"t1208" not in written and time.monotonic() < deadline:
+                # sent again each round, as the service does each period: the link gives a
+                # send 2 ms, which a stalled VM's pty forwarder can miss (a counted failure)
+                link.send(WheelSpeeds(0.0, 0.0))
                 if select.select([fd], [], [], 0.05)[0]:  # never block past the deadline
                     written += os.read(fd, 4096)
         # slcan: open the channel ("O\r"), then "t" + 3-digit id + length + data per frame
