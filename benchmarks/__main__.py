@@ -15,6 +15,7 @@ from benchmarks import (
     recording,
     service_loop,
     soak,
+    tracking_suite,
     tracking_vs_rate,
 )
 from benchmarks.common import Row, report
@@ -24,6 +25,7 @@ BENCHMARKS = (
     controller_step,
     tracking_vs_rate,
     paper_cases,
+    tracking_suite,
     can_loop,
     mavlink_loop,
     recording,

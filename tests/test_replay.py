@@ -6,10 +6,15 @@ import math
 import time
 from pathlib import Path
 
+import pytest
 from rover_driver.app.config import load_config
 from rover_driver.app.replay import replay_rows
+from rover_driver.app.simulation import SimulationSetup, simulate_rows
 from rover_driver.app.stack import build_stack
 from rover_driver.control.cycle import ControlRow
+from rover_driver.control.double_loop import ControllerParams
+from rover_driver.control.kinematics import VehicleParams
+from rover_driver.control.trajectories import FigureEight
 from rover_driver.recording.reader import read_log
 from rover_driver.recording.recorder import McapRecorder
 
@@ -84,3 +89,19 @@ def test_replaying_a_recorded_service_run_gives_its_commands_bit_for_bit(tmp_pat
     assert replay.identical and replay.max_abs_dv_mps == 0.0 and replay.max_abs_domega_radps == 0.0
     assert all(_same(a, b) for a, b in zip(replay.rows, tee.rows, strict=True))
     assert replay.tracked == sum(1 for row in tee.rows if row.tracked and row.valid) > 400
+
+
+def test_replay_reproduces_a_run_with_pose_age_compensation_and_the_observer() -> None:
+    params = ControllerParams(
+        theta_d_dot_source="analytic",
+        disturbance_observer_radps=8.0,
+        pose_age_compensation=True,
+        half_step_lead=True,
+        stopping_bound=True,
+        heading_gain_bound=0.5,
+    )
+    vehicle = VehicleParams()
+    rows = simulate_rows(SimulationSetup(FigureEight(), 5.0, 50.0, params, vehicle))
+    assert all(row.lead_s == pytest.approx(0.01) for row in rows if row.tracked)
+    replay = replay_rows(rows, params, vehicle, 50.0)
+    assert replay.tracked == len(rows) and replay.differing_periods == 0

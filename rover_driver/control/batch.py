@@ -34,6 +34,7 @@ from rover_driver.control.double_loop import (
 )
 from rover_driver.control.kinematics import VehicleParams, wheel_speeds
 from rover_driver.control.trajectories import Trajectory
+from rover_driver.errors import ConfigError
 
 Array = npt.NDArray[np.float64]
 _PI = math.pi
@@ -111,6 +112,23 @@ def _step_towards(current: Array, target: Array, max_step: Array) -> Array:
     return result
 
 
+#: ``full``-mode extensions the batch simulator does not have yet (README, "Controller
+#: extensions"): a sweep with one of them on would not be the controller the service runs
+UNBATCHED_EXTENSIONS = (
+    "heading_gain_bound",
+    "stopping_bound",
+    "disturbance_observer_radps",
+    "pose_age_compensation",
+)
+
+
+def unbatched_extensions(params: ControllerParams) -> list[str]:
+    """The extensions switched on in ``params`` that :func:`simulate_batch` cannot run."""
+    if params.mode != HeadingMode.FULL.value:
+        return []
+    return [name for name in UNBATCHED_EXTENSIONS if getattr(params, name)]
+
+
 def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line by line
     trajectory: Trajectory,
     duration_s: float,
@@ -123,6 +141,13 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
     keep_errors: bool = False,
 ) -> BatchResult:
     """Run N rovers in lock-step as :func:`rover_driver.app.simulation.simulate` runs one."""
+    missing = unbatched_extensions(gains.base)
+    if missing:
+        raise ConfigError(
+            "the batch simulator does not have these [controller] extensions yet: "
+            + ", ".join(missing)
+            + " (switch them off to sweep, or simulate one rover with rover-driver simulate)"
+        )
     n = len(gains)
     dt = 1.0 / rate_hz
     steps = round(duration_s * rate_hz)

@@ -10,15 +10,31 @@ its vectorised twin, tested equal step for step.
 Time: the controller steps with the elapsed *measurement* time of the poses (the first
 step after :meth:`ControlCycle.restart` with ``period_s``); the limiter with the elapsed
 *loop* time ``loop_dt_s`` the caller measured.
+
+Pose age (``full`` mode, ``pose_age_compensation``): ``pose_age_s`` is how long ago, on the
+caller's clock ``t``, the pose was measured, and ``trajectory_t`` the trajectory time of
+that measurement. The cycle keeps every command it returned
+(:class:`~rover_driver.control.prediction.CommandHistory`), propagates the pose over its
+age with them (plus the heading disturbance the observer estimates) and samples the
+reference ``lead_s`` = age (+ half a period with ``half_step_lead``) later, so controller
+and reference meet at the time the command acts.
 """
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
-from rover_driver.control.double_loop import ControllerParams, ControlOutput, DoubleLoopController
+from rover_driver.control.double_loop import (
+    ControllerParams,
+    ControlOutput,
+    DoubleLoopController,
+    HeadingMode,
+)
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.limiter import CommandLimiter, LimitedCommand
+from rover_driver.control.observer import HeadingDisturbanceObserver
+from rover_driver.control.prediction import CommandHistory
 from rover_driver.control.trajectories import Trajectory
 from rover_driver.types import Pose2D, Reference
 
@@ -54,6 +70,8 @@ class ControlRow(NamedTuple):
     u2: float | None
     s3: float | None
     valid: bool | None  # the controller accepted pose and reference
+    lead_s: float | None  # the reference is this much after trajectory_t (pose-age compensation)
+    omega_disturbance: float | None  # the observer's heading disturbance estimate, rad/s
     v_desired: float | None  # the controller's (v, ω), before the limits
     omega_desired: float | None
     v: float  # the command sent, after the limits
@@ -77,7 +95,7 @@ class ControlRow(NamedTuple):
             return None
         if ax is None or ay is None:
             return None
-        return Reference(t, x, y, vx, vy, ax, ay)
+        return Reference(t if self.lead_s is None else t + self.lead_s, x, y, vx, vy, ax, ay)
 
     @property
     def tracked(self) -> bool:
@@ -87,7 +105,7 @@ class ControlRow(NamedTuple):
 
 _NO_POSE: tuple[float | None, ...] = (None,) * 4
 _NO_REFERENCE: tuple[float | None, ...] = (None,) * 6
-_NO_OUTPUT: tuple[float | bool | None, ...] = (None,) * 11
+_NO_OUTPUT: tuple[float | bool | None, ...] = (None,) * 13
 
 
 class ControlCycle:
@@ -102,9 +120,23 @@ class ControlCycle:
     ) -> None:
         self.trajectory = trajectory
         self.period_s = period_s
-        self._controller = DoubleLoopController(controller)
+        self._controller = DoubleLoopController(controller, period_s, vehicle.max_yaw_accel_radps2)
         self._limiter = CommandLimiter(vehicle)
         self._last_pose_t: float | None = None
+        full = controller.mode == HeadingMode.FULL.value
+        self._compensate = full and controller.pose_age_compensation
+        self._half_period_s = 0.5 * period_s if controller.half_step_lead else 0.0
+        self._delay_s = controller.actuator_delay_s if self._compensate else 0.0
+        self._history = CommandHistory()
+        self._observer = (
+            HeadingDisturbanceObserver(
+                controller.disturbance_observer_radps,
+                controller.reset_after_s,
+                max_estimate_radps=vehicle.max_yaw_rate_radps,
+            )
+            if full and controller.disturbance_observer_radps > 0.0
+            else None
+        )
 
     def restart(self, trajectory: Trajectory | None = None) -> None:
         """Tracking starts or resumes: forget the controller's history (and follow
@@ -113,6 +145,8 @@ class ControlCycle:
             self.trajectory = trajectory
         self._controller.reset()
         self._last_pose_t = None
+        if self._observer is not None:
+            self._observer.reset()
 
     def track(
         self,
@@ -126,16 +160,46 @@ class ControlCycle:
         """A tracking period: the reference at ``trajectory_t``, the controller on ``pose``,
         the limiter over ``loop_dt_s``. An invalid controller output (``row.valid`` False)
         commands a stop within the limits."""
-        reference = self.trajectory.sample(trajectory_t)
         last = self._last_pose_t
         dt = self.period_s if last is None else pose.t - last
         self._last_pose_t = pose.t
-        output = self._controller.step(pose, reference, dt)
+        age_s = pose_age_s if pose_age_s is not None and math.isfinite(pose_age_s) else 0.0
+        measured_s = t - age_s
+        bias = 0.0
+        delay_s = self._delay_s  # the commands act this much after they were sent
+        if self._observer is not None:
+            bias = self._observer.update(pose.theta, measured_s - delay_s, self._history)
+        lead_s: float | None = None
+        used = pose
+        if self._compensate:
+            lead_s = age_s + delay_s + self._half_period_s
+            x, y, theta = self._history.propagate(
+                pose.x, pose.y, pose.theta, measured_s - delay_s, t + self._half_period_s, bias
+            )
+            used = Pose2D(pose.t, x, y, theta)
+            reference = self.trajectory.sample(trajectory_t + lead_s)
+        else:
+            reference = self.trajectory.sample(trajectory_t)
+        output = self._controller.step(used, reference, dt, bias)
         if output.valid:
             command = self._limiter.limit_values(output.v, output.omega, loop_dt_s)
         else:
             command = self._limiter.limit_values(0.0, 0.0, loop_dt_s)
-        return _row(t, state, loop_dt_s, trajectory_t, pose, pose_age_s, reference, output, command)
+        self._history.append(t, command.v, command.omega)
+        disturbance = None if self._observer is None else bias
+        return _row(
+            t,
+            state,
+            loop_dt_s,
+            trajectory_t,
+            pose,
+            pose_age_s,
+            reference,
+            output,
+            command,
+            lead_s,
+            disturbance,
+        )
 
     def hold(
         self,
@@ -153,6 +217,7 @@ class ControlCycle:
         if at_once:
             self._limiter.reset()
         command = self._limiter.limit_values(0.0, 0.0, loop_dt_s)
+        self._history.append(t, command.v, command.omega)
         return _row(t, state, loop_dt_s, None, pose, pose_age_s, None, None, command)
 
 
@@ -166,6 +231,8 @@ def _row(
     reference: Reference | None,
     output: ControlOutput | None,
     command: LimitedCommand,
+    lead_s: float | None = None,
+    omega_disturbance: float | None = None,
 ) -> ControlRow:
     p: tuple[float | None, ...] = _NO_POSE if pose is None else (pose.t, pose.x, pose.y, pose.theta)
     r: tuple[float | None, ...] = (
@@ -186,6 +253,8 @@ def _row(
             output.u2,
             output.s3,
             output.valid,
+            lead_s,
+            omega_disturbance,
             output.v,
             output.omega,
         )

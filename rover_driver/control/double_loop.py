@@ -117,6 +117,44 @@ class ControllerParams:
         le=10.0,
         description="full mode: hold θd while the reference is at rest this close; 0: off",
     )
+    heading_gain_bound: float = param(
+        0.0,
+        ge=0.0,
+        le=2.0,
+        description="full mode: the heading loop's linear gain k3 + η3/φ is scaled down to "
+        "at most this / the control period (K·dt ≤ c); 0: off",
+    )
+    disturbance_observer_radps: float = param(
+        0.0,
+        unit="rad/s",
+        ge=0.0,
+        le=100.0,
+        description="full mode: bandwidth ω_o of the heading disturbance observer; 0: off",
+    )
+    pose_age_compensation: bool = param(
+        False,
+        description="full mode: propagate each pose over its age with the commands sent, "
+        "and the reference to the same time",
+    )
+    actuator_delay_s: float = param(
+        0.0,
+        unit="s",
+        ge=0.0,
+        le=1.0,
+        description="full mode, with pose_age_compensation: dead time from a command sent to "
+        "the vehicle moving with it (ArduPilot Rover: about 0.06 s; 0: at once)",
+    )
+    half_step_lead: bool = param(
+        False,
+        description="full mode, with pose_age_compensation: aim at the middle of the "
+        "period the command is held for",
+    )
+    stopping_bound: bool = param(
+        False,
+        description="full mode: the heading feedback is at most √(2·a·|θ_e|), a the "
+        "vehicle's max_yaw_accel_radps2 (ArduPilot's sqrt_controller): a turn it can stop "
+        "in time instead of a limit cycle against the acceleration limit",
+    )
     reset_after_s: float = param(
         0.5,
         unit="s",
@@ -166,15 +204,40 @@ def paper_heading(u1: float, u2: float) -> tuple[float, float]:
     return math.atan(u2 / u1), math.copysign(math.hypot(u1, u2), u1)
 
 
+def heading_gains(p: ControllerParams, period_s: float | None) -> tuple[float, float]:
+    """(k3, η3) as the heading loop runs them: in full mode with ``heading_gain_bound`` c
+    and a known control period T, both scaled by one factor so that the loop's linear gain
+    inside the boundary layer, K = k3 + η3/φ, is at most c/T. A sampled loop
+    θ_e ← θ_e·(1 − K·T) oscillates for K·T > 1 and diverges for K·T > 2 (more with any
+    delay), so one config runs from 10 Hz to 1 kHz."""
+    k3, eta3 = p.k3, p.eta3
+    if p.mode != HeadingMode.FULL.value or p.heading_gain_bound <= 0.0 or not period_s:
+        return k3, eta3
+    gain = k3 + eta3 / p.boundary_layer_rad
+    bound = p.heading_gain_bound / period_s
+    if gain <= bound:
+        return k3, eta3
+    scale = bound / gain
+    return k3 * scale, eta3 * scale
+
+
 class DoubleLoopController:
     """Stateful wrapper of the pure laws: keeps θ_d continuous and owns the differentiator."""
 
-    def __init__(self, params: ControllerParams | None = None) -> None:
+    def __init__(
+        self,
+        params: ControllerParams | None = None,
+        period_s: float | None = None,
+        max_yaw_accel_radps2: float = math.inf,
+    ) -> None:
         self.params = params or ControllerParams()
         p = self.params
+        full = p.mode == HeadingMode.FULL.value
+        self._two_accel = 2.0 * max_yaw_accel_radps2 if full and p.stopping_bound else math.inf
         self._mode = HeadingMode(p.mode)
         self._analytic = ThetaDDotSource(p.theta_d_dot_source) is ThetaDDotSource.ANALYTIC
-        self._k1, self._k2, self._k3, self._eta3 = p.k1, p.k2, p.k3, p.eta3
+        self._k1, self._k2 = p.k1, p.k2
+        self._k3, self._eta3 = heading_gains(p, period_s)
         self._phi = p.boundary_layer_rad
         self._project = p.project_speed_on_heading
         self._hold_radius_sq = p.hold_radius_m * p.hold_radius_m
@@ -196,9 +259,12 @@ class DoubleLoopController:
         self._theta_d: float | None = None
         self._theta: float | None = None
 
-    def step(self, pose: Pose2D, reference: Reference, dt: float) -> ControlOutput:  # noqa: PLR0912, PLR0915
+    def step(  # noqa: PLR0912, PLR0915
+        self, pose: Pose2D, reference: Reference, dt: float, omega_bias_radps: float = 0.0
+    ) -> ControlOutput:
         """One control period: measured pose and reference at the same time, ``dt`` (s)
-        since the previous step.
+        since the previous step; ``omega_bias_radps`` is an estimated heading disturbance
+        (θ̇ = ω + d), subtracted from ω.
 
         Runs every period, so it is written for speed (one finiteness check on a sum, the
         gains cached, the common cases of the angle wraps inline) with the same arithmetic
@@ -259,6 +325,12 @@ class DoubleLoopController:
         z = theta_e / self._phi
         sat = -1.0 if z < -1.0 else (1.0 if z > 1.0 else z)
         omega = theta_d_dot - self._k3 * theta_e - self._eta3 * sat
+        if self._two_accel < math.inf:  # the stopping bound (off: the arithmetic as above)
+            feedback = self._k3 * theta_e + self._eta3 * sat
+            if feedback * feedback > self._two_accel * abs(theta_e):
+                bound = math.sqrt(self._two_accel * abs(theta_e))
+                omega = theta_d_dot - math.copysign(bound, theta_e)
+        omega -= omega_bias_radps  # x − 0.0 is x: exact when there is no observer
         if not _isfinite(v + omega):
             self._differentiator.reset(theta_d)
             return self._invalid()

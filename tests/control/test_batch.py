@@ -16,6 +16,7 @@ from rover_driver.control.trajectories import (
     PaperPeriodic,
     WaypointPath,
 )
+from rover_driver.errors import ConfigError
 
 LIMITED = VehicleParams(
     max_speed_mps=1.2,
@@ -94,3 +95,19 @@ def test_disturbances_are_seeded_and_change_the_outcome() -> None:
 def test_vector_wrap_equals_the_scalar_one() -> None:
     angles = np.array([0.0, np.pi, -np.pi, 3 * np.pi, -3 * np.pi, -7.0, 1e-17, 12.5, -3.2, 1e300])
     assert list(wrap(angles)) == [wrap_to_pi(float(a)) for a in angles]
+
+
+@pytest.mark.parametrize(
+    "extension",
+    [
+        {"heading_gain_bound": 0.5},
+        {"stopping_bound": True},
+        {"disturbance_observer_radps": 8.0},
+        {"pose_age_compensation": True},
+    ],
+    ids=lambda e: next(iter(e)),
+)
+def test_the_batch_refuses_an_extension_it_does_not_have(extension) -> None:
+    gains = BatchGains.uniform(ControllerParams(**extension), 3)
+    with pytest.raises(ConfigError, match=next(iter(extension))):
+        simulate_batch(Circle(), 1.0, 50.0, gains, LIMITED)

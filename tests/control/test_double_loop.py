@@ -12,6 +12,7 @@ from rover_driver.control.differentiator import DifferentiatorParams
 from rover_driver.control.double_loop import (
     ControllerParams,
     DoubleLoopController,
+    heading_gains,
     paper_heading,
     saturation,
 )
@@ -280,3 +281,35 @@ def test_the_shipped_waypoint_square_ends_facing_its_way_without_a_spin() -> Non
     # before the hold: final heading error −3.125 rad, |ω| up to 206 rad/s at the end
     assert abs(summary.final_heading_error_rad) < 0.01
     assert summary.final_error_m < 0.003
+
+
+# --- full-mode extensions (README, "Controller extensions") ------------------------------
+
+
+def test_the_heading_gain_is_bounded_by_the_control_period() -> None:
+    params = ControllerParams(k3=3.0, eta3=0.5, boundary_layer_rad=0.1, heading_gain_bound=0.5)
+    # K = 3 + 0.5/0.1 = 8; at 10 Hz at most 0.5/0.1 s = 5: both scaled by 5/8
+    assert heading_gains(params, 0.1) == pytest.approx((1.875, 0.3125))
+    assert heading_gains(params, 0.01) == (3.0, 0.5)  # 100 Hz allows 50
+    assert heading_gains(ControllerParams(), 0.1) == (3.0, 0.5)  # bound off by default
+    paper = ControllerParams(mode="paper", heading_gain_bound=0.5)
+    assert heading_gains(paper, 0.1) == (3.0, 0.5)  # paper mode stays the paper
+
+
+def test_the_stopping_bound_turns_no_faster_than_it_can_stop() -> None:
+    params = ControllerParams(stopping_bound=True, k3=3.0, eta3=0.5)
+    controller = DoubleLoopController(params, max_yaw_accel_radps2=2.0)
+    # at rest facing +x, the reference 1 m ahead along +y: θ_d = π/2, θ_e = −π/2
+    reference = Reference(0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
+    out = controller.step(Pose2D(0.0, 0.0, 0.0, 0.0), reference, 0.02)
+    # k3·|θ_e| + η3 = 5.21 rad/s unbounded; √(2·2·π/2) = 2.507 rad/s bounded
+    assert out.theta_e == pytest.approx(-math.pi / 2)
+    assert out.omega == pytest.approx(math.sqrt(2.0 * math.pi) + out.theta_d_dot)
+
+
+def test_an_estimated_disturbance_is_subtracted_from_omega() -> None:
+    reference = Reference(0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+    pose = Pose2D(0.0, 0.0, 0.0, 0.0)
+    plain = DoubleLoopController(ControllerParams()).step(pose, reference, 0.02)
+    biased = DoubleLoopController(ControllerParams()).step(pose, reference, 0.02, 0.3)
+    assert biased.omega == pytest.approx(plain.omega - 0.3)

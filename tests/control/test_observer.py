@@ -1,0 +1,51 @@
+"""The heading disturbance observer: θ̇ = ω + d, d estimated from the headings and the
+commands sent."""
+
+import math
+
+import pytest
+from rover_driver.control.observer import HeadingDisturbanceObserver
+from rover_driver.control.prediction import CommandHistory
+
+
+def _observe(d_radps: float, omega_cmd: float, seconds: float, rate_hz: float = 50.0) -> float:
+    observer = HeadingDisturbanceObserver(8.0, reset_after_s=0.5, max_estimate_radps=3.0)
+    history = CommandHistory()
+    history.append(0.0, 0.0, omega_cmd)
+    estimate = 0.0
+    for k in range(round(seconds * rate_hz) + 1):
+        t = k / rate_hz
+        theta = (omega_cmd + d_radps) * t
+        estimate = observer.update(math.remainder(theta, math.tau), t, history)
+    return estimate
+
+
+def test_a_constant_disturbance_is_found_within_a_second() -> None:
+    # double pole at −8 rad/s: after 1 s the error is (1 + 8 t)·e^(−8 t) ≈ 3e-3 of it
+    assert _observe(0.3, 0.0, 1.0) == pytest.approx(0.3, abs=0.003)
+
+
+def test_the_commanded_turn_is_not_taken_for_a_disturbance() -> None:
+    assert _observe(0.0, 1.5, 2.0) == pytest.approx(0.0, abs=1e-9)
+    assert _observe(-0.2, 1.5, 2.0) == pytest.approx(-0.2, abs=1e-4)
+
+
+def test_the_estimate_is_bounded() -> None:
+    assert _observe(10.0, 0.0, 2.0) == pytest.approx(3.0)
+
+
+def test_a_long_gap_starts_the_estimate_again() -> None:
+    observer = HeadingDisturbanceObserver(8.0, reset_after_s=0.5, max_estimate_radps=3.0)
+    history = CommandHistory()
+    for k in range(100):
+        observer.update(0.3 * k / 50.0, k / 50.0, history)
+    assert observer.estimate_radps > 0.25
+    assert observer.update(0.0, 10.0, history) == 0.0
+
+
+def test_non_finite_measurements_are_ignored() -> None:
+    observer = HeadingDisturbanceObserver(8.0, reset_after_s=0.5, max_estimate_radps=3.0)
+    history = CommandHistory()
+    observer.update(0.0, 0.0, history)
+    assert observer.update(math.nan, 0.02, history) == 0.0
+    assert observer.update(0.006, 0.02, history) > 0.0
