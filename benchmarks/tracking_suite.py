@@ -18,10 +18,10 @@ The plant is the exact unicycle, integrated in 1 ms steps when the disturbance v
 inside a hold (exactly per hold otherwise), so it is finer than any control period. Every
 law runs through the project's own command limiter. Metrics: RMS and max position error
 for t ≥ 10 s, the final error, max |ω|, the ω jitter (step-to-step RMS of ω) for t ≥ 10 s, and
-flags: *diverged* (RMS > 1 m, or a non-finite state), *chatter* (without pose noise, ω less
-the reference's own turn rate ω_r alternates from one period to the next by more than
-±0.1 rad/s: the RMS of its second difference over 4 — a self-excited oscillation; under
-pose noise the jitter is what the noise makes of ω, reported against today's default).
+flags: *diverged* (RMS > 1 m, or a non-finite state), *chatter* (without pose noise, ω turns
+back in more than a quarter of the periods, by more than 0.05 rad/s each way: a
+self-excited oscillation, not the reference's own turning; under pose noise ω's jitter is
+what the noise makes of it, reported against today's default).
 
 A cell is a *win* when the default controller's RMS is more than 0.1 mm below the
 baseline's, a *tie* within 0.1 mm, a *loss* otherwise — and whenever it diverges or
@@ -59,7 +59,8 @@ from benchmarks.kanayama import KanayamaGains, kanayama
 
 SCORE_AFTER_S = 10.0
 DIVERGED_RMS_M = 1.0
-CHATTER_RADPS = 0.1
+CHATTER_STEP_RADPS = 0.05
+CHATTER_SHARE = 0.25
 TIE_M = 1e-4
 NOISE_XY_M = 0.01
 NOISE_THETA_RAD = math.radians(0.5)
@@ -248,12 +249,15 @@ CANDIDATE = ControllerParams(
     half_step_lead=True,
 )
 AUTOPILOT_DELAY_S = 0.07  # 40 ms dead time + the 50 Hz loop's wait + the turn lag's 2ζ/ωn
+AUTOPILOT_SPEED_OBSERVER_S = 10.0  # its speed loop settles 2 % high (speed gain 1.02)
 
 
 def candidate_law(scenario: Scenario) -> Law:
     params = CANDIDATE
-    if scenario.autopilot:
-        params = dataclasses.replace(params, actuator_delay_s=AUTOPILOT_DELAY_S)
+    if scenario.autopilot:  # as configs/sim-mavlink.toml configures it for ArduPilot Rover
+        params = dataclasses.replace(
+            params, actuator_delay_s=AUTOPILOT_DELAY_S, speed_observer_s=AUTOPILOT_SPEED_OBSERVER_S
+        )
     return ProjectLaw("candidate", params, scenario, scenario.latency_floor_s)
 
 
@@ -343,7 +347,6 @@ def run_cell(scenario: Scenario, law: Law, seed: int = 0) -> CellResult:  # noqa
     t_prev_ms = 0
     errors: list[float] = []
     omegas: list[float] = []
-    feedback: list[float] = []  # ω less the reference's own turn rate ω_r
     error = 0.0
     last_control_ms: int | None = None
     for t_ms in events:
@@ -400,19 +403,18 @@ def run_cell(scenario: Scenario, law: Law, seed: int = 0) -> CellResult:  # noqa
                 applied = command
             if t_s >= SCORE_AFTER_S:
                 errors.append(error)
-                speed_sq = ref.vx * ref.vx + ref.vy * ref.vy
-                turn = (ref.vx * ref.ay - ref.vy * ref.ax) / speed_sq if speed_sq > 1e-12 else 0.0
                 omegas.append(command.omega)
-                feedback.append(command.omega - turn)
     e = np.asarray(errors)
     w = np.asarray(omegas)
     if not (np.all(np.isfinite(e)) and np.all(np.isfinite(w))):
         return CellResult(math.inf, math.inf, math.inf, math.inf, math.inf, True, False)
     rms = float(np.sqrt(np.mean(e**2)))
-    f = np.asarray(feedback)
     jitter = float(np.sqrt(np.mean(np.diff(w) ** 2))) if len(w) > 1 else 0.0
-    # an alternation ±a from one period to the next has a second difference of 4a
-    alternation = float(np.sqrt(np.mean(np.diff(f, 2) ** 2))) / 4.0 if len(f) > 2 else 0.0
+    # chatter: ω turning back and forth from one period to the next (both steps > 0.05 rad/s)
+    step = np.diff(w)
+    big = np.abs(step) > CHATTER_STEP_RADPS
+    reversals = (step[1:] * step[:-1] < 0.0) & big[1:] & big[:-1]
+    reversal_share = float(np.mean(reversals)) if len(reversals) else 0.0
     return CellResult(
         rms_m=rms,
         max_m=float(np.max(e)),
@@ -420,7 +422,7 @@ def run_cell(scenario: Scenario, law: Law, seed: int = 0) -> CellResult:  # noqa
         max_abs_omega_radps=float(np.max(np.abs(w))),
         omega_jitter_radps=jitter,
         diverged=rms > DIVERGED_RMS_M,
-        chatter=alternation > CHATTER_RADPS and not scenario.noisy,
+        chatter=reversal_share > CHATTER_SHARE and not scenario.noisy,
     )
 
 

@@ -130,6 +130,15 @@ class ServiceParams:
     pose_timeout_s: float = param(
         0.2, unit="s", gt=0.0, le=10.0, description="a pose older than this: failsafe"
     )
+    pose_latency_s: float = param(
+        0.0,
+        unit="s",
+        ge=0.0,
+        le=1.0,
+        description="the link's known delay from a pose's measurement to its arrival: the "
+        "controller pairs the pose with the reference of its measurement time and counts "
+        "this in its age (pose-age compensation)",
+    )
     resume_after_failsafe: bool = param(
         True, description="resume when fresh poses return; false: stop the run (exit 4)"
     )
@@ -524,19 +533,32 @@ class Service:
                 assert good is not None
                 return self._track_step(now, good, age, loop_dt_s)
         return self._cycle.hold(
-            self._run_t(now), self._state.name, pose, age, loop_dt_s, at_once=bool(disobedience)
+            self._run_t(now),
+            self._state.name,
+            pose,
+            self._measured_age(age),
+            loop_dt_s,
+            at_once=bool(disobedience),
         )
+
+    def _measured_age(self, arrived_age_s: float | None) -> float | None:
+        """How long ago the pose was measured: since it arrived, plus the link's latency."""
+        return None if arrived_age_s is None else arrived_age_s + self.params.pose_latency_s
 
     def _track_step(
         self, now: float, sample: PoseSample, age: float | None, loop_dt_s: float
     ) -> ControlRow:
         assert self._t0_local is not None
         pose = sample.pose
-        trajectory_t = sample.received_s - self._t0_local
+        # the trajectory time at which the pose was measured, and its age on the local clock
+        trajectory_t = sample.received_s - self._t0_local - self.params.pose_latency_s
+        measured_age = self._measured_age(age)
         if trajectory_t >= self.duration_s:
             self._enter(DriverState.FINISHED, f"trajectory done at t = {trajectory_t:.3f} s")
-            return self._cycle.hold(self._run_t(now), self._state.name, pose, age, loop_dt_s)
-        row = self._cycle.track(self._run_t(now), pose, age, trajectory_t, loop_dt_s)
+            return self._cycle.hold(
+                self._run_t(now), self._state.name, pose, measured_age, loop_dt_s
+            )
+        row = self._cycle.track(self._run_t(now), pose, measured_age, trajectory_t, loop_dt_s)
         self._last_trajectory_t = trajectory_t
         if not row.valid:
             self._failsafe("the controller rejected the pose or reference")

@@ -99,9 +99,11 @@ def test_replay_reproduces_a_run_with_pose_age_compensation_and_the_observer() -
         half_step_lead=True,
         stopping_bound=True,
         heading_gain_bound=0.5,
+        speed_observer_s=10.0,
     )
     vehicle = VehicleParams()
     rows = simulate_rows(SimulationSetup(FigureEight(), 5.0, 50.0, params, vehicle))
     assert all(row.lead_s == pytest.approx(0.01) for row in rows if row.tracked)
+    assert rows[-1].speed_scale == pytest.approx(1.0)  # the exact plant obeys exactly
     replay = replay_rows(rows, params, vehicle, 50.0)
     assert replay.tracked == len(rows) and replay.differing_periods == 0

@@ -669,3 +669,17 @@ def test_the_emergency_stop_goes_on_when_a_send_fails() -> None:
         service.run()
     tail = [cmd for t, cmd in link.sent if t >= 1.0]
     assert tail == [Twist(0.0, 0.0)] * 3  # tries 1, 3 and 5 of the five went through
+
+
+def test_a_known_pose_latency_pairs_the_pose_with_the_reference_of_its_measurement() -> None:
+    # the rover is where Line(speed 1) was 50 ms before the pose arrives
+    def pose_at(now: float) -> Pose2D:
+        return Pose2D(now - 0.05, now - 0.05, 0.0, 0.0)
+
+    params = ServiceParams(rate_hz=RATE_HZ, pose_timeout_s=0.25, pose_latency_s=0.05)
+    service, _, recorder = _service(pose_at, params=params)
+    service.run()
+    tracked = [p for p in recorder.periods if p.tracked]
+    assert [p.trajectory_t for p in tracked] == pytest.approx([p.t - 0.05 for p in tracked])
+    assert all(p.pose_age_s == pytest.approx(0.05) for p in tracked)  # arrived this period
+    assert all(abs(p.x_e) < 1e-9 for p in tracked)  # on the line at its measurement time

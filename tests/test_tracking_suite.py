@@ -35,6 +35,8 @@ def _late_pose_rms(latency_ms: int, compensated: bool) -> float:
     compensation the service pairs the pose with the reference at its arrival (as today)."""
     scenario = Scenario("circle", 50.0, latency_ms=latency_ms)
     params = dataclasses.replace(suite.CANDIDATE, pose_age_compensation=compensated)
+    if not compensated:  # (the observer would take part of the lag for a disturbance)
+        params = dataclasses.replace(params, disturbance_observer_radps=0.0)
     floor_s = scenario.latency_floor_s if compensated else 0.0
     return suite.run_cell(scenario, suite.ProjectLaw("candidate", params, scenario, floor_s)).rms_m
 

@@ -47,9 +47,9 @@ class RecordedReferences:
     def __init__(self, rows: Sequence[ControlRow]) -> None:
         self._by_t: dict[float, Reference] = {}
         for row in rows:
-            reference = row.reference
-            if reference is not None:
-                self._by_t[reference.t] = reference
+            for reference in (row.reference, row.lead_reference):
+                if reference is not None:
+                    self._by_t[reference.t] = reference
 
     def sample(self, t: float) -> Reference:
         try:

@@ -114,12 +114,8 @@ def _step_towards(current: Array, target: Array, max_step: Array) -> Array:
 
 #: ``full``-mode extensions the batch simulator does not have yet (README, "Controller
 #: extensions"): a sweep with one of them on would not be the controller the service runs
-UNBATCHED_EXTENSIONS = (
-    "heading_gain_bound",
-    "stopping_bound",
-    "disturbance_observer_radps",
-    "pose_age_compensation",
-)
+#: (an actuator delay needs the command history beyond the last command)
+UNBATCHED_EXTENSIONS = ("speed_observer_s", "actuator_delay_s")
 
 
 def unbatched_extensions(params: ControllerParams) -> list[str]:
@@ -164,6 +160,15 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
     rngs = [np.random.default_rng(int(seed)) for seed in dist.seeds]
     noisy = bool(np.any(dist.v_noise_std_mps > 0) or np.any(dist.omega_noise_std_radps > 0))
 
+    full = mode is HeadingMode.FULL
+    k3, eta3 = _bounded_heading_gains(gains, base, dt)
+    two_accel = 2.0 * vehicle.max_yaw_accel_radps2 if full and base.stopping_bound else math.inf
+    compensate = full and base.pose_age_compensation
+    half = 0.5 * dt if compensate and base.half_step_lead else 0.0
+    observe = full and base.disturbance_observer_radps > 0.0
+    d_hat = np.zeros(n)  # the heading observer's d̂, ḋ̂ and θ̂ (HeadingDisturbanceObserver)
+    d_rate = np.zeros(n)
+    theta_hat = np.zeros(n)
     x = np.full(n, start[0])
     y = np.full(n, start[1])
     theta_plant = np.full(n, start[2])
@@ -190,12 +195,45 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
         np.maximum(max_err, err, out=max_err)
         if keep_errors:
             errors.append(err.copy())
+        # --- heading observer, pose-age compensation (the cycle's, with age 0) -------
+        t = k * dt
+        bias: Array | float = 0.0
+        if observe:
+            if k == 0:
+                theta_hat = meas.copy()
+            else:
+                gap = t - (k - 1) * dt
+                predicted = theta_hat + last_omega * gap + (d_hat + 0.5 * d_rate * gap) * gap
+                d_hat = d_hat + d_rate * gap
+                innovation = wrap(meas - predicted)
+                p = math.exp(-base.disturbance_observer_radps * gap)
+                q = 1.0 - p
+                theta_hat = predicted + (1.0 - p * p * p) * innovation
+                d_hat = d_hat + 1.5 * q * q * (1.0 + p) / gap * innovation
+                d_rate = d_rate + 2.0 * q * q * q / (gap * gap) * innovation
+                d_hat = np.clip(d_hat, -vehicle.max_yaw_rate_radps, vehicle.max_yaw_rate_radps)
+            bias = d_hat
+        px, py, ptheta = x, y, meas
+        cref = ref
+        if compensate:
+            lead = 0.0 + 0.0 + half
+            if observe:
+                bias = np.clip(
+                    d_hat + d_rate * ((t - 0.0 + lead) - t),
+                    -vehicle.max_yaw_rate_radps,
+                    vehicle.max_yaw_rate_radps,
+                )
+            if half > 0.0:
+                px, py, ptheta = unicycle.advance(
+                    x, y, meas, last_v * 1.0, last_omega + bias, (t + half) - t, np
+                )
+            cref = trajectory.sample(t + lead)
         # --- controller --------------------------------------------------------------
-        x_e = x - ref.x
-        y_e = y - ref.y
-        u1 = ref.vx - gains.k1 * x_e
-        u2 = ref.vy - gains.k2 * y_e
-        theta = meas if k == 0 else theta_prev + wrap(meas - theta_prev)
+        x_e = px - cref.x
+        y_e = py - cref.y
+        u1 = cref.vx - gains.k1 * x_e
+        u2 = cref.vy - gains.k2 * y_e
+        theta = ptheta if k == 0 else theta_prev + wrap(ptheta - theta_prev)
         hold = np.zeros(n, dtype=bool)
         if mode is HeadingMode.PAPER:
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -209,7 +247,7 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
         else:
             speed = np.hypot(u1, u2)
             previous = theta if k == 0 else theta_d_prev
-            at_rest = ref.vx * ref.vx + ref.vy * ref.vy < REST_SPEED_MPS * REST_SPEED_MPS
+            at_rest = cref.vx * cref.vx + cref.vy * cref.vy < REST_SPEED_MPS * REST_SPEED_MPS
             hold = at_rest & (x_e * x_e + y_e * y_e < base.hold_radius_m * base.hold_radius_m)
             turn = (speed > 1e-9) & ~hold
             theta_d = np.where(turn, previous + wrap(np.arctan2(u2, u1) - previous), previous)
@@ -218,8 +256,8 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
             v = np.where(hold, u1 * np.cos(theta) + u2 * np.sin(theta), v)
         if analytic:
             norm_sq = u1 * u1 + u2 * u2
-            u1_dot = ref.ax - gains.k1 * (v * np.cos(theta) - ref.vx)
-            u2_dot = ref.ay - gains.k2 * (v * np.sin(theta) - ref.vy)
+            u1_dot = cref.ax - gains.k1 * (v * np.cos(theta) - cref.vx)
+            u2_dot = cref.ay - gains.k2 * (v * np.sin(theta) - cref.vy)
             with np.errstate(divide="ignore", invalid="ignore"):
                 theta_d_dot = np.where(
                     (norm_sq <= 1e-18) | hold, 0.0, (u1 * u2_dot - u2 * u1_dot) / norm_sq
@@ -236,11 +274,17 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
             theta_d_dot = x2 if zoh else (x1_new - x1) / pose_dt
             x1 = x1_new
         s3 = theta_e
-        omega = (
-            theta_d_dot
-            - gains.k3 * s3
-            - gains.eta3 * np.clip(s3 / gains.boundary_layer_rad, -1.0, 1.0)
-        )
+        sat = np.clip(s3 / gains.boundary_layer_rad, -1.0, 1.0)
+        omega = theta_d_dot - k3 * s3 - eta3 * sat
+        if two_accel < math.inf:  # the stopping bound
+            feedback = k3 * s3 + eta3 * sat
+            bound = np.sqrt(two_accel * np.abs(s3))
+            omega = np.where(
+                feedback * feedback > two_accel * np.abs(s3),
+                theta_d_dot - np.copysign(bound, s3),
+                omega,
+            )
+        omega = omega - bias
         theta_prev, theta_d_prev = theta, theta_d
         # --- limiter -----------------------------------------------------------------
         tv = np.clip(v, -vehicle.max_speed_mps, vehicle.max_speed_mps)
@@ -300,6 +344,20 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
         errors=errors,
         commands=commands,
     )
+
+
+def _bounded_heading_gains(
+    gains: BatchGains, base: ControllerParams, dt: float
+) -> tuple[Array, Array]:
+    """:func:`~rover_driver.control.double_loop.heading_gains` per rover."""
+    k3, eta3 = gains.k3, gains.eta3
+    if base.mode != HeadingMode.FULL.value or base.heading_gain_bound <= 0.0:
+        return k3, eta3
+    gain = k3 + eta3 / gains.boundary_layer_rad
+    bound = base.heading_gain_bound / dt
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(gain <= bound, 1.0, bound / gain)
+    return np.where(gain <= bound, k3, k3 * scale), np.where(gain <= bound, eta3, eta3 * scale)
 
 
 def _fraction_within(start: Array, end: Array, limit: float) -> Array:

@@ -33,7 +33,7 @@ from rover_driver.control.double_loop import (
 )
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.limiter import CommandLimiter, LimitedCommand
-from rover_driver.control.observer import HeadingDisturbanceObserver
+from rover_driver.control.observer import HeadingDisturbanceObserver, SpeedScaleObserver
 from rover_driver.control.prediction import CommandHistory
 from rover_driver.control.trajectories import Trajectory
 from rover_driver.types import Pose2D, Reference
@@ -54,7 +54,7 @@ class ControlRow(NamedTuple):
     x: float | None
     y: float | None
     theta: float | None
-    pose_age_s: float | None  # local time since the pose arrived
+    pose_age_s: float | None  # local time since the pose was measured (arrived + pose_latency_s)
     x_ref: float | None
     y_ref: float | None
     vx_ref: float | None
@@ -72,6 +72,13 @@ class ControlRow(NamedTuple):
     valid: bool | None  # the controller accepted pose and reference
     lead_s: float | None  # the reference is this much after trajectory_t (pose-age compensation)
     omega_disturbance: float | None  # the observer's heading disturbance estimate, rad/s
+    speed_scale: float | None  # the speed observer's ĝ: the vehicle moves ĝ·v (v/ĝ sent)
+    x_lead: float | None  # the reference the controller aimed at, lead_s after trajectory_t
+    y_lead: float | None
+    vx_lead: float | None
+    vy_lead: float | None
+    ax_lead: float | None
+    ay_lead: float | None
     v_desired: float | None  # the controller's (v, ω), before the limits
     omega_desired: float | None
     v: float  # the command sent, after the limits
@@ -95,7 +102,19 @@ class ControlRow(NamedTuple):
             return None
         if ax is None or ay is None:
             return None
-        return Reference(t if self.lead_s is None else t + self.lead_s, x, y, vx, vy, ax, ay)
+        return Reference(t, x, y, vx, vy, ax, ay)
+
+    @property
+    def lead_reference(self) -> Reference | None:
+        """The reference the controller aimed at (pose-age compensation), or None."""
+        t, lead = self.trajectory_t, self.lead_s
+        x, y, vx, vy = self.x_lead, self.y_lead, self.vx_lead, self.vy_lead
+        ax, ay = self.ax_lead, self.ay_lead
+        if t is None or lead is None or x is None or y is None or vx is None or vy is None:
+            return None
+        if ax is None or ay is None:
+            return None
+        return Reference(t + lead, x, y, vx, vy, ax, ay)
 
     @property
     def tracked(self) -> bool:
@@ -105,7 +124,7 @@ class ControlRow(NamedTuple):
 
 _NO_POSE: tuple[float | None, ...] = (None,) * 4
 _NO_REFERENCE: tuple[float | None, ...] = (None,) * 6
-_NO_OUTPUT: tuple[float | bool | None, ...] = (None,) * 13
+_NO_OUTPUT: tuple[float | bool | None, ...] = (None,) * 20
 
 
 class ControlCycle:
@@ -137,6 +156,11 @@ class ControlCycle:
             if full and controller.disturbance_observer_radps > 0.0
             else None
         )
+        self._speed_observer = (
+            SpeedScaleObserver(controller.speed_observer_s, controller.reset_after_s)
+            if full and controller.speed_observer_s > 0.0
+            else None
+        )
 
     def restart(self, trajectory: Trajectory | None = None) -> None:
         """Tracking starts or resumes: forget the controller's history (and follow
@@ -147,6 +171,8 @@ class ControlCycle:
         self._last_pose_t = None
         if self._observer is not None:
             self._observer.reset()
+        if self._speed_observer is not None:
+            self._speed_observer.reset()
 
     def track(
         self,
@@ -169,24 +195,40 @@ class ControlCycle:
         delay_s = self._delay_s  # the commands act this much after they were sent
         if self._observer is not None:
             bias = self._observer.update(pose.theta, measured_s - delay_s, self._history)
+        scale = 1.0
+        if self._speed_observer is not None:
+            scale = self._speed_observer.update(
+                pose.x, pose.y, pose.theta, measured_s - delay_s, self._history, bias
+            )
         lead_s: float | None = None
         used = pose
         if self._compensate:
             lead_s = age_s + delay_s + self._half_period_s
+            if self._observer is not None:  # d̂ when the command acts
+                bias = self._observer.at(measured_s - delay_s + lead_s)
             x, y, theta = self._history.propagate(
-                pose.x, pose.y, pose.theta, measured_s - delay_s, t + self._half_period_s, bias
+                pose.x,
+                pose.y,
+                pose.theta,
+                measured_s - delay_s,
+                t + self._half_period_s,
+                bias,
+                scale,
             )
             used = Pose2D(pose.t, x, y, theta)
-            reference = self.trajectory.sample(trajectory_t + lead_s)
-        else:
-            reference = self.trajectory.sample(trajectory_t)
-        output = self._controller.step(used, reference, dt, bias)
+            aimed = self.trajectory.sample(trajectory_t + lead_s)
+        reference = self.trajectory.sample(trajectory_t)  # at the pose's time: for the errors
+        if lead_s is None:
+            aimed = reference
+        output = self._controller.step(used, aimed, dt, bias)
         if output.valid:
-            command = self._limiter.limit_values(output.v, output.omega, loop_dt_s)
+            v = output.v if scale == 1.0 else output.v / scale
+            command = self._limiter.limit_values(v, output.omega, loop_dt_s)
         else:
             command = self._limiter.limit_values(0.0, 0.0, loop_dt_s)
         self._history.append(t, command.v, command.omega)
         disturbance = None if self._observer is None else bias
+        speed_scale = None if self._speed_observer is None else scale
         return _row(
             t,
             state,
@@ -199,6 +241,8 @@ class ControlCycle:
             command,
             lead_s,
             disturbance,
+            speed_scale,
+            None if lead_s is None else aimed,
         )
 
     def hold(
@@ -233,13 +277,11 @@ def _row(
     command: LimitedCommand,
     lead_s: float | None = None,
     omega_disturbance: float | None = None,
+    speed_scale: float | None = None,
+    aimed: Reference | None = None,
 ) -> ControlRow:
     p: tuple[float | None, ...] = _NO_POSE if pose is None else (pose.t, pose.x, pose.y, pose.theta)
-    r: tuple[float | None, ...] = (
-        _NO_REFERENCE
-        if reference is None
-        else (reference.x, reference.y, reference.vx, reference.vy, reference.ax, reference.ay)
-    )
+    r = _NO_REFERENCE if reference is None else _reference_values(reference)
     o: tuple[float | bool | None, ...] = (
         _NO_OUTPUT
         if output is None
@@ -255,8 +297,14 @@ def _row(
             output.valid,
             lead_s,
             omega_disturbance,
+            speed_scale,
+            *(_NO_REFERENCE if aimed is None else _reference_values(aimed)),
             output.v,
             output.omega,
         )
     )
     return ControlRow(t, state, loop_dt_s, trajectory_t, *p, pose_age_s, *r, *o, *command)  # type: ignore[call-arg, arg-type]
+
+
+def _reference_values(r: Reference) -> tuple[float | None, ...]:
+    return (r.x, r.y, r.vx, r.vy, r.ax, r.ay)

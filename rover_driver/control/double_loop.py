@@ -131,6 +131,14 @@ class ControllerParams:
         le=100.0,
         description="full mode: bandwidth ω_o of the heading disturbance observer; 0: off",
     )
+    speed_observer_s: float = param(
+        0.0,
+        unit="s",
+        ge=0.0,
+        le=600.0,
+        description="full mode: time constant of the speed-scale observer (the vehicle moves "
+        "ĝ·v for a command v; v/ĝ is sent); 0: off",
+    )
     pose_age_compensation: bool = param(
         False,
         description="full mode: propagate each pose over its age with the commands sent, "

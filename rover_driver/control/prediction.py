@@ -72,9 +72,10 @@ class CommandHistory:
         from_s: float,
         to_s: float,
         omega_bias_radps: float = 0.0,
+        speed_scale: float = 1.0,
     ) -> tuple[float, float, float]:
         """The pose at ``to_s`` of a rover at (x, y, θ) at ``from_s`` driven by the commands
-        (ω plus ``omega_bias_radps``)."""
+        (v times ``speed_scale``, ω plus ``omega_bias_radps``)."""
         for duration, v, omega in self.segments(from_s, to_s):
-            x, y, theta = advance(x, y, theta, v, omega + omega_bias_radps, duration)
+            x, y, theta = advance(x, y, theta, v * speed_scale, omega + omega_bias_radps, duration)
         return x, y, theta

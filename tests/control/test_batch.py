@@ -1,5 +1,7 @@
 """The vectorised simulator equals the control cycle against the exact plant, step for step."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from rover_driver.app.simulation import SimulationSetup, simulate, simulate_rows
@@ -27,7 +29,28 @@ LIMITED = VehicleParams(
     max_yaw_accel_radps2=4.0,
 )
 ZOH = DifferentiatorParams(discretisation="zoh")
-IDS = ["paper-aperiodic", "full-periodic", "paper-limited", "analytic", "zoh", "hold-at-rest"]
+IDS = [
+    "paper-aperiodic",
+    "full-periodic",
+    "paper-limited",
+    "analytic",
+    "zoh",
+    "hold-at-rest",
+    "extensions",
+    "extensions-10-hz-bound",
+]
+#: the full-mode extensions the batch has (README, "Controller extensions")
+EXTENDED = ControllerParams(
+    k1=1.0,
+    k2=1.0,
+    k3=8.0,
+    theta_d_dot_source="analytic",
+    heading_gain_bound=0.5,
+    stopping_bound=True,
+    disturbance_observer_radps=8.0,
+    pose_age_compensation=True,
+    half_step_lead=True,
+)
 #: a path that stops at 4 s: the rest of the 8 s runs exercise full mode's heading hold
 STOPS = WaypointPath((0.0, 2.0, 4.0), (0.0, 1.0, 1.2), (0.0, 0.3, 0.0), EndVelocity.ZERO)
 CASES = [
@@ -41,6 +64,8 @@ CASES = [
         LIMITED,
     ),
     (STOPS, ControllerParams(), VehicleParams.unlimited()),
+    (FigureEight(), EXTENDED, LIMITED),
+    (PaperPeriodic(), replace(EXTENDED, k3=60.0), VehicleParams.unlimited()),
 ]
 
 
@@ -100,10 +125,8 @@ def test_vector_wrap_equals_the_scalar_one() -> None:
 @pytest.mark.parametrize(
     "extension",
     [
-        {"heading_gain_bound": 0.5},
-        {"stopping_bound": True},
-        {"disturbance_observer_radps": 8.0},
-        {"pose_age_compensation": True},
+        {"speed_observer_s": 10.0},
+        {"actuator_delay_s": 0.07, "pose_age_compensation": True},
     ],
     ids=lambda e: next(iter(e)),
 )

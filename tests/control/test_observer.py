@@ -4,7 +4,8 @@ commands sent."""
 import math
 
 import pytest
-from rover_driver.control.observer import HeadingDisturbanceObserver
+from rover_driver.control import unicycle
+from rover_driver.control.observer import HeadingDisturbanceObserver, SpeedScaleObserver
 from rover_driver.control.prediction import CommandHistory
 
 
@@ -21,8 +22,8 @@ def _observe(d_radps: float, omega_cmd: float, seconds: float, rate_hz: float = 
 
 
 def test_a_constant_disturbance_is_found_within_a_second() -> None:
-    # double pole at −8 rad/s: after 1 s the error is (1 + 8 t)·e^(−8 t) ≈ 3e-3 of it
-    assert _observe(0.3, 0.0, 1.0) == pytest.approx(0.3, abs=0.003)
+    # triple pole at −8 rad/s: after 1 s the error is (1 + 8t + 32t²)·e^(−8t) ≈ 1.4 % of it
+    assert _observe(0.3, 0.0, 1.0) == pytest.approx(0.3, abs=0.005)
 
 
 def test_the_commanded_turn_is_not_taken_for_a_disturbance() -> None:
@@ -49,3 +50,29 @@ def test_non_finite_measurements_are_ignored() -> None:
     observer.update(0.0, 0.0, history)
     assert observer.update(math.nan, 0.02, history) == 0.0
     assert observer.update(0.006, 0.02, history) > 0.0
+
+
+def test_the_speed_observer_finds_a_vehicle_that_runs_two_percent_fast() -> None:
+    observer = SpeedScaleObserver(time_constant_s=2.0, reset_after_s=0.5)
+    history = CommandHistory()
+    history.append(0.0, 1.0, 0.2)  # 1 m/s on a 5 m radius arc, the vehicle does 1.02 m/s
+    scale = observer.update(0.0, 0.0, 0.0, 0.0, history, 0.0)
+    assert scale == 1.0  # nothing to compare yet
+    for k in range(1, 251):
+        t = k / 50.0
+        x, y, theta = unicycle.advance(0.0, 0.0, 0.0, 1.02, 0.2, t)
+        scale = observer.update(x, y, theta, t, history, 0.0)
+    assert scale == pytest.approx(1.02, abs=1e-9)  # exact: no noise, the same arc
+
+
+def test_the_speed_observer_is_bounded_and_ignores_a_rover_at_rest() -> None:
+    observer = SpeedScaleObserver(time_constant_s=2.0, reset_after_s=0.5)
+    history = CommandHistory()
+    history.append(0.0, 0.0, 0.0)
+    for k in range(100):
+        assert observer.update(0.001 * k, 0.0, 0.0, k / 50.0, history, 0.0) == 1.0
+    moving = SpeedScaleObserver(time_constant_s=2.0, reset_after_s=0.5)
+    history.append(2.0, 1.0, 0.0)
+    for k in range(100, 300):
+        scale = moving.update(5.0 * (k / 50.0 - 2.0), 0.0, 0.0, k / 50.0, history, 0.0)
+    assert scale == 2.0  # 5× commanded: clamped
