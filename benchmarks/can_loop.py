@@ -28,7 +28,7 @@ DURATION_S = 20.0
 
 
 def _closed_loop_rows(mode: str) -> list[Row]:
-    setup = SimulationSetup(PaperAperiodic(), DURATION_S, RATE_HZ, ControllerParams(mode=mode))
+    setup = SimulationSetup(PaperAperiodic(), DURATION_S, RATE_HZ, ControllerParams.for_mode(mode))
     params = CanLinkParams(interface="virtual", channel=f"bench-{mode}")
     rover = SimulatedRover(PlantParams(max_wheel_speed_radps=300.0))
     with CanLink(params) as link, CanSimNode(rover, params) as node:

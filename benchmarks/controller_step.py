@@ -41,7 +41,7 @@ def run(quick: bool = False) -> list[Row]:
     rows = []
     for label, params in (
         ("full mode, differentiator", ControllerParams()),
-        ("paper mode, differentiator", ControllerParams(mode="paper")),
+        ("paper mode, differentiator", ControllerParams.paper()),
         ("full mode, analytic θ̇d", ControllerParams(theta_d_dot_source="analytic")),
     ):
         timings = sorted(_time_steps(params, 2_000 if quick else STEPS))

@@ -27,7 +27,7 @@ def run() -> list[Row]:
     rows = []
     for name, trajectory in (("aperiodic", PaperAperiodic()), ("periodic", PaperPeriodic())):
         for mode in ("paper", "full"):
-            setup = SimulationSetup(trajectory, 20.0, 1000.0, ControllerParams(mode=mode))
+            setup = SimulationSetup(trajectory, 20.0, 1000.0, ControllerParams.for_mode(mode))
             summary = summarize(simulate(setup)).as_dict()
             for key, unit in UNITS.items():
                 rows.append(Row("paper_cases", f"{name}, {mode}: {key}", summary[key], unit))

@@ -21,7 +21,7 @@ for t ≥ 10 s, the final error, max |ω|, the ω jitter (step-to-step RMS of ω
 flags: *diverged* (RMS > 1 m, or a non-finite state), *chatter* (without pose noise, ω turns
 back in more than a quarter of the periods, by more than 0.05 rad/s each way: a
 self-excited oscillation, not the reference's own turning; under pose noise ω's jitter is
-what the noise makes of it, reported against today's default).
+what the noise makes of it, reported against the previous default).
 
 A cell is a *win* when the default controller's RMS is more than 0.1 mm below the
 baseline's, a *tie* within 0.1 mm, a *loss* otherwise — and whenever it diverges or
@@ -227,38 +227,33 @@ def vehicle_of(scenario: Scenario) -> VehicleParams:
 
 
 def paper_law(scenario: Scenario) -> Law:
-    return ProjectLaw("paper", ControllerParams(mode="paper"), scenario, 0.0)
+    return ProjectLaw("paper", ControllerParams.paper(), scenario, 0.0)
 
 
-def default_law(scenario: Scenario) -> Law:
-    """Today's default, fed as today's service feeds it (the pose's arrival time)."""
-    return ProjectLaw("default", ControllerParams(), scenario, 0.0)
+def previous_law(scenario: Scenario) -> Law:
+    """The default before the extensions (full mode with the paper's gains and the eq. 23
+    differentiator), fed as the service fed it then (the pose's arrival time)."""
+    return ProjectLaw("previous", ControllerParams.paper(mode="full"), scenario, 0.0)
 
 
-#: the extensions of ``full`` mode switched on (README, "Controller extensions"): the
-#: candidate for the next default. Against the autopilot it is told the vehicle's dead time.
-CANDIDATE = ControllerParams(
-    k1=1.0,
-    k2=1.0,
-    k3=8.0,
-    theta_d_dot_source="analytic",
-    heading_gain_bound=0.5,
-    stopping_bound=True,
-    disturbance_observer_radps=8.0,
-    pose_age_compensation=True,
-    half_step_lead=True,
-)
 AUTOPILOT_DELAY_S = 0.07  # 40 ms dead time + the 50 Hz loop's wait + the turn lag's 2ζ/ωn
 AUTOPILOT_SPEED_OBSERVER_S = 10.0  # its speed loop settles 2 % high (speed gain 1.02)
 
 
-def candidate_law(scenario: Scenario) -> Law:
-    params = CANDIDATE
-    if scenario.autopilot:  # as configs/sim-mavlink.toml configures it for ArduPilot Rover
+def default_params(scenario: Scenario) -> ControllerParams:
+    """The default controller, configured for the vehicle of the cell: against the autopilot
+    as configs/sim-mavlink.toml configures it for ArduPilot Rover."""
+    params = ControllerParams()
+    if scenario.autopilot:
         params = dataclasses.replace(
             params, actuator_delay_s=AUTOPILOT_DELAY_S, speed_observer_s=AUTOPILOT_SPEED_OBSERVER_S
         )
-    return ProjectLaw("candidate", params, scenario, scenario.latency_floor_s)
+    return params
+
+
+def default_law(scenario: Scenario) -> Law:
+    """The default, fed as the service feeds it ([service] pose_latency_s: the known floor)."""
+    return ProjectLaw("default", default_params(scenario), scenario, scenario.latency_floor_s)
 
 
 def kanayama_law(scenario: Scenario) -> Law:
@@ -454,7 +449,7 @@ class SuiteResult:
         return {k: v.count(k) for k in ("win", "tie", "loss")}
 
 
-DEFAULT_LAWS: tuple[LawFactory, ...] = (paper_law, default_law, candidate_law, kanayama_law)
+DEFAULT_LAWS: tuple[LawFactory, ...] = (paper_law, previous_law, default_law, kanayama_law)
 
 
 def run_suite(cells: Sequence[Scenario], laws: Iterable[LawFactory] = DEFAULT_LAWS) -> SuiteResult:
@@ -480,7 +475,7 @@ def table(suite: SuiteResult) -> str:
         "| cell | " + " | ".join(f"{n} RMS (mm)" for n in names) + " | verdict |",
         "|---|" + "---:|" * len(names) + "---|",
     ]
-    verdicts = {law: suite.verdicts(law) for law in ("default", "candidate") if law in names}
+    verdicts = {law: suite.verdicts(law) for law in ("previous", "default") if law in names}
     lines[0] = lines[0].replace("| verdict |", "| " + " | ".join(verdicts) + " |")
     lines[1] = "|---|" + "---:|" * len(names) + "---|" * len(verdicts)
     for i, scenario in enumerate(suite.scenarios):
@@ -492,18 +487,18 @@ def table(suite: SuiteResult) -> str:
 
 def rows(suite: SuiteResult) -> list[Row]:
     out = []
-    for law in ("paper", "default", "candidate"):
+    for law in ("paper", "previous", "default"):
         if law in suite.results:
             for name, outcome in suite.count(law).items():
                 out.append(Row("tracking_suite", f"{law} vs kanayama: {name}", outcome, "cells"))
-    if "candidate" in suite.results and "paper" in suite.results:
+    if "default" in suite.results and "paper" in suite.results:
         pairs = [
             (c, p)
-            for c, p in zip(suite.results["candidate"], suite.results["paper"], strict=True)
+            for c, p in zip(suite.results["default"], suite.results["paper"], strict=True)
             if not p.diverged
         ]
         halved = sum(1 for c, p in pairs if c.rms_m <= 0.5 * p.rms_m)
-        label = "candidate ≤ 0.5× paper RMS, of the cells paper does not diverge in"
+        label = "default ≤ 0.5× paper RMS, of the cells paper does not diverge in"
         out.append(Row("tracking_suite", f"{label} ({len(pairs)})", halved, "cells"))
     for law, results in suite.results.items():
         noisy = [

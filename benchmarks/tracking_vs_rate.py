@@ -43,7 +43,9 @@ def run() -> list[Row]:
     for mode in ("paper", "full"):
         for discretisation in ("zoh", "interval_average"):
             for rate in RATES_HZ:
-                params = ControllerParams(
+                # the eq. 23 differentiator in both heading laws (full mode's default
+                # θ̇d is analytic: no discretisation to compare)
+                params = ControllerParams.paper(
                     mode=mode, differentiator=DifferentiatorParams(discretisation=discretisation)
                 )
                 trace = simulate(SimulationSetup(PaperAperiodic(), 20.0, rate, params))

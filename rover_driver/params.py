@@ -124,9 +124,12 @@ def apply_overrides(
     return result
 
 
-def parse_section(cls: type[T], table: Mapping[str, Any], source: str, section: str) -> T:
+def parse_section(
+    cls: type[T], table: Mapping[str, Any], source: str, section: str, base: T | None = None
+) -> T:
     """Build the parameter dataclass ``cls`` from a TOML table, checking every key's type,
-    range and choices against its :func:`param` schema."""
+    range and choices against its :func:`param` schema; keys the table leaves out keep
+    ``base``'s values (default: the dataclass defaults)."""
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}  # type: ignore[arg-type]
     hints = typing.get_type_hints(cls)
     for key in table:
@@ -148,6 +151,8 @@ def parse_section(cls: type[T], table: Mapping[str, Any], source: str, section: 
             values[name] = parse_section(kind, nested, source, f"{section}.{name}")
             continue
         values[name] = _check_value(kind, raw, f, where)
+    if base is not None:
+        return dataclasses.replace(base, **values)  # type: ignore[type-var]
     return cls(**values)
 
 

@@ -5,6 +5,7 @@ from pathlib import Path
 import pytest
 from rover_driver.app.config import check_link, load_config
 from rover_driver.app.trajectory_catalog import build_trajectory, resolve_duration_s
+from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.trajectories import Circle, WaypointPath
 from rover_driver.errors import ConfigError
 from rover_driver.params import apply_overrides
@@ -20,7 +21,7 @@ def _write(tmp_path: Path, text: str, name: str = "rover.toml") -> Path:
 
 def test_no_file_gives_the_documented_defaults() -> None:
     config = load_config(None)
-    assert config.controller.k3 == 3.0
+    assert config.controller.k3 == 8.0 and config.controller.mode == "full"
     assert config.trajectory.name == "paper_aperiodic"
     assert config.service.rate_hz == 100.0
     assert config.source == "<defaults>"
@@ -201,3 +202,18 @@ def test_every_shipped_example_config_loads_and_builds(path: Path) -> None:
     config = load_config(path)
     build_trajectory(config.trajectory.params, config.base_dir)
     assert config.source == str(path)
+
+
+def test_paper_mode_in_a_file_starts_from_the_papers_gains(tmp_path: Path) -> None:
+    path = _write(
+        tmp_path,
+        """
+        [controller]
+        mode = "paper"
+        k3 = 4.0
+        """,
+    )
+    controller = load_config(path).controller
+    assert (controller.k1, controller.k2, controller.k3) == (0.30, 0.30, 4.0)
+    assert controller.theta_d_dot_source == "differentiator"
+    assert controller == ControllerParams.paper(k3=4.0)

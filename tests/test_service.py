@@ -132,7 +132,9 @@ def _service(
         link,
         trajectory or Line(speed_mps=1.0),
         duration_s,
-        controller=ControllerParams(),
+        # the full heading law without the pose-age compensation: x_e is then the distance
+        # from the reference at the pose's own time, which these tests read the clock by
+        controller=ControllerParams.paper(mode="full"),
         vehicle=vehicle,
         params=params or ServiceParams(rate_hz=RATE_HZ, pose_timeout_s=0.25),
         clock=clock,

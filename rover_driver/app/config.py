@@ -253,6 +253,14 @@ def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Confi
     sections: dict[str, Any] = {}
     for name, cls in SECTIONS.items():
         sections[name] = parse_section(cls, subtable(table, name, source), source, name)
+    if sections["controller"].mode == "paper":  # the paper's own gains unless given
+        sections["controller"] = parse_section(
+            ControllerParams,
+            subtable(table, "controller", source),
+            source,
+            "controller",
+            base=ControllerParams.paper(),
+        )
     trajectory, trajectory_params = _parse_kinds(
         subtable(table, "trajectory", source),
         source,

@@ -44,6 +44,7 @@ non-finite) does not advance the differentiator; a ``dt`` longer than ``reset_af
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from enum import StrEnum
@@ -82,16 +83,17 @@ class ThetaDDotSource(StrEnum):
 
 @dataclass(frozen=True, slots=True)
 class ControllerParams:
-    """Gains and options of the double-loop controller. Defaults are the paper's."""
+    """Gains and options of the double-loop controller. The defaults are ``full`` mode's
+    (README, "Controller extensions"); :meth:`paper` is the paper's own set."""
 
     mode: str = param(
         HeadingMode.FULL.value,
         choices=tuple(m.value for m in HeadingMode),
         description="paper: arctan heading law as published; full: atan2, any heading",
     )
-    k1: float = param(0.30, unit="1/s", gt=0.0, le=100.0, description="outer loop gain on x_e")
-    k2: float = param(0.30, unit="1/s", gt=0.0, le=100.0, description="outer loop gain on y_e")
-    k3: float = param(3.0, unit="1/s", gt=0.0, le=1000.0, description="inner loop gain on θ_e")
+    k1: float = param(1.0, unit="1/s", gt=0.0, le=100.0, description="outer loop gain on x_e")
+    k2: float = param(1.0, unit="1/s", gt=0.0, le=100.0, description="outer loop gain on y_e")
+    k3: float = param(8.0, unit="1/s", gt=0.0, le=1000.0, description="inner loop gain on θ_e")
     eta3: float = param(
         0.50, unit="rad/s", ge=0.0, le=100.0, description="inner loop switching gain η3"
     )
@@ -103,7 +105,7 @@ class ControllerParams:
         description="φ: sat(s3/φ) replaces sgn(s3) (section 5: thickness 0.10)",
     )
     theta_d_dot_source: str = param(
-        ThetaDDotSource.DIFFERENTIATOR.value,
+        ThetaDDotSource.ANALYTIC.value,
         choices=tuple(s.value for s in ThetaDDotSource),
         description="θ̇_d from the eq. 23 differentiator, or analytic from the trajectory",
     )
@@ -118,14 +120,14 @@ class ControllerParams:
         description="full mode: hold θd while the reference is at rest this close; 0: off",
     )
     heading_gain_bound: float = param(
-        0.0,
+        0.5,
         ge=0.0,
         le=2.0,
         description="full mode: the heading loop's linear gain k3 + η3/φ is scaled down to "
         "at most this / the control period (K·dt ≤ c); 0: off",
     )
     disturbance_observer_radps: float = param(
-        0.0,
+        8.0,
         unit="rad/s",
         ge=0.0,
         le=100.0,
@@ -140,7 +142,7 @@ class ControllerParams:
         "ĝ·v for a command v; v/ĝ is sent); 0: off",
     )
     pose_age_compensation: bool = param(
-        False,
+        True,
         description="full mode: propagate each pose over its age with the commands sent, "
         "and the reference to the same time",
     )
@@ -153,12 +155,12 @@ class ControllerParams:
         "the vehicle moving with it (ArduPilot Rover: about 0.06 s; 0: at once)",
     )
     half_step_lead: bool = param(
-        False,
+        True,
         description="full mode, with pose_age_compensation: aim at the middle of the "
         "period the command is held for",
     )
     stopping_bound: bool = param(
-        False,
+        True,
         description="full mode: the heading feedback is at most √(2·a·|θ_e|), a the "
         "vehicle's max_yaw_accel_radps2 (ArduPilot's sqrt_controller): a turn it can stop "
         "in time instead of a limit cycle against the acceleration limit",
@@ -173,6 +175,32 @@ class ControllerParams:
     differentiator: DifferentiatorParams = param(
         default_factory=DifferentiatorParams, description="the θ̇_d differentiator (eq. 23)"
     )
+
+    @classmethod
+    def paper(cls, **changes: object) -> ControllerParams:
+        """The paper's section 5 exactly: ``paper`` mode, k1 = k2 = 0.30, k3 = 3.0,
+        η3 = 0.50, φ = 0.10, θ̇_d from the eq. 23 differentiator (``changes`` on top). A
+        config with ``mode = "paper"`` starts from these, not from full mode's defaults."""
+        base = cls(
+            mode=HeadingMode.PAPER.value,
+            k1=0.30,
+            k2=0.30,
+            k3=3.0,
+            theta_d_dot_source=ThetaDDotSource.DIFFERENTIATOR.value,
+            heading_gain_bound=0.0,
+            stopping_bound=False,
+            disturbance_observer_radps=0.0,
+            pose_age_compensation=False,
+            half_step_lead=False,
+        )
+        return dataclasses.replace(base, **changes)  # type: ignore[arg-type]
+
+    @classmethod
+    def for_mode(cls, mode: str, **changes: object) -> ControllerParams:
+        """A mode's own defaults (:meth:`paper`, or full mode's) with ``changes``."""
+        if mode == HeadingMode.PAPER.value:
+            return cls.paper(**changes)
+        return dataclasses.replace(cls(mode=mode), **changes)  # type: ignore[arg-type]
 
 
 class ControlOutput(NamedTuple):

@@ -54,9 +54,9 @@ EXTENDED = ControllerParams(
 #: a path that stops at 4 s: the rest of the 8 s runs exercise full mode's heading hold
 STOPS = WaypointPath((0.0, 2.0, 4.0), (0.0, 1.0, 1.2), (0.0, 0.3, 0.0), EndVelocity.ZERO)
 CASES = [
-    (PaperAperiodic(), ControllerParams(mode="paper"), VehicleParams.unlimited()),
+    (PaperAperiodic(), ControllerParams.paper(), VehicleParams.unlimited()),
     (PaperPeriodic(), ControllerParams(mode="full"), VehicleParams.unlimited()),
-    (PaperPeriodic(), ControllerParams(mode="paper"), LIMITED),
+    (PaperPeriodic(), ControllerParams.paper(), LIMITED),
     (FigureEight(), ControllerParams(theta_d_dot_source="analytic"), LIMITED),
     (
         Circle(),

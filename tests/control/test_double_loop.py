@@ -20,15 +20,25 @@ from rover_driver.control.trajectories import Circle, FigureEight, PaperAperiodi
 from rover_driver.tracking import summarize
 from rover_driver.types import Pose2D, Reference
 
-PAPER = ControllerParams(mode="paper")
-FULL = ControllerParams(mode="full")
+PAPER = ControllerParams.paper()
+#: the full heading law with the paper's gains and none of the extensions: its mechanics
+FULL = ControllerParams.paper(mode="full")
 
 
-def test_defaults_are_the_papers_gains() -> None:
-    p = ControllerParams()
+def test_the_paper_preset_is_the_papers_gains_and_law() -> None:
+    p = ControllerParams.paper()
     assert (p.k1, p.k2, p.k3, p.eta3, p.boundary_layer_rad) == (0.30, 0.30, 3.0, 0.50, 0.10)
     assert p.differentiator.bandwidth_R == 100.0
-    assert p.mode == "full"
+    assert (p.mode, p.theta_d_dot_source) == ("paper", "differentiator")
+
+
+def test_the_defaults_are_full_mode_with_its_extensions() -> None:
+    p = ControllerParams()
+    assert (p.mode, p.k1, p.k2, p.k3, p.theta_d_dot_source) == ("full", 1.0, 1.0, 8.0, "analytic")
+    assert p.heading_gain_bound == 0.5 and p.stopping_bound
+    assert p.disturbance_observer_radps == 8.0
+    assert p.pose_age_compensation and p.half_step_lead
+    assert (p.speed_observer_s, p.actuator_delay_s) == (0.0, 0.0)  # vehicle-specific: off
 
 
 def test_one_step_matches_the_equations_worked_by_hand() -> None:
@@ -38,8 +48,8 @@ def test_one_step_matches_the_equations_worked_by_hand() -> None:
     #   s3 = 0.5 − 0.2310907 = 0.2689093 > φ, so sat = 1
     #   θ̇d = 0 (differentiator initialised on the first input)
     #   ω = 0 − 3·0.2689093 − 0.5·1 = −1.3067280
-    params = ControllerParams(
-        mode="paper", differentiator=DifferentiatorParams(initial_state="first_input")
+    params = ControllerParams.paper(
+        differentiator=DifferentiatorParams(initial_state="first_input")
     )
     out = DoubleLoopController(params).step(
         Pose2D(0.0, 1.0, 2.0, 0.5), Reference(0.0, 0.5, 1.0, 1.0, 0.5, 0.0, 0.0), 0.01
@@ -122,7 +132,9 @@ def test_paper_aperiodic_inner_loop_converges_much_faster_than_the_outer(
 @pytest.fixture(scope="module")
 def periodic_traces():
     return {
-        mode: simulate(SimulationSetup(PaperPeriodic(), 20.0, 1000.0, ControllerParams(mode=mode)))
+        mode: simulate(
+            SimulationSetup(PaperPeriodic(), 20.0, 1000.0, ControllerParams.for_mode(mode))
+        )
         for mode in ("paper", "full")
     }
 
@@ -245,7 +257,7 @@ def test_a_long_gap_restarts_the_differentiator_instead_of_spiking() -> None:
     source=st.sampled_from(["differentiator", "analytic"]),
 )
 def test_any_float_input_gives_a_finite_command(pose, ref, dt, mode, source) -> None:
-    controller = DoubleLoopController(ControllerParams(mode=mode, theta_d_dot_source=source))
+    controller = DoubleLoopController(ControllerParams.for_mode(mode, theta_d_dot_source=source))
     for _ in range(2):
         out = controller.step(pose, ref, dt)
         assert math.isfinite(out.v)
@@ -257,7 +269,7 @@ def test_full_mode_holds_its_heading_over_a_millimetre_residual_at_rest() -> Non
     # error points behind it: atan2(u2, u1) = atan2(0, −0.3·0.002) = π, a half turn for
     # 2 mm. Within hold_radius_m (5 cm) θd holds the heading (0) and v is the signed
     # projection of u on it: u1·cos 0 = −0.0006 m/s (back up slowly), ω = 0.
-    controller = DoubleLoopController(ControllerParams())
+    controller = DoubleLoopController(FULL)
     at_rest = Reference(30.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     out = controller.step(Pose2D(30.0, 0.002, 0.0, 0.0), at_rest, 0.02)
     assert (out.theta_d, out.theta_e) == (0.0, 0.0)
@@ -291,8 +303,8 @@ def test_the_heading_gain_is_bounded_by_the_control_period() -> None:
     # K = 3 + 0.5/0.1 = 8; at 10 Hz at most 0.5/0.1 s = 5: both scaled by 5/8
     assert heading_gains(params, 0.1) == pytest.approx((1.875, 0.3125))
     assert heading_gains(params, 0.01) == (3.0, 0.5)  # 100 Hz allows 50
-    assert heading_gains(ControllerParams(), 0.1) == (3.0, 0.5)  # bound off by default
-    paper = ControllerParams(mode="paper", heading_gain_bound=0.5)
+    assert heading_gains(FULL, 0.1) == (3.0, 0.5)  # bound off
+    paper = ControllerParams.paper(heading_gain_bound=0.5)
     assert heading_gains(paper, 0.1) == (3.0, 0.5)  # paper mode stays the paper
 
 

@@ -30,7 +30,7 @@ def _over_can(setup: SimulationSetup):
 
 @pytest.mark.parametrize("mode", ["paper", "full"])
 def test_closed_loop_over_virtual_can_tracks_like_the_offline_simulation(mode: str) -> None:
-    setup = SimulationSetup(PaperAperiodic(), 20.0, 100.0, ControllerParams(mode=mode))
+    setup = SimulationSetup(PaperAperiodic(), 20.0, 100.0, ControllerParams.for_mode(mode))
     over_can, health = _over_can(setup)
     offline = summarize(simulate(setup))
     summary = summarize(over_can)

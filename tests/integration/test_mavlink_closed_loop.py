@@ -40,4 +40,5 @@ def test_closed_loop_over_mavlink_tracks_like_the_offline_simulation(tmp_path: P
     assert summary.rms_error_m == pytest.approx(offline.rms_error_m, rel=1e-3)
     assert summary.max_error_m == pytest.approx(offline.max_error_m, abs=1e-3)
     assert summary.final_error_m == pytest.approx(offline.final_error_m, abs=5e-4)
-    assert summary.max_abs_v_mps == pytest.approx(offline.max_abs_v_mps, abs=1e-3)
+    # (the default's heading observer differentiates the float32 heading: v moves by ~1 mm/s)
+    assert summary.max_abs_v_mps == pytest.approx(offline.max_abs_v_mps, abs=2.5e-3)

@@ -96,7 +96,7 @@ def test_the_metadata_holds_the_version_the_config_and_the_start_pose(recorded) 
     run = contents.metadata[topics.METADATA_RUN]
     assert run["version"] and run["source"] == "<defaults>"
     config = json.loads(run["config"])
-    assert config["service"]["rate_hz"] == 50.0 and config["controller"]["k3"] == 3.0
+    assert config["service"]["rate_hz"] == 50.0 and config["controller"]["k3"] == 8.0
     start = contents.metadata[topics.METADATA_START]
     assert (float(start["x"]), float(start["y"]), float(start["theta"])) == (0.0, 0.0, 0.0)
 
