@@ -23,6 +23,7 @@ from rover_driver.app.config import load_config
 from rover_driver.app.trajectory_catalog import build_trajectory, resolve_duration_s
 from rover_driver.cli.output import ProgressBar, add_config_argument, config_path
 from rover_driver.control.batch import BatchDisturbance, BatchGains, simulate_batch
+from rover_driver.control.trajectories import Trajectory
 from rover_driver.errors import UsageError
 
 HELP = "run a grid of gains on the simulated rover at once; CSV, best combinations, heat map"
@@ -39,6 +40,13 @@ GRID_NAMES = {
     "R": "bandwidth_R",
 }
 DISTURBANCES = ("v_bias_mps", "omega_bias_radps", "v_noise_std_mps", "omega_noise_std_radps")
+#: disturbances that are one number for every rover (BatchDisturbance's scalar fields)
+SCENARIO_DISTURBANCES = (
+    "omega_sine_amplitude_radps",
+    "omega_sine_frequency_radps",
+    "pose_noise_xy_m",
+    "pose_noise_theta_rad",
+)
 CHUNK = 5000  # rovers per vectorised pass
 
 
@@ -56,7 +64,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="v_bias_mps, omega_bias_radps, v_noise_std_mps or omega_noise_std_radps",
+        help="v_bias_mps, omega_bias_radps, v_noise_std_mps, omega_noise_std_radps, "
+        "omega_sine_amplitude_radps, omega_sine_frequency_radps (a heading disturbance "
+        "A·sin(f·t)), pose_noise_xy_m or pose_noise_theta_rad (noise on the measured pose)",
+    )
+    parser.add_argument(
+        "--pose-latency",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="each pose reaches the controller S seconds late (whole periods; the "
+        "controller is told, as [service] pose_latency_s tells it)",
+    )
+    parser.add_argument(
+        "--start-offset",
+        metavar="M[,RAD]",
+        help="start M metres left of the path's start (negative: right), the heading RAD "
+        "off the path's, instead of the config's start pose",
+    )
+    parser.add_argument(
+        "--score-after",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="count the RMS and max errors from S seconds on (the start left out)",
     )
     parser.add_argument("--seeds", type=int, default=1, help="noise seeds per combination")
     parser.add_argument("--shard", default="0/1", metavar="I/N", help="this shard of N")
@@ -101,21 +132,47 @@ def parse_shard(text: str) -> tuple[int, int]:
 
 def parse_disturbances(items: list[str]) -> dict[str, float]:
     """``--disturbance KEY=VALUE`` items → every disturbance's value (0 where not given)."""
-    values = dict.fromkeys(DISTURBANCES, 0.0)
+    values = dict.fromkeys((*DISTURBANCES, *SCENARIO_DISTURBANCES), 0.0)
+    values["omega_sine_frequency_radps"] = 1.0
     for item in items:
         key, _, text = item.partition("=")
         if key not in values:
-            raise UsageError(f"--disturbance {item!r}: use one of {', '.join(DISTURBANCES)}")
+            raise UsageError(f"--disturbance {item!r}: use one of {', '.join(values)}")
         try:
             number = float(text)
         except ValueError:
             raise UsageError(f"--disturbance {item!r}: {text!r} is not a number") from None
         if not (math.isfinite(number) and abs(number) <= 10.0):
             raise UsageError(f"--disturbance {item!r}: must be a finite number within ±10")
-        if "_std_" in key and number < 0.0:
+        if ("_std_" in key or key.startswith("pose_noise")) and number < 0.0:
             raise UsageError(f"--disturbance {item!r}: a standard deviation is >= 0")
         values[key] = number
     return values
+
+
+def parse_start_offset(
+    text: str | None, trajectory: Trajectory
+) -> tuple[float, float, float] | None:
+    """``--start-offset M[,RAD]`` → the start pose: M metres to the left of the path's start
+    (its heading's normal), the heading RAD off the path's; None when not given."""
+    if text is None:
+        return None
+    try:
+        parts = [float(p) for p in text.split(",")]
+    except ValueError:
+        raise UsageError(f"--start-offset {text!r}: expected M or M,RAD") from None
+    if not (1 <= len(parts) <= 2 and all(math.isfinite(p) for p in parts)):
+        raise UsageError(f"--start-offset {text!r}: expected M or M,RAD (finite numbers)")
+    offset_m, turn_rad = parts[0], parts[1] if len(parts) == 2 else 0.0
+    if abs(offset_m) > 1000.0 or abs(turn_rad) > math.pi:
+        raise UsageError(f"--start-offset {text!r}: within ±1000 m and ±π rad")
+    ref = trajectory.sample(0.0)
+    heading = math.atan2(ref.vy, ref.vx) if math.hypot(ref.vx, ref.vy) > 1e-9 else 0.0
+    return (
+        ref.x - offset_m * math.sin(heading),
+        ref.y + offset_m * math.cos(heading),
+        heading + turn_rad,
+    )
 
 
 def combinations(
@@ -144,7 +201,16 @@ def run(args: argparse.Namespace) -> int:
     if not 1 <= args.seeds <= 1000:
         raise UsageError(f"--seeds {args.seeds}: must be 1..1000")
     disturbance_values = parse_disturbances(args.disturbance)
+    if not (math.isfinite(args.score_after) and args.score_after >= 0.0):
+        raise UsageError(f"--score-after {args.score_after}: must be >= 0")
+    periods = args.pose_latency * config.service.rate_hz
+    if not (0.0 <= args.pose_latency <= 1.0 and abs(periods - round(periods)) < 1e-6):
+        raise UsageError(
+            f"--pose-latency {args.pose_latency}: a whole number of periods "
+            f"(1/{config.service.rate_hz:g} s) from 0 to 1 s"
+        )
     trajectory = build_trajectory(config.trajectory.params, config.base_dir)
+    offset_start = parse_start_offset(args.start_offset, trajectory)
     duration_s = resolve_duration_s(config.trajectory.duration_s, trajectory)
     points = combinations(grid, shard)
     rows = [(i, values, seed) for i, values in points for seed in range(args.seeds)]
@@ -156,6 +222,7 @@ def run(args: argparse.Namespace) -> int:
     results: list[dict[str, float]] = []
     bar = ProgressBar()
     start_pose = config.simulator.start_pose()
+    start = offset_start or (start_pose.x, start_pose.y, start_pose.theta)
     for begin in range(0, len(rows), CHUNK):
         chunk = rows[begin : begin + CHUNK]
         gains = BatchGains.uniform(config.controller, len(chunk))
@@ -168,6 +235,7 @@ def run(args: argparse.Namespace) -> int:
             np.full(n, disturbance_values["v_noise_std_mps"]),
             np.full(n, disturbance_values["omega_noise_std_radps"]),
             np.array([seed for _, _, seed in chunk], dtype=np.int64),
+            **{key: disturbance_values[key] for key in SCENARIO_DISTURBANCES},
         )
         batch = simulate_batch(
             trajectory,
@@ -175,8 +243,10 @@ def run(args: argparse.Namespace) -> int:
             config.service.rate_hz,
             gains,
             config.vehicle,
-            start=(start_pose.x, start_pose.y, start_pose.theta),
+            start=start,
             disturbance=disturbance,
+            score_after_s=args.score_after,
+            pose_latency_s=args.pose_latency,
         )
         for j, (i, values, seed) in enumerate(chunk):
             results.append(

@@ -13,6 +13,7 @@ rounding (tests check 1e-9 step for step).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -79,13 +80,20 @@ class BatchGains:
 
 @dataclass
 class BatchDisturbance:
-    """Per-rover additive disturbances on v and ω: constant bias and white noise."""
+    """Per-rover additive disturbances on v and ω (constant bias, white noise), a heading
+    disturbance and pose noise; rovers with the same seed draw the same pose noise."""
 
     v_bias_mps: Array
     omega_bias_radps: Array
     v_noise_std_mps: Array
     omega_noise_std_radps: Array
     seeds: npt.NDArray[np.int64]
+    #: a matched heading disturbance A·sin(f·t) on ω (the plant's, at each step's middle)
+    omega_sine_amplitude_radps: float = 0.0
+    omega_sine_frequency_radps: float = 1.0
+    #: white noise on the measured pose (what the controller sees; the errors are the truth)
+    pose_noise_xy_m: float = 0.0
+    pose_noise_theta_rad: float = 0.0
 
     @classmethod
     def none(cls, n: int) -> BatchDisturbance:
@@ -135,8 +143,15 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
     start: tuple[float, float, float] = (0.0, 0.0, 0.0),
     disturbance: BatchDisturbance | None = None,
     keep_errors: bool = False,
+    score_after_s: float = 0.0,
+    pose_latency_s: float = 0.0,
 ) -> BatchResult:
-    """Run N rovers in lock-step as :func:`rover_driver.app.simulation.simulate` runs one."""
+    """Run N rovers in lock-step as :func:`rover_driver.app.simulation.simulate` runs one.
+
+    ``pose_latency_s`` (a whole number of periods, ≤ 1 s): each pose reaches the controller
+    that much after it was measured, as the service sees it with ``[service]
+    pose_latency_s`` configured to it (no command until the first one arrives).
+    ``score_after_s``: the RMS and max errors count from then on."""
     missing = unbatched_extensions(gains.base)
     if missing:
         raise ConfigError(
@@ -147,6 +162,12 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
     n = len(gains)
     dt = 1.0 / rate_hz
     steps = round(duration_s * rate_hz)
+    m = round(pose_latency_s / dt)
+    if not (0.0 <= pose_latency_s <= 1.0 and abs(m * dt - pose_latency_s) < 1e-9):
+        raise ConfigError(
+            f"pose latency {pose_latency_s!r} s: a whole number of control periods "
+            f"({dt:g} s) from 0 to 1 s"
+        )
     base = gains.base
     mode = HeadingMode(base.mode)
     analytic = ThetaDDotSource(base.theta_d_dot_source) is ThetaDDotSource.ANALYTIC
@@ -187,23 +208,58 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
     r, track, w_max = vehicle.wheel_radius_m, vehicle.track_width_m, vehicle.max_wheel_speed_radps
     half_track = 0.5 * track
     err = np.zeros(n)
+    scored = 0
+    sent: deque[tuple[float, Array, Array]] = deque(maxlen=m + 2)  # the cycle's history
+    poses: deque[tuple[Array, Array, Array]] = deque(maxlen=m + 1)  # measured, in flight
+    pose_rngs = {int(seed): np.random.default_rng([int(seed), 1]) for seed in dist.seeds}
+    pose_noisy = dist.pose_noise_xy_m > 0.0 or dist.pose_noise_theta_rad > 0.0
+    measured_prev_s = 0.0
+    zeros = np.zeros(n)
     for k in range(steps + 1):
-        ref = trajectory.sample(k * dt)
-        meas = wrap(theta_plant)
+        t = k * dt
+        ref = trajectory.sample(t)
         err = np.hypot(x - ref.x, y - ref.y)
-        sum_sq += err * err
-        np.maximum(max_err, err, out=max_err)
+        if t >= score_after_s:
+            sum_sq += err * err
+            np.maximum(max_err, err, out=max_err)
+            scored += 1
         if keep_errors:
             errors.append(err.copy())
-        # --- heading observer, pose-age compensation (the cycle's, with age 0) -------
-        t = k * dt
+        # --- the pose measured now, and the one that reaches the controller now -------
+        if pose_noisy:
+            draws = {seed: g.normal(size=3) for seed, g in pose_rngs.items()}
+            noise = np.array([draws[int(seed)] for seed in dist.seeds])
+            poses.append(
+                (
+                    x + dist.pose_noise_xy_m * noise[:, 0],
+                    y + dist.pose_noise_xy_m * noise[:, 1],
+                    wrap(theta_plant + dist.pose_noise_theta_rad * noise[:, 2]),
+                )
+            )
+        else:
+            poses.append((x, y, wrap(theta_plant)))
+        j = k - m  # the step the arriving pose was measured at
+        if j < 0:  # nothing has arrived: the rover is sent nothing (at rest)
+            if keep_errors:
+                commands.append((zeros, zeros))
+            if k == steps:
+                break
+            x, y, theta_plant = _plant_step(
+                x, y, theta_plant, zeros, zeros, t, dt, dist, rngs, noisy
+            )
+            continue
+        mx, my, meas = poses[0]
+        measured_s = t - pose_latency_s  # the pose's time on the local clock (age L)
+        first = j == 0
+        # --- heading observer, pose-age compensation (the cycle's) -----------------
         bias: Array | float = 0.0
         if observe:
-            if k == 0:
+            if first:
                 theta_hat = meas.copy()
             else:
-                gap = t - (k - 1) * dt
-                predicted = theta_hat + last_omega * gap + (d_hat + 0.5 * d_rate * gap) * gap
+                gap = measured_s - measured_prev_s
+                turned = _heading_change(sent, measured_prev_s, measured_s)
+                predicted = theta_hat + turned + (d_hat + 0.5 * d_rate * gap) * gap
                 d_hat = d_hat + d_rate * gap
                 innovation = wrap(meas - predicted)
                 p = math.exp(-base.disturbance_observer_radps * gap)
@@ -213,27 +269,30 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
                 d_rate = d_rate + 2.0 * q * q * q / (gap * gap) * innovation
                 d_hat = np.clip(d_hat, -vehicle.max_yaw_rate_radps, vehicle.max_yaw_rate_radps)
             bias = d_hat
-        px, py, ptheta = x, y, meas
-        cref = ref
+        measured_prev_s = measured_s
+        px, py, ptheta = mx, my, meas
+        trajectory_t = t - pose_latency_s
+        cref = ref if m == 0 else trajectory.sample(trajectory_t)
         if compensate:
-            lead = 0.0 + 0.0 + half
+            lead = pose_latency_s + 0.0 + half
             if observe:
                 bias = np.clip(
-                    d_hat + d_rate * ((t - 0.0 + lead) - t),
+                    d_hat + d_rate * ((measured_s - 0.0 + lead) - (measured_s - 0.0)),
                     -vehicle.max_yaw_rate_radps,
                     vehicle.max_yaw_rate_radps,
                 )
-            if half > 0.0:
+            for duration, index in _segments(sent, measured_s - 0.0, t + half):
+                v_seg, w_seg = (0.0, 0.0) if index is None else sent[index][1:]
                 px, py, ptheta = unicycle.advance(
-                    x, y, meas, last_v * 1.0, last_omega + bias, (t + half) - t, np
+                    px, py, ptheta, v_seg * 1.0, w_seg + bias, duration, np
                 )
-            cref = trajectory.sample(t + lead)
+            cref = trajectory.sample(trajectory_t + lead)
         # --- controller --------------------------------------------------------------
         x_e = px - cref.x
         y_e = py - cref.y
         u1 = cref.vx - gains.k1 * x_e
         u2 = cref.vy - gains.k2 * y_e
-        theta = ptheta if k == 0 else theta_prev + wrap(ptheta - theta_prev)
+        theta = ptheta if first else theta_prev + wrap(ptheta - theta_prev)
         hold = np.zeros(n, dtype=bool)
         if mode is HeadingMode.PAPER:
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -246,7 +305,7 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
             theta_e = theta - theta_d
         else:
             speed = np.hypot(u1, u2)
-            previous = theta if k == 0 else theta_d_prev
+            previous = theta if first else theta_d_prev
             at_rest = cref.vx * cref.vx + cref.vy * cref.vy < REST_SPEED_MPS * REST_SPEED_MPS
             hold = at_rest & (x_e * x_e + y_e * y_e < base.hold_radius_m * base.hold_radius_m)
             turn = (speed > 1e-9) & ~hold
@@ -263,9 +322,9 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
                     (norm_sq <= 1e-18) | hold, 0.0, (u1 * u2_dot - u2 * u1_dot) / norm_sq
                 )
         else:
-            if k == 0 and initial is InitialState.FIRST_INPUT:
+            if first and initial is InitialState.FIRST_INPUT:
                 x1 = theta_d.copy()
-            pose_dt = dt if k == 0 else k * dt - (k - 1) * dt
+            pose_dt = dt if first else j * dt - (j - 1) * dt
             phi = phis.get(pose_dt)
             if phi is None:
                 phi = phis[pose_dt] = transition(gains.bandwidth_R, pose_dt, np)
@@ -312,30 +371,17 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
         limited = (tv != v) | (tw != omega) | (new_v != tv) | (new_w != tw)
         saturated += np.where(limited, dt, 0.0)
         last_v, last_omega = new_v, new_w
+        sent.append((t, new_v, new_w))
         if keep_errors:
             commands.append((new_v, new_w))
         np.maximum(max_omega, np.abs(new_w), out=max_omega)
         if k == steps:
             break
-        # --- plant (exact, with the disturbance) --------------------------------------
-        dv, dw = dist.v_bias_mps, dist.omega_bias_radps
-        if noisy:
-            dv = dv + np.array(
-                [
-                    g.normal(0.0, s) if s > 0 else 0.0
-                    for g, s in zip(rngs, dist.v_noise_std_mps, strict=True)
-                ]
-            )
-            dw = dw + np.array(
-                [
-                    g.normal(0.0, s) if s > 0 else 0.0
-                    for g, s in zip(rngs, dist.omega_noise_std_radps, strict=True)
-                ]
-            )
-        x, y, theta_plant = unicycle.advance(x, y, theta_plant, new_v + dv, new_w + dw, dt, np)
+        x, y, theta_plant = _plant_step(x, y, theta_plant, new_v, new_w, t, dt, dist, rngs, noisy)
     samples = steps + 1
+    scored = max(scored, 1)
     return BatchResult(
-        rms_error_m=np.sqrt(sum_sq / samples),
+        rms_error_m=np.sqrt(sum_sq / scored),
         max_error_m=max_err,
         final_error_m=err,
         max_abs_omega_radps=max_omega,
@@ -344,6 +390,73 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
         errors=errors,
         commands=commands,
     )
+
+
+def _plant_step(
+    x: Array,
+    y: Array,
+    theta: Array,
+    v: Array,
+    omega: Array,
+    t: float,
+    dt: float,
+    dist: BatchDisturbance,
+    rngs: list[np.random.Generator],
+    noisy: bool,
+) -> tuple[Array, Array, Array]:
+    """The exact plant over one step with (v, ω) held and the disturbances added."""
+    dv, dw = dist.v_bias_mps, dist.omega_bias_radps
+    if noisy:
+        dv = dv + np.array(
+            [
+                g.normal(0.0, s) if s > 0 else 0.0
+                for g, s in zip(rngs, dist.v_noise_std_mps, strict=True)
+            ]
+        )
+        dw = dw + np.array(
+            [
+                g.normal(0.0, s) if s > 0 else 0.0
+                for g, s in zip(rngs, dist.omega_noise_std_radps, strict=True)
+            ]
+        )
+    if dist.omega_sine_amplitude_radps != 0.0:
+        mid_s = t + 0.5 * dt
+        dw = dw + dist.omega_sine_amplitude_radps * math.sin(
+            dist.omega_sine_frequency_radps * mid_s
+        )
+    new: tuple[Array, Array, Array] = unicycle.advance(x, y, theta, v + dv, omega + dw, dt, np)
+    return new
+
+
+def _segments(
+    sent: deque[tuple[float, Array, Array]], from_s: float, to_s: float
+) -> list[tuple[float, int | None]]:
+    """:meth:`~rover_driver.control.prediction.CommandHistory.segments` on the batch's
+    commands (all rovers share the times): (duration, index into ``sent`` or None at rest)."""
+    out: list[tuple[float, int | None]] = []
+    if not to_s > from_s:
+        return out
+    t, current = from_s, None
+    for index, (start_s, _, _) in enumerate(sent):
+        if start_s <= t:
+            current = index
+            continue
+        if start_s >= to_s:
+            break
+        out.append((start_s - t, current))
+        t, current = start_s, index
+    out.append((to_s - t, current))
+    return out
+
+
+def _heading_change(
+    sent: deque[tuple[float, Array, Array]], from_s: float, to_s: float
+) -> Array | float:
+    """∫ω dt of the commands over [from_s, to_s), as the cycle's history sums it."""
+    total: Array | float = 0
+    for duration, index in _segments(sent, from_s, to_s):
+        total = total + duration * (0.0 if index is None else sent[index][2])
+    return total
 
 
 def _bounded_heading_gains(

@@ -338,7 +338,8 @@ class MavlinkLink(LinkBase):
     def _refusal(self, result: int, what: str, seen: int | None = None) -> str:
         """ "the vehicle refused arming: MAV_RESULT_FAILED (Arm: Need Position Estimate)":
         the vehicle's reason is what it said after the command was sent (``seen``: the
-        STATUSTEXT count then), waiting briefly for it; arming and pre-arm reasons first."""
+        STATUSTEXT count then), waiting briefly for it; arming and pre-arm reasons first,
+        else the last such reason it gave (it does not repeat one every attempt)."""
         names = mavlink.enums["MAV_RESULT"]
         name = names[result].name if result in names else str(result)
         if seen is None:
@@ -347,7 +348,10 @@ class MavlinkLink(LinkBase):
             with self._events:
                 self._events.wait_for(lambda: self._statustexts_seen > seen, _REASON_WAIT_S)
             texts = self._texts_since(seen)
-        reasons = [t for t in texts if t.startswith(("Arm:", "PreArm:"))] or texts[-3:]
+        reasons = [t for t in texts if t.startswith(("Arm:", "PreArm:"))]
+        if not reasons:  # ArduPilot repeats a pre-arm reason only now and then: the last one
+            earlier = [t for t in self.statustexts() if t.startswith(("Arm:", "PreArm:"))]
+            reasons = earlier[-1:] or texts[-3:]
         said = "; ".join(dict.fromkeys(reasons))  # each reason once, in order
         return f"the vehicle refused {what}: {name}" + (f" ({said})" if said else "")
 

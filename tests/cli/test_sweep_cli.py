@@ -1,10 +1,18 @@
 """``rover-driver sweep`` on a small grid: the CSV, the best rows, the shards."""
 
 import csv
+import math
 from pathlib import Path
 
+import numpy as np
 import pytest
+from rover_driver.app.config import load_config
+from rover_driver.app.trajectory_catalog import build_trajectory
 from rover_driver.cli import main
+from rover_driver.cli.sweep import parse_start_offset
+from rover_driver.control.batch import BatchDisturbance, BatchGains, simulate_batch
+
+ROOT = Path(__file__).resolve().parents[2]
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 GRID = ["--grid", "k3=1:5:3", "--grid", "eta=0.1:0.5:2", "--duration", "4", "--rate", "50"]
@@ -77,8 +85,48 @@ def test_shards_cover_the_grid_exactly_once(tmp_path: Path, capsys) -> None:
         (["--grid", "k3=0:2:3"], "k3 must be > 0"),
         (["--grid", "k3=1:2:3", "--shard", "3/3"], "need 0 <= I < N"),
         (["--grid", "k3=1:2:3", "--disturbance", "wind=3"], "use one of v_bias_mps"),
+        (["--grid", "k3=1:2:3", "--pose-latency", "0.055"], "a whole number of periods"),
+        (["--grid", "k3=1:2:3", "--start-offset", "two"], "expected M or M,RAD"),
+        (["--grid", "k3=1:2:3", "--start-offset", "1,5"], "within ±1000 m and ±π rad"),
+        (["--grid", "k3=1:2:3", "--score-after", "-1"], "must be >= 0"),
+        (["--grid", "k3=1:2:3", "--disturbance", "pose_noise_xy_m=-1"], "standard deviation"),
     ],
 )
 def test_bad_sweep_arguments_are_clear_errors(argv, message, capsys) -> None:
     assert main(["sweep", *argv]) == 2  # a usage error
     assert message in capsys.readouterr().err
+
+
+def test_the_suites_knobs_reach_the_batch_simulator(tmp_path: Path, capsys) -> None:
+    """A far start, 60 ms late poses, a heading disturbance and pose noise, scored after
+    10 s: the CSV holds what the batch simulator gives for the same scenario."""
+    out = tmp_path / "scenario.csv"
+    argv = ["sweep", "--config", str(ROOT / "configs" / "figure-eight.toml"), "--grid", "k3=8:8:1"]
+    argv += ["--duration", "20", "--rate", "50", "--pose-latency", "0.06", "--score-after", "10"]
+    argv += ["--start-offset", "2,2.5", "--seeds", "2", "-o", str(out)]
+    argv += ["--disturbance", "omega_sine_amplitude_radps=0.4"]
+    argv += ["--disturbance", "pose_noise_xy_m=0.01"]
+    assert main(argv) == 0
+    capsys.readouterr()
+    rows = _rows(out)
+    config = load_config(ROOT / "configs" / "figure-eight.toml", ["service.rate_hz=50"])
+    trajectory = build_trajectory(config.trajectory.params, config.base_dir)
+    disturbance = BatchDisturbance.none(2)
+    disturbance.seeds = np.array([0, 1])
+    disturbance.omega_sine_amplitude_radps, disturbance.pose_noise_xy_m = 0.4, 0.01
+    start = parse_start_offset("2,2.5", trajectory)
+    batch = simulate_batch(
+        trajectory,
+        20.0,
+        50.0,
+        BatchGains.uniform(config.controller, 2),
+        config.vehicle,
+        start=start,
+        disturbance=disturbance,
+        score_after_s=10.0,
+        pose_latency_s=0.06,
+    )
+    assert [float(r["rms_error_m"]) for r in rows] == pytest.approx(batch.rms_error_m.tolist())
+    ref = trajectory.sample(0.0)  # 2 m to the left of the start, heading 2.5 rad off
+    assert math.hypot(start[0] - ref.x, start[1] - ref.y) == pytest.approx(2.0)
+    assert batch.max_error_m.max() < 0.5  # the far start is not scored

@@ -1,12 +1,15 @@
 """The vectorised simulator equals the control cycle against the exact plant, step for step."""
 
+import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
 from rover_driver.app.simulation import SimulationSetup, simulate, simulate_rows
+from rover_driver.control import unicycle
 from rover_driver.control.angles import wrap_to_pi
 from rover_driver.control.batch import BatchDisturbance, BatchGains, simulate_batch, wrap
+from rover_driver.control.cycle import ControlCycle
 from rover_driver.control.differentiator import DifferentiatorParams
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
@@ -19,6 +22,7 @@ from rover_driver.control.trajectories import (
     WaypointPath,
 )
 from rover_driver.errors import ConfigError
+from rover_driver.types import Pose2D
 
 LIMITED = VehicleParams(
     max_speed_mps=1.2,
@@ -134,3 +138,92 @@ def test_the_batch_refuses_an_extension_it_does_not_have(extension) -> None:
     gains = BatchGains.uniform(ControllerParams(**extension), 3)
     with pytest.raises(ConfigError, match=next(iter(extension))):
         simulate_batch(Circle(), 1.0, 50.0, gains, LIMITED)
+
+
+def _late_pose_cycle(trajectory, params, vehicle, rate_hz, duration_s, latency_s):
+    """One rover through the control cycle with every pose ``latency_s`` old on arrival, as
+    the service feeds it with ``[service] pose_latency_s`` = the latency: (errors, ω)."""
+    dt = 1.0 / rate_hz
+    late = round(latency_s * rate_hz)
+    cycle = ControlCycle(trajectory, params, vehicle, dt)
+    x = y = theta = 0.0
+    measured: list[Pose2D] = []
+    errors, omegas = [], []
+    for k in range(round(duration_s * rate_hz) + 1):
+        t = k * dt
+        ref = trajectory.sample(t)
+        errors.append(math.hypot(x - ref.x, y - ref.y))
+        measured.append(Pose2D(t, x, y, wrap_to_pi(theta)))
+        v = omega = 0.0
+        if k >= late:
+            row = cycle.track(t, measured[k - late], latency_s, t - latency_s, dt)
+            v, omega = row.v, row.omega
+        omegas.append(omega)
+        x, y, theta = unicycle.advance(x, y, theta, v, omega, dt)
+    return np.array(errors), np.array(omegas)
+
+
+@pytest.mark.parametrize(
+    "params", [ControllerParams(), ControllerParams.paper()], ids=["default", "paper"]
+)
+def test_the_batch_with_pose_latency_equals_the_cycle_fed_late_poses(params) -> None:
+    errors, omegas = _late_pose_cycle(FigureEight(), params, LIMITED, 50.0, 6.0, 0.06)
+    batch = simulate_batch(
+        FigureEight(),
+        6.0,
+        50.0,
+        BatchGains.uniform(params, 2),
+        LIMITED,
+        keep_errors=True,
+        pose_latency_s=0.06,
+    )
+    np.testing.assert_allclose(np.array(batch.errors)[:, 1], errors, atol=1e-9, rtol=0)
+    np.testing.assert_allclose([c[1][1] for c in batch.commands], omegas, atol=1e-9, rtol=0)
+    assert omegas[:3].tolist() == [0.0, 0.0, 0.0]  # nothing arrived for three periods
+
+
+def test_a_pose_latency_that_is_not_whole_periods_is_refused() -> None:
+    with pytest.raises(ConfigError, match="whole number of control periods"):
+        simulate_batch(
+            Circle(),
+            1.0,
+            50.0,
+            BatchGains.uniform(ControllerParams(), 1),
+            LIMITED,
+            pose_latency_s=0.05,
+        )
+
+
+def test_scoring_after_a_time_leaves_the_start_out() -> None:
+    gains = BatchGains.uniform(ControllerParams(), 1)
+    whole = simulate_batch(PaperAperiodic(), 10.0, 50.0, gains, VehicleParams.unlimited())
+    late = simulate_batch(
+        PaperAperiodic(), 10.0, 50.0, gains, VehicleParams.unlimited(), score_after_s=5.0
+    )
+    assert whole.max_error_m[0] > 1.0  # the start, 1 m off the path
+    assert late.max_error_m[0] < 0.01 and late.rms_error_m[0] < whole.rms_error_m[0] / 10
+
+
+def test_pose_noise_is_the_same_for_the_same_seed_and_costs_accuracy() -> None:
+    gains = BatchGains.uniform(ControllerParams(), 3)
+    noise = BatchDisturbance.none(3)
+    noise.seeds = np.array([7, 7, 8])
+    noise.pose_noise_xy_m, noise.pose_noise_theta_rad = 0.01, math.radians(0.5)
+    clean = simulate_batch(Circle(), 20.0, 50.0, gains, LIMITED, score_after_s=10.0)
+    noisy = simulate_batch(
+        Circle(), 20.0, 50.0, gains, LIMITED, disturbance=noise, score_after_s=10.0
+    )
+    assert noisy.rms_error_m[0] == noisy.rms_error_m[1] != noisy.rms_error_m[2]
+    assert clean.rms_error_m[0] < 1e-4 < noisy.rms_error_m[0] < 0.01
+
+
+def test_a_sinusoidal_heading_disturbance_is_added_to_the_plant() -> None:
+    gains = BatchGains.uniform(ControllerParams.paper(mode="full"), 1)
+    sine = BatchDisturbance.none(1)
+    sine.omega_sine_amplitude_radps = 0.4
+    pushed = simulate_batch(
+        Circle(), 20.0, 50.0, gains, LIMITED, disturbance=sine, score_after_s=10.0
+    )
+    clean = simulate_batch(Circle(), 20.0, 50.0, gains, LIMITED, score_after_s=10.0)
+    # with the paper's gains and no observer the boundary layer leaves θ_e ≈ d/K behind
+    assert pushed.rms_error_m[0] > max(4 * clean.rms_error_m[0], 0.01)
