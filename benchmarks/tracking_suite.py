@@ -50,6 +50,7 @@ from rover_driver.control.trajectories import (
     PaperAperiodic,
     PaperPeriodic,
     Trajectory,
+    start_off_path,
 )
 from rover_driver.types import Pose2D, Twist
 from sim_bridge.ardupilot_response import GuidedResponse, Limits
@@ -71,32 +72,28 @@ AUTOPILOT_STREAM_MS = (20, 20, 20, 40)  # 40 Hz granted by a 50 Hz loop
 AUTOPILOT_LATE_MS = (5, 20)
 AUTOPILOT_LIMITS = Limits(3.0, math.radians(120.0), 1.0, 0.0, math.radians(120.0), 0.0)
 
+#: the circle's and the figure-eight's limits: 2 m/s and 3 rad/s, the rest out of the way
+SHAPE_LIMITS = VehicleParams(
+    max_speed_mps=2.0,
+    max_yaw_rate_radps=3.0,
+    max_wheel_speed_radps=1000.0,
+    max_accel_mps2=1e6,
+    max_decel_mps2=1e6,
+    max_yaw_accel_radps2=1e6,
+)
+
 TRAJECTORIES: dict[str, tuple[Trajectory, float, VehicleParams]] = {
     "aperiodic": (PaperAperiodic(), 30.0, VehicleParams.unlimited()),
     "periodic": (PaperPeriodic(), 20.0, VehicleParams.unlimited()),
     "circle": (
         Circle(center_x_m=0.0, center_y_m=3.0, radius_m=3.0, speed_mps=1.0),
         30.0,
-        VehicleParams(
-            max_speed_mps=2.0,
-            max_yaw_rate_radps=3.0,
-            max_wheel_speed_radps=1000.0,
-            max_accel_mps2=1e6,
-            max_decel_mps2=1e6,
-            max_yaw_accel_radps2=1e6,
-        ),
+        SHAPE_LIMITS,
     ),
     "figure_eight": (
         FigureEight(),
         30.0,
-        VehicleParams(
-            max_speed_mps=2.0,
-            max_yaw_rate_radps=3.0,
-            max_wheel_speed_radps=1000.0,
-            max_accel_mps2=1e6,
-            max_decel_mps2=1e6,
-            max_yaw_accel_radps2=1e6,
-        ),
+        SHAPE_LIMITS,
     ),
 }
 
@@ -281,16 +278,8 @@ class CellResult:
 def start_pose(scenario: Scenario) -> tuple[float, float, float]:
     if not scenario.far_start:
         return 0.0, 0.0, 0.0
-    trajectory = TRAJECTORIES[scenario.trajectory][0]
-    ref = trajectory.sample(0.0)
-    heading = math.atan2(ref.vy, ref.vx)
-    offset, turn = FAR_START
     # to the left of the path, the heading turned away from it
-    return (
-        ref.x - offset * math.sin(heading),
-        ref.y + offset * math.cos(heading),
-        heading + turn,
-    )
+    return start_off_path(TRAJECTORIES[scenario.trajectory][0], *FAR_START)
 
 
 @dataclass

@@ -43,7 +43,7 @@ from rover_driver.app.trajectory_catalog import (
     check_reference,
     resolve_duration_s,
 )
-from rover_driver.control.double_loop import ControllerParams
+from rover_driver.control.double_loop import ControllerParams, HeadingMode
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import PaperAperiodic, Trajectory
 from rover_driver.errors import ConfigError, TrajectoryError
@@ -252,15 +252,11 @@ def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Confi
             )
     sections: dict[str, Any] = {}
     for name, cls in SECTIONS.items():
-        sections[name] = parse_section(cls, subtable(table, name, source), source, name)
-    if sections["controller"].mode == "paper":  # the paper's own gains unless given
-        sections["controller"] = parse_section(
-            ControllerParams,
-            subtable(table, "controller", source),
-            source,
-            "controller",
-            base=ControllerParams.paper(),
-        )
+        section = subtable(table, name, source)
+        # paper mode starts from the paper's own gains, not from full mode's defaults
+        paper = cls is ControllerParams and section.get("mode") == HeadingMode.PAPER.value
+        base = ControllerParams.paper() if paper else None
+        sections[name] = parse_section(cls, section, source, name, base=base)
     trajectory, trajectory_params = _parse_kinds(
         subtable(table, "trajectory", source),
         source,

@@ -23,7 +23,7 @@ from rover_driver.app.config import load_config
 from rover_driver.app.trajectory_catalog import build_trajectory, resolve_duration_s
 from rover_driver.cli.output import ProgressBar, add_config_argument, config_path
 from rover_driver.control.batch import BatchDisturbance, BatchGains, simulate_batch
-from rover_driver.control.trajectories import Trajectory
+from rover_driver.control.trajectories import Trajectory, start_off_path
 from rover_driver.errors import UsageError
 
 HELP = "run a grid of gains on the simulated rover at once; CSV, best combinations, heat map"
@@ -166,13 +166,7 @@ def parse_start_offset(
     offset_m, turn_rad = parts[0], parts[1] if len(parts) == 2 else 0.0
     if abs(offset_m) > 1000.0 or abs(turn_rad) > math.pi:
         raise UsageError(f"--start-offset {text!r}: within ±1000 m and ±π rad")
-    ref = trajectory.sample(0.0)
-    heading = math.atan2(ref.vy, ref.vx) if math.hypot(ref.vx, ref.vy) > 1e-9 else 0.0
-    return (
-        ref.x - offset_m * math.sin(heading),
-        ref.y + offset_m * math.cos(heading),
-        heading + turn_rad,
-    )
+    return start_off_path(trajectory, offset_m, turn_rad)
 
 
 def combinations(

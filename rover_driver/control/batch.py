@@ -32,8 +32,11 @@ from rover_driver.control.double_loop import (
     ControllerParams,
     HeadingMode,
     ThetaDDotSource,
+    bounded_heading_gains,
 )
 from rover_driver.control.kinematics import VehicleParams, wheel_speeds
+from rover_driver.control.observer import heading_observer_step
+from rover_driver.control.prediction import CommandHistory
 from rover_driver.control.trajectories import Trajectory
 from rover_driver.errors import ConfigError
 
@@ -182,7 +185,11 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
     noisy = bool(np.any(dist.v_noise_std_mps > 0) or np.any(dist.omega_noise_std_radps > 0))
 
     full = mode is HeadingMode.FULL
-    k3, eta3 = _bounded_heading_gains(gains, base, dt)
+    k3, eta3 = gains.k3, gains.eta3
+    if full and base.heading_gain_bound > 0.0:
+        k3, eta3 = bounded_heading_gains(
+            k3, eta3, gains.boundary_layer_rad, base.heading_gain_bound, dt, np
+        )
     two_accel = 2.0 * vehicle.max_yaw_accel_radps2 if full and base.stopping_bound else math.inf
     compensate = full and base.pose_age_compensation
     half = 0.5 * dt if compensate and base.half_step_lead else 0.0
@@ -209,9 +216,12 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
     half_track = 0.5 * track
     err = np.zeros(n)
     scored = 0
-    sent: deque[tuple[float, Array, Array]] = deque(maxlen=m + 2)  # the cycle's history
+    # the commands sent, as the cycle keeps them (as far back as the oldest pose needs)
+    history = CommandHistory(history_s=(m + 1.5) * dt, xp=np)
     poses: deque[tuple[Array, Array, Array]] = deque(maxlen=m + 1)  # measured, in flight
-    pose_rngs = {int(seed): np.random.default_rng([int(seed), 1]) for seed in dist.seeds}
+    # one pose-noise stream per distinct seed: rovers with the same seed draw the same noise
+    noise_seeds, noise_stream = np.unique(dist.seeds, return_inverse=True)
+    pose_rngs = [np.random.default_rng([int(seed), 1]) for seed in noise_seeds]
     pose_noisy = dist.pose_noise_xy_m > 0.0 or dist.pose_noise_theta_rad > 0.0
     measured_prev_s = 0.0
     zeros = np.zeros(n)
@@ -227,8 +237,7 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
             errors.append(err.copy())
         # --- the pose measured now, and the one that reaches the controller now -------
         if pose_noisy:
-            draws = {seed: g.normal(size=3) for seed, g in pose_rngs.items()}
-            noise = np.array([draws[int(seed)] for seed in dist.seeds])
+            noise = np.array([g.normal(size=3) for g in pose_rngs])[noise_stream]
             poses.append(
                 (
                     x + dist.pose_noise_xy_m * noise[:, 0],
@@ -257,16 +266,16 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
             if first:
                 theta_hat = meas.copy()
             else:
-                gap = measured_s - measured_prev_s
-                turned = _heading_change(sent, measured_prev_s, measured_s)
-                predicted = theta_hat + turned + (d_hat + 0.5 * d_rate * gap) * gap
-                d_hat = d_hat + d_rate * gap
-                innovation = wrap(meas - predicted)
-                p = math.exp(-base.disturbance_observer_radps * gap)
-                q = 1.0 - p
-                theta_hat = predicted + (1.0 - p * p * p) * innovation
-                d_hat = d_hat + 1.5 * q * q * (1.0 + p) / gap * innovation
-                d_rate = d_rate + 2.0 * q * q * q / (gap * gap) * innovation
+                theta_hat, d_hat, d_rate = heading_observer_step(
+                    theta_hat,
+                    d_hat,
+                    d_rate,
+                    history.heading_change(measured_prev_s, measured_s),
+                    meas,
+                    measured_s - measured_prev_s,
+                    base.disturbance_observer_radps,
+                    np,
+                )
                 d_hat = np.clip(d_hat, -vehicle.max_yaw_rate_radps, vehicle.max_yaw_rate_radps)
             bias = d_hat
         measured_prev_s = measured_s
@@ -281,11 +290,7 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
                     -vehicle.max_yaw_rate_radps,
                     vehicle.max_yaw_rate_radps,
                 )
-            for duration, index in _segments(sent, measured_s - 0.0, t + half):
-                v_seg, w_seg = (0.0, 0.0) if index is None else sent[index][1:]
-                px, py, ptheta = unicycle.advance(
-                    px, py, ptheta, v_seg * 1.0, w_seg + bias, duration, np
-                )
+            px, py, ptheta = history.propagate(mx, my, meas, measured_s - 0.0, t + half, bias)
             cref = trajectory.sample(trajectory_t + lead)
         # --- controller --------------------------------------------------------------
         x_e = px - cref.x
@@ -371,7 +376,7 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
         limited = (tv != v) | (tw != omega) | (new_v != tv) | (new_w != tw)
         saturated += np.where(limited, dt, 0.0)
         last_v, last_omega = new_v, new_w
-        sent.append((t, new_v, new_w))
+        history.append(t, new_v, new_w)
         if keep_errors:
             commands.append((new_v, new_w))
         np.maximum(max_omega, np.abs(new_w), out=max_omega)
@@ -426,51 +431,6 @@ def _plant_step(
         )
     new: tuple[Array, Array, Array] = unicycle.advance(x, y, theta, v + dv, omega + dw, dt, np)
     return new
-
-
-def _segments(
-    sent: deque[tuple[float, Array, Array]], from_s: float, to_s: float
-) -> list[tuple[float, int | None]]:
-    """:meth:`~rover_driver.control.prediction.CommandHistory.segments` on the batch's
-    commands (all rovers share the times): (duration, index into ``sent`` or None at rest)."""
-    out: list[tuple[float, int | None]] = []
-    if not to_s > from_s:
-        return out
-    t, current = from_s, None
-    for index, (start_s, _, _) in enumerate(sent):
-        if start_s <= t:
-            current = index
-            continue
-        if start_s >= to_s:
-            break
-        out.append((start_s - t, current))
-        t, current = start_s, index
-    out.append((to_s - t, current))
-    return out
-
-
-def _heading_change(
-    sent: deque[tuple[float, Array, Array]], from_s: float, to_s: float
-) -> Array | float:
-    """∫ω dt of the commands over [from_s, to_s), as the cycle's history sums it."""
-    total: Array | float = 0
-    for duration, index in _segments(sent, from_s, to_s):
-        total = total + duration * (0.0 if index is None else sent[index][2])
-    return total
-
-
-def _bounded_heading_gains(
-    gains: BatchGains, base: ControllerParams, dt: float
-) -> tuple[Array, Array]:
-    """:func:`~rover_driver.control.double_loop.heading_gains` per rover."""
-    k3, eta3 = gains.k3, gains.eta3
-    if base.mode != HeadingMode.FULL.value or base.heading_gain_bound <= 0.0:
-        return k3, eta3
-    gain = k3 + eta3 / gains.boundary_layer_rad
-    bound = base.heading_gain_bound / dt
-    with np.errstate(divide="ignore", invalid="ignore"):
-        scale = np.where(gain <= bound, 1.0, bound / gain)
-    return np.where(gain <= bound, k3, k3 * scale), np.where(gain <= bound, eta3, eta3 * scale)
 
 
 def _fraction_within(start: Array, end: Array, limit: float) -> Array:

@@ -96,25 +96,15 @@ class ControlRow(NamedTuple):
 
     @property
     def reference(self) -> Reference | None:
-        t, x, y = self.trajectory_t, self.x_ref, self.y_ref
-        vx, vy, ax, ay = self.vx_ref, self.vy_ref, self.ax_ref, self.ay_ref
-        if t is None or x is None or y is None or vx is None or vy is None:
-            return None
-        if ax is None or ay is None:
-            return None
-        return Reference(t, x, y, vx, vy, ax, ay)
+        values = (self.x_ref, self.y_ref, self.vx_ref, self.vy_ref, self.ax_ref, self.ay_ref)
+        return _reference_of(self.trajectory_t, values)
 
     @property
     def lead_reference(self) -> Reference | None:
         """The reference the controller aimed at (pose-age compensation), or None."""
         t, lead = self.trajectory_t, self.lead_s
-        x, y, vx, vy = self.x_lead, self.y_lead, self.vx_lead, self.vy_lead
-        ax, ay = self.ax_lead, self.ay_lead
-        if t is None or lead is None or x is None or y is None or vx is None or vy is None:
-            return None
-        if ax is None or ay is None:
-            return None
-        return Reference(t + lead, x, y, vx, vy, ax, ay)
+        values = (self.x_lead, self.y_lead, self.vx_lead, self.vy_lead, self.ax_lead, self.ay_lead)
+        return None if t is None or lead is None else _reference_of(t + lead, values)
 
     @property
     def tracked(self) -> bool:
@@ -190,36 +180,28 @@ class ControlCycle:
         dt = self.period_s if last is None else pose.t - last
         self._last_pose_t = pose.t
         age_s = pose_age_s if pose_age_s is not None and math.isfinite(pose_age_s) else 0.0
-        measured_s = t - age_s
-        bias = 0.0
         delay_s = self._delay_s  # the commands act this much after they were sent
+        # the pose's time on the clock of the commands that moved the rover to it
+        sent_s = (t - age_s) - delay_s
+        bias = 0.0
         if self._observer is not None:
-            bias = self._observer.update(pose.theta, measured_s - delay_s, self._history)
+            bias = self._observer.update(pose.theta, sent_s, self._history)
         scale = 1.0
         if self._speed_observer is not None:
             scale = self._speed_observer.update(
-                pose.x, pose.y, pose.theta, measured_s - delay_s, self._history, bias
+                pose.x, pose.y, pose.theta, sent_s, self._history, bias
             )
-        lead_s: float | None = None
-        used = pose
+        reference = self.trajectory.sample(trajectory_t)  # at the pose's time: for the errors
+        aimed, used, lead_s = reference, pose, None
         if self._compensate:
             lead_s = age_s + delay_s + self._half_period_s
             if self._observer is not None:  # d̂ when the command acts
-                bias = self._observer.at(measured_s - delay_s + lead_s)
+                bias = self._observer.at(sent_s + lead_s)
             x, y, theta = self._history.propagate(
-                pose.x,
-                pose.y,
-                pose.theta,
-                measured_s - delay_s,
-                t + self._half_period_s,
-                bias,
-                scale,
+                pose.x, pose.y, pose.theta, sent_s, t + self._half_period_s, bias, scale
             )
             used = Pose2D(pose.t, x, y, theta)
             aimed = self.trajectory.sample(trajectory_t + lead_s)
-        reference = self.trajectory.sample(trajectory_t)  # at the pose's time: for the errors
-        if lead_s is None:
-            aimed = reference
         output = self._controller.step(used, aimed, dt, bias)
         if output.valid:
             v = output.v if scale == 1.0 else output.v / scale
@@ -304,6 +286,16 @@ def _row(
         )
     )
     return ControlRow(t, state, loop_dt_s, trajectory_t, *p, pose_age_s, *r, *o, *command)  # type: ignore[call-arg, arg-type]
+
+
+def _reference_of(t: float | None, values: tuple[float | None, ...]) -> Reference | None:
+    """A row's reference at ``t`` from its (x, y, vx, vy, ax, ay) columns; None if any is."""
+    x, y, vx, vy, ax, ay = values
+    if t is None or x is None or y is None or vx is None or vy is None:
+        return None
+    if ax is None or ay is None:
+        return None
+    return Reference(t, x, y, vx, vy, ax, ay)
 
 
 def _reference_values(r: Reference) -> tuple[float | None, ...]:

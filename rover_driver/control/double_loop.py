@@ -48,7 +48,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from rover_driver.control.angles import wrap_to_pi
 from rover_driver.control.differentiator import (
@@ -57,6 +57,7 @@ from rover_driver.control.differentiator import (
     InitialState,
     LinearDifferentiator,
 )
+from rover_driver.control.xp import SCALAR, Real
 from rover_driver.params import param
 from rover_driver.types import Pose2D, Reference, Twist
 
@@ -246,15 +247,23 @@ def heading_gains(p: ControllerParams, period_s: float | None) -> tuple[float, f
     inside the boundary layer, K = k3 + η3/φ, is at most c/T. A sampled loop
     θ_e ← θ_e·(1 − K·T) oscillates for K·T > 1 and diverges for K·T > 2 (more with any
     delay), so one config runs from 10 Hz to 1 kHz."""
-    k3, eta3 = p.k3, p.eta3
     if p.mode != HeadingMode.FULL.value or p.heading_gain_bound <= 0.0 or not period_s:
-        return k3, eta3
-    gain = k3 + eta3 / p.boundary_layer_rad
-    bound = p.heading_gain_bound / period_s
-    if gain <= bound:
-        return k3, eta3
-    scale = bound / gain
-    return k3 * scale, eta3 * scale
+        return p.k3, p.eta3
+    k3, eta3 = bounded_heading_gains(
+        p.k3, p.eta3, p.boundary_layer_rad, p.heading_gain_bound, period_s
+    )
+    return k3, eta3
+
+
+def bounded_heading_gains(
+    k3: Real, eta3: Real, phi: Real, bound: float, period_s: float, xp: Any = SCALAR
+) -> tuple[Real, Real]:
+    """k3 and η3 scaled by one factor so that K = k3 + η3/φ ≤ bound/T (floats, or arrays of
+    gains with ``xp=numpy``); unchanged where K is within it already."""
+    gain = k3 + eta3 / phi
+    most = bound / period_s
+    over = gain > most
+    return xp.where(over, k3 * (most / gain), k3), xp.where(over, eta3 * (most / gain), eta3)
 
 
 class DoubleLoopController:

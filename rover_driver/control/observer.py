@@ -1,20 +1,23 @@
-"""An extended state observer for the matched heading disturbance.
+"""Extended state observers for the heading disturbance and the speed scale.
 
 The heading obeys θ̇ = ω + d: the commanded turn rate plus whatever the vehicle adds (a
-pulling wheel, a slope, a turn-rate loop that does not quite deliver). With the commands
-actually sent (:class:`~rover_driver.control.prediction.CommandHistory`), each new heading
-measurement θ_m, Δ seconds after the previous one, updates the estimates (θ̂, d̂) as an α–β
-tracker with a known input::
+pulling wheel, a slope, a turn-rate loop that does not quite deliver), d drifting. With the
+commands actually sent (:class:`~rover_driver.control.prediction.CommandHistory`), each new
+heading measurement θ_m, Δ seconds after the previous one, updates the estimates (θ̂, d̂,
+ḋ̂) as an α–β–γ tracker with a known input (:func:`heading_observer_step`)::
 
-    θ̂⁻ = θ̂ + ∫ω dt + d̂·Δ              (prediction over the commands sent)
+    θ̂⁻ = θ̂ + ∫ω dt + (d̂ + ḋ̂·Δ/2)·Δ     (prediction over the commands sent)
+    d̂⁻ = d̂ + ḋ̂·Δ
     e  = wrap(θ_m − θ̂⁻)
-    θ̂  = θ̂⁻ + (1 − p²)·e
-    d̂  = d̂ + (1 − p)²/Δ · e             p = exp(−ω_o·Δ)
+    θ̂  = θ̂⁻ + (1 − p³)·e
+    d̂  = d̂⁻ + 1.5·(1 − p)²·(1 + p)/Δ · e
+    ḋ̂  = ḋ̂ + 2·(1 − p)³/Δ² · e           p = exp(−ω_o·Δ)
 
-which places both poles of the estimation error at p: the continuous double pole −ω_o,
-whatever the pose rate. The controller subtracts d̂ from ω (the matched disturbance is
-cancelled instead of being left to the boundary layer's linear gain) and adds it when it
-propagates an old pose. |d̂| is bounded by ``max_estimate_radps``. Pure: times come in.
+which places all three poles of the estimation error at p: the continuous triple pole −ω_o,
+whatever the pose rate. The controller subtracts d̂ (extrapolated with ḋ̂) from ω (the
+matched disturbance is cancelled instead of being left to the boundary layer's linear
+gain) and adds it when it propagates an old pose. |d̂| is bounded by
+``max_estimate_radps``. Pure: times come in.
 
 :class:`SpeedScaleObserver` does the same for the forward speed, where the error is a scale
 (an autopilot whose speed loop settles 2 % high, a wheel radius 2 % off, tyre slip): the
@@ -32,15 +35,46 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from typing import Any
 
 from rover_driver.control.angles import wrap_to_pi
 from rover_driver.control.prediction import CommandHistory
+from rover_driver.control.xp import SCALAR, Real
 
 #: the speed observer compares displacements over about this long (s): long enough that
 #: pose noise is small against the distance, short enough that the path is one arc
 SPEED_BASELINE_S = 0.5
 #: below this commanded displacement (m²) a window says nothing about the speed's scale
 _MIN_DISPLACEMENT_SQ = 1e-4
+
+
+def heading_observer_step(
+    theta_hat: Real,
+    d_hat: Real,
+    rate: Real,
+    turned: Real,
+    theta_meas: Real,
+    gap_s: float,
+    bandwidth_radps: float,
+    xp: Any = SCALAR,
+) -> tuple[Real, Real, Real]:
+    """One α–β–γ update (the module's formulas) for one rover or many: (θ̂, d̂, ḋ̂), d̂
+    not yet bounded. ``turned`` is ∫ω dt of the commands over the ``gap_s`` since the last
+    measurement."""
+    predicted = theta_hat + turned + (d_hat + 0.5 * rate * gap_s) * gap_s
+    d_hat = d_hat + rate * gap_s
+    innovation = wrap_to_pi(theta_meas - predicted, xp)
+    p = math.exp(-bandwidth_radps * gap_s)
+    q = 1.0 - p
+    return (
+        predicted + (1.0 - p * p * p) * innovation,
+        d_hat + 1.5 * q * q * (1.0 + p) / gap_s * innovation,
+        rate + 2.0 * q * q * q / (gap_s * gap_s) * innovation,
+    )
+
+
+def _within(value: float, limit: float) -> float:
+    return -limit if value < -limit else (limit if value > limit else value)
 
 
 class HeadingDisturbanceObserver:
@@ -61,8 +95,7 @@ class HeadingDisturbanceObserver:
     def at(self, t_s: float) -> float:
         """d̂ extrapolated to local time ``t_s`` with ḋ̂, within the bound."""
         d = self.estimate_radps + self.rate_radps2 * (t_s - self._t_s)
-        limit = self.max_estimate_radps
-        return -limit if d < -limit else (limit if d > limit else d)
+        return _within(d, self.max_estimate_radps)
 
     def update(self, theta_meas: float, t_meas_s: float, history: CommandHistory) -> float:
         """d̂ after the heading ``theta_meas`` measured at local time ``t_meas_s``."""
@@ -77,21 +110,18 @@ class HeadingDisturbanceObserver:
             return self.estimate_radps
         if gap_s == 0.0:  # the same pose again
             return self.estimate_radps
-        d, rate = self.estimate_radps, self.rate_radps2
-        predicted = (
-            last + history.heading_change(self._t_s, t_meas_s) + (d + 0.5 * rate * gap_s) * gap_s
+        turned = history.heading_change(self._t_s, t_meas_s)
+        self._theta, d, self.rate_radps2 = heading_observer_step(
+            last,
+            self.estimate_radps,
+            self.rate_radps2,
+            turned,
+            theta_meas,
+            gap_s,
+            self.bandwidth_radps,
         )
-        d += rate * gap_s
-        innovation = wrap_to_pi(theta_meas - predicted)
-        p = math.exp(-self.bandwidth_radps * gap_s)
-        q = 1.0 - p
-        self._theta = predicted + (1.0 - p * p * p) * innovation
         self._t_s = t_meas_s
-        d += 1.5 * q * q * (1.0 + p) / gap_s * innovation
-        rate += 2.0 * q * q * q / (gap_s * gap_s) * innovation
-        limit = self.max_estimate_radps
-        self.estimate_radps = -limit if d < -limit else (limit if d > limit else d)
-        self.rate_radps2 = rate
+        self.estimate_radps = _within(d, self.max_estimate_radps)
         return self.estimate_radps
 
 

@@ -17,40 +17,53 @@ estimated; past the newest command the newest one is assumed held. Pure: times c
 from __future__ import annotations
 
 from collections import deque
+from typing import Any
 
 from rover_driver.control.unicycle import advance
+from rover_driver.control.xp import SCALAR, Real
 
 #: commands older than this before the newest are forgotten (s): no pose is that old
 HISTORY_S = 2.0
 
 
 class CommandHistory:
-    """The commands sent, each with the local time (s) from which it was held."""
+    """The commands sent, each with the local time (s) from which it was held.
 
-    def __init__(self) -> None:
-        self._commands: deque[tuple[float, float, float]] = deque()  # (t_s, v, ω)
+    The commands are floats (one rover) or numpy arrays (the batch simulator's rovers, all
+    sent at the same times, with ``xp=numpy``); commands older than ``history_s`` before the
+    newest are forgotten, except the one in force then."""
+
+    def __init__(self, history_s: float = HISTORY_S, xp: Any = SCALAR) -> None:
+        self._commands: deque[tuple[float, Any, Any]] = deque()  # (t_s, v, ω)
+        self._history_s = history_s
+        self._xp = xp
 
     def clear(self) -> None:
         self._commands.clear()
 
-    def append(self, t_s: float, v: float, omega: float) -> None:
+    def append(self, t_s: float, v: Any, omega: Any) -> None:
         commands = self._commands
         if commands and t_s < commands[-1][0]:  # a clock that went back: start again
             commands.clear()
         commands.append((t_s, v, omega))
-        while len(commands) > 1 and commands[1][0] < t_s - HISTORY_S:
+        while len(commands) > 1 and commands[1][0] < t_s - self._history_s:
             commands.popleft()
 
-    def segments(self, from_s: float, to_s: float) -> list[tuple[float, float, float]]:
+    def segments(self, from_s: float, to_s: float) -> list[tuple[float, Any, Any]]:
         """(duration_s, v, ω) of each held command over [from_s, to_s), oldest first;
-        before the oldest command the rover stood still."""
-        out: list[tuple[float, float, float]] = []
+        before the oldest command the rover stood still. Searched from the newest end:
+        a pose's age is a few periods, the history up to ``history_s`` long."""
+        out: list[tuple[float, Any, Any]] = []
         if not to_s > from_s:
             return out
         commands = self._commands
-        t, v, omega = from_s, 0.0, 0.0
-        for start_s, cmd_v, cmd_omega in commands:
-            if start_s <= t:
+        first = len(commands) - 1
+        while first >= 0 and commands[first][0] > from_s:  # the command in force at from_s
+            first -= 1
+        t, v, omega = (from_s, 0.0, 0.0) if first < 0 else (from_s, *commands[first][1:])
+        for index in range(first + 1, len(commands)):
+            start_s, cmd_v, cmd_omega = commands[index]
+            if start_s <= t:  # sent at the same time as the one before: it is the one held
                 v, omega = cmd_v, cmd_omega
                 continue
             if start_s >= to_s:
@@ -60,22 +73,24 @@ class CommandHistory:
         out.append((to_s - t, v, omega))
         return out
 
-    def heading_change(self, from_s: float, to_s: float) -> float:
+    def heading_change(self, from_s: float, to_s: float) -> Any:
         """∫ ω dt of the commands over [from_s, to_s)."""
         return sum(duration * omega for duration, _, omega in self.segments(from_s, to_s))
 
     def propagate(
         self,
-        x: float,
-        y: float,
-        theta: float,
+        x: Real,
+        y: Real,
+        theta: Real,
         from_s: float,
         to_s: float,
-        omega_bias_radps: float = 0.0,
-        speed_scale: float = 1.0,
-    ) -> tuple[float, float, float]:
+        omega_bias_radps: Real = 0.0,
+        speed_scale: Real = 1.0,
+    ) -> tuple[Real, Real, Real]:
         """The pose at ``to_s`` of a rover at (x, y, θ) at ``from_s`` driven by the commands
         (v times ``speed_scale``, ω plus ``omega_bias_radps``)."""
         for duration, v, omega in self.segments(from_s, to_s):
-            x, y, theta = advance(x, y, theta, v * speed_scale, omega + omega_bias_radps, duration)
+            x, y, theta = advance(
+                x, y, theta, v * speed_scale, omega + omega_bias_radps, duration, self._xp
+            )
         return x, y, theta

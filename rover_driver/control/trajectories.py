@@ -277,6 +277,20 @@ def _eval(seg: _CubicSegments, i: int, tau: float) -> tuple[float, float, float]
     )
 
 
+def start_off_path(
+    trajectory: Trajectory, offset_m: float, turn_rad: float
+) -> tuple[float, float, float]:
+    """(x, y, θ) ``offset_m`` to the left of the trajectory's start (right when negative),
+    the heading ``turn_rad`` off its start heading (+x where it starts at rest)."""
+    ref = trajectory.sample(0.0)
+    heading = math.atan2(ref.vy, ref.vx) if math.hypot(ref.vx, ref.vy) > 1e-9 else 0.0
+    return (
+        ref.x - offset_m * math.sin(heading),
+        ref.y + offset_m * math.cos(heading),
+        heading + turn_rad,
+    )
+
+
 @dataclass(frozen=True, slots=True)
 class Anchored:
     """A trajectory moved onto a start pose: its origin at (x0, y0), its +x along θ0.

@@ -88,6 +88,8 @@ _LOOP_PERIODS_PER_MESSAGE = 1.25
 _STATUSTEXT_KEPT = 20
 #: after a refused command, wait this long for the STATUSTEXT that says why
 _REASON_WAIT_S = 0.5
+#: the STATUSTEXT prefixes that explain a refused arming
+_ARMING_REASONS = ("Arm:", "PreArm:")
 #: "stopped" for on_finish = disarm
 _STOPPED_MPS = 0.05
 _DRIVER_TO_MAV_STATE = {
@@ -348,9 +350,9 @@ class MavlinkLink(LinkBase):
             with self._events:
                 self._events.wait_for(lambda: self._statustexts_seen > seen, _REASON_WAIT_S)
             texts = self._texts_since(seen)
-        reasons = [t for t in texts if t.startswith(("Arm:", "PreArm:"))]
+        reasons = [t for t in texts if t.startswith(_ARMING_REASONS)]
         if not reasons:  # ArduPilot repeats a pre-arm reason only now and then: the last one
-            earlier = [t for t in self.statustexts() if t.startswith(("Arm:", "PreArm:"))]
+            earlier = [t for t in self.statustexts() if t.startswith(_ARMING_REASONS)]
             reasons = earlier[-1:] or texts[-3:]
         said = "; ".join(dict.fromkeys(reasons))  # each reason once, in order
         return f"the vehicle refused {what}: {name}" + (f" ({said})" if said else "")
