@@ -125,7 +125,6 @@ def _step_towards(current: Array, target: Array, max_step: Array) -> Array:
 
 #: ``full``-mode extensions the batch simulator does not have yet (README, "Controller
 #: extensions"): a sweep with one of them on would not be the controller the service runs
-#: (an actuator delay needs the command history beyond the last command)
 UNBATCHED_EXTENSIONS = ("speed_observer_s", "actuator_delay_s")
 
 
