@@ -664,8 +664,8 @@ class MavlinkLink(LinkBase):
 
     def _pair(self) -> None:
         position, attitude = self._position, self._attitude
-        if position is None or attitude is None:
-            return
+        if position is None or attitude is None or self.params.pose_source != "local_position":
+            return  # (with ODOMETRY as the pose, the default telemetry's pair makes none)
         gap_s = position[0] - attitude[0]
         if abs(gap_s) > self.params.pair_window_s:
             return
@@ -674,6 +674,8 @@ class MavlinkLink(LinkBase):
         self._deliver_pose(Pose2D(position[0], position[1], position[2], wrap_to_pi(yaw)))
 
     def _on_odometry(self, msg: Any) -> None:
+        if self.params.pose_source != "odometry":
+            return  # another estimator's, or one nobody asked for: not the pose source
         if msg.frame_id not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_FRD):
             self._reject("unsupported_frame")
             return

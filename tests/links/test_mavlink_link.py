@@ -313,3 +313,48 @@ def test_a_pose_that_sat_in_a_queue_carries_its_delay_from_time_boot_ms() -> Non
             link._handle(reader.decode(bytearray(message.pack(vehicle))))
         delays.append(link.latest_pose().delay_s)
     assert delays == pytest.approx([0.0, 0.0, 0.040, 0.0, 0.020], abs=2e-4)
+
+
+def _odometry_message(t_us: int, x: float, y: float, yaw: float) -> object:
+    unknown = [math.nan] + [0.0] * 20
+    half = 0.5 * yaw
+    return mavlink.MAVLink_odometry_message(
+        t_us,
+        mavlink.MAV_FRAME_LOCAL_NED,
+        mavlink.MAV_FRAME_BODY_FRD,
+        x,
+        y,
+        0.0,
+        [math.cos(half), 0.0, 0.0, math.sin(half)],
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        unknown,
+        unknown,
+        0,
+        mavlink.MAV_ESTIMATOR_TYPE_NAIVE,
+        100,
+    )
+
+
+@pytest.mark.parametrize("pose_source", ["odometry", "local_position"])
+def test_only_the_configured_pose_source_makes_poses(pose_source: str) -> None:
+    # ArduPilot streams LOCAL_POSITION_NED and ATTITUDE at MAV1_POSITION's 1 Hz unasked;
+    # with ODOMETRY as the pose they made a second, interleaved pose stream (measured:
+    # 1 pose a second rejected as time_backwards against the ODOMETRY of the same time)
+    link = MavlinkLink(_params(14550, pose_source=pose_source), LinkSetup(receive="poll"))
+    vehicle = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    reader = mavlink.MAVLink(None)
+    for message in (
+        mavlink.MAVLink_local_position_ned_message(1000, 5.0, 6.0, 0.0, 0.0, 0.0, 0.0),
+        mavlink.MAVLink_attitude_message(1000, 0.0, 0.0, 0.25, 0.0, 0.0, 0.0),
+        _odometry_message(1_020_000, 1.0, 2.0, 0.5),
+    ):
+        link._handle(reader.decode(bytearray(message.pack(vehicle))))
+    pose = link.latest_pose().pose
+    expected = (1.02, 1.0, 2.0, 0.5) if pose_source == "odometry" else (1.0, 5.0, 6.0, 0.25)
+    assert (pose.t, pose.x, pose.y, pose.theta) == pytest.approx(expected, abs=1e-6)
+    assert link.health().poses_received == 1
