@@ -30,8 +30,12 @@ class SimNode(Protocol):
 class RealTimeRunner:
     """Runs ``node`` in real time on a daemon thread until :meth:`stop` (or ``with``)."""
 
-    #: further behind than this, the runner gives up catching up and starts afresh
-    MAX_LAG_S = 0.1
+    #: further behind than this, the runner gives up catching up and starts afresh (the
+    #: simulated clock then falls behind the wall clock by the stall). A real vehicle's
+    #: clock does not stop while its simulator is descheduled: on this 2-core VM a bare
+    #: 1 ms sleep loop measured stalls of 130 ms, which at 0.1 s slowed the simulated
+    #: clock ~10 % and aged every later pose by what it lost
+    MAX_LAG_S = 0.5
 
     def __init__(self, node: SimNode, step_s: float = 0.001) -> None:
         if not step_s > 0.0:
