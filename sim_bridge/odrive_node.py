@@ -81,6 +81,8 @@ class OdriveSimNode(BusNode):
         bus_params: BusParams | None = None,
         axes: OdriveLinkParams | None = None,
         params: OdriveNodeParams | None = None,
+        *,
+        plant_lock: threading.RLock | None = None,
     ) -> None:
         super().__init__(bus_params or CanLinkParams())
         self.rover = rover
@@ -90,7 +92,7 @@ class OdriveSimNode(BusNode):
         self.left = SimAxis(a.left_node_id, direction_sign(a.left_direction))
         self.right = SimAxis(a.right_node_id, direction_sign(a.right_direction))
         self.axes = {self.left.node_id: self.left, self.right.node_id: self.right}
-        self._lock = threading.Condition()
+        self._lock = threading.Condition(plant_lock)  # (shared with a pose node's)
         self.rejected: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
         self.setpoints_received = 0
@@ -207,14 +209,17 @@ class OdriveSimNode(BusNode):
         )
 
     def _on_frame(self, frame: CanFrame) -> None:
+        node = self.codec.node_of(frame)
+        if node is not None and node not in self.axes:
+            return  # another node's frame (a shared bus), as an ODrive ignores it
         decoded = self.codec.decode(frame)
         with self._lock:
             if isinstance(decoded, str):
                 self.rejected[decoded] += 1
                 return
-            axis = self.axes.get(decoded.node_id)
-            if axis is None or decoded.command not in TO_ODRIVE:
-                return  # another node's, or an ODrive's own message
+            axis = self.axes[decoded.node_id]
+            if decoded.command not in TO_ODRIVE:
+                return  # an ODrive's own message
             self.received[decoded.command.value] += 1
             axis.fed_s = self.rover.state.t  # any message to the axis feeds its watchdog
             signals = decoded.signals

@@ -26,6 +26,9 @@ _throttled = ThrottledLog(log)
 
 #: how long a send may wait for room in the transmit queue before it counts as failed
 SEND_TIMEOUT_S = 0.002
+#: how long frames on the driver's own ids (or commands to its axes) from another node keep
+#: the link in ``impersonation``: somebody else is driving the vehicle
+IMPERSONATION_HOLD_S = 1.0
 
 
 class CanBusLink(LinkBase):

@@ -122,6 +122,14 @@ class OdriveCodec:
         data = bytes(message.encode(values, scaling=True, strict=True))
         return CanFrame(self.frame_id(node_id, command), data)
 
+    @staticmethod
+    def node_of(frame: CanFrame) -> int | None:
+        """The CANSimple node a standard frame belongs to (id >> 5); None for an error frame
+        or an extended id, which belong to no node."""
+        if frame.is_error_frame or frame.is_extended_id:
+            return None
+        return frame.arbitration_id >> _CMD_BITS
+
     def decode(self, frame: CanFrame) -> OdriveMessage | str:
         """The message in ``frame``, or why it is not one of this project's commands: the
         rejection's reason, counted by the receiver."""

@@ -11,8 +11,9 @@ blocking): each axis goes clear errors → velocity control with the velocity ra
 loop, each step confirmed by the axis's heartbeat and repeated after
 ``startup_timeout_s`` when it was not. Then, as the obedience monitor, an axis that reports
 an error (ODrive's own names: ``WATCHDOG_TIMER_EXPIRED``, ``DRV_FAULT``, ...) or leaves
-closed-loop control makes the vehicle "not obeying" (the service stops the run); a
-heartbeat older than ``heartbeat_timeout_s`` makes the link unhealthy (failsafe). At the
+closed-loop control makes the vehicle "not obeying" (the service stops the run), as does
+a command to the axes that the link did not send (another node driving them: impersonation,
+for ``IMPERSONATION_HOLD_S`` after the last one); a heartbeat older than ``heartbeat_timeout_s`` makes the link unhealthy (failsafe). At the
 end (:meth:`OdriveLink.finish`) both axes get zero velocity, and IDLE once their encoders
 say the wheels stopped (or after ``finish_timeout_s``).
 """
@@ -27,7 +28,7 @@ from dataclasses import dataclass
 from rover_driver.control.odometry import WheelOdometry
 from rover_driver.errors import ConfigError, LinkError
 from rover_driver.links.base import Command, LinkSetup
-from rover_driver.links.can_bus_link import CanBusLink
+from rover_driver.links.can_bus_link import IMPERSONATION_HOLD_S, CanBusLink
 from rover_driver.links.can_codec import CanFrame, CanFrameRecord
 from rover_driver.links.odrive import (
     OdriveLinkParams,
@@ -113,6 +114,8 @@ class OdriveLink(CanBusLink):
         if setup.wheel_radius_m is not None and setup.track_width_m is not None:
             self._odometry = WheelOdometry(setup.wheel_radius_m, setup.track_width_m)
         self._polled = setup.receive == "poll"  # (no receive thread: finish() drains the bus)
+        #: (local time, what) of the last command to our axes that we did not send
+        self._impersonated: tuple[float, str] | None = None
 
     # --- LinkBase ---------------------------------------------------------------------
 
@@ -167,8 +170,11 @@ class OdriveLink(CanBusLink):
         return "; ".join(lost)
 
     def _disobedience(self, now: float) -> str:
-        del now
         reasons = []
+        with self._lock:
+            impersonated = self._impersonated
+        if impersonated is not None and now - impersonated[0] < IMPERSONATION_HOLD_S:
+            reasons.append(f"impersonation: another node sent {impersonated[1]}")
         for axis in self._axes.values():
             with self._lock:
                 error, state, ready_once = axis.error, axis.state, axis.ready_once
@@ -285,6 +291,9 @@ class OdriveLink(CanBusLink):
         self._send_frame(command.value, lambda: self.codec.encode(node_id, command, signals))
 
     def _handle(self, frame: CanFrame) -> None:
+        node = self.codec.node_of(frame)
+        if node is not None and node not in self._axes:
+            return  # another node's frame (a shared bus): not the link's to count or record
         self._count_received()
         if self.wire_tap is not None:
             self.wire_tap("rx", CanFrameRecord.of(frame))
@@ -292,11 +301,11 @@ class OdriveLink(CanBusLink):
         if isinstance(decoded, str):
             self._reject(decoded)
             return
-        axis = self._axes.get(decoded.node_id)
-        if axis is None:
-            return  # another node on the bus: not ours
-        if decoded.command not in FROM_ODRIVE:
-            self._reject("impersonation")  # a command to our axes that we did not send
+        axis = self._axes[decoded.node_id]
+        if decoded.command not in FROM_ODRIVE:  # a command to our axes that we did not send
+            self._reject("impersonation")
+            with self._lock:
+                self._impersonated = (self._clock(), f"{decoded.command.value} to {axis.label()}")
             return
         if self._failure:
             self._set_failure("")

@@ -6,11 +6,13 @@ import math
 import threading
 from dataclasses import replace
 
+import can
 import pytest
 from rover_driver.control.angles import wrap_to_pi
 from rover_driver.links.base import LinkSetup
 from rover_driver.links.can import CanLinkParams
 from rover_driver.links.odrive import OdriveLinkParams
+from rover_driver.links.odrive_codec import Command
 from rover_driver.links.odrive_link import OdriveLink
 from rover_driver.types import WheelSpeeds
 from sim_bridge.config import OdriveNodeParams
@@ -161,6 +163,27 @@ def test_an_axis_that_leaves_closed_loop_is_disobedience(bench) -> None:
     for _ in range(12):  # the next heartbeat (10 Hz)
         bench.step()
     assert bench.link.disobedience() == "ODrive left (node 0): left closed loop (IDLE)"
+
+
+def test_another_node_commanding_the_axes_is_impersonation_for_a_second(bench) -> None:
+    # somebody else's Set_Input_Vel to the right axis (odrivetool, a second driver): the
+    # axes no longer do only what this link says
+    bench.start()
+    other = can.Bus(interface="virtual", channel=bench.params.channel)
+    try:
+        frame = bench.link.codec.encode(1, Command.SET_INPUT_VEL, {"Input_Vel": 3.0})
+        other.send(
+            can.Message(arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False)
+        )
+    finally:
+        other.shutdown()
+    bench.step()
+    said = "impersonation: another node sent Set_Input_Vel to ODrive right (node 1)"
+    assert bench.link.disobedience() == said
+    assert bench.link.health().rejected == {"impersonation": 1}
+    for _ in range(100):  # IMPERSONATION_HOLD_S later, with no more of it
+        bench.step()
+    assert bench.link.disobedience() == ""
 
 
 def test_a_lost_heartbeat_makes_the_link_unhealthy(bench) -> None:
