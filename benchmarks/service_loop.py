@@ -238,11 +238,13 @@ def run(quick: bool = False) -> list[Row]:
     rows: list[Row] = []
     with tempfile.TemporaryDirectory() as scratch:
         directory = Path(scratch)
-        for trigger in ("timer", "pose"):
+        # (quick: a second of the timer-triggered loop only, as the test suite runs it)
+        duration = "trajectory.duration_s=1" if quick else "trajectory.duration_s=3"
+        for trigger in ("timer",) if quick else ("timer", "pose"):
             can = [
                 "simulator.in_process=true",
                 "service.rate_hz=100",
-                "trajectory.duration_s=3",
+                duration,
                 f'link.can.channel="latency-{next(_channels)}"',
                 "service.pose_timeout_s=0.5",
                 f"service.trigger={trigger}",
@@ -251,7 +253,7 @@ def run(quick: bool = False) -> list[Row]:
             with mavlink_sim(None) as sim:
                 mav = [
                     f'link.mavlink.connect="{sim.connect}"',
-                    "trajectory.duration_s=3",
+                    duration,
                     "service.pose_timeout_s=0.5",
                     f"service.trigger={trigger}",
                 ]
