@@ -47,7 +47,7 @@ A link that stays unhealthy in failsafe is reopened on its own thread (opening w
 the vehicle): the loop keeps its rate and keeps sending zero meanwhile; identical warnings
 ("setpoint not sent: ...") are throttled with a count.
 
-When the run ends the link's :meth:`~rover_driver.links.base.LinkBase.finish` leaves the
+When the run ends the link's :meth:`~rover_driver.links.base.Link.finish` leaves the
 vehicle as configured (MAVLink ``on_finish``: HOLD, then disarm once stopped).
 
 Every transition is logged with its reason (a failsafe at WARNING). A stop request
@@ -74,7 +74,7 @@ from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import Anchored, Trajectory
 from rover_driver.errors import LinkError
-from rover_driver.links.base import LinkBase, LinkHealth, PoseSample
+from rover_driver.links.base import Link, LinkHealth, PoseSample
 from rover_driver.params import param
 from rover_driver.throttle import ThrottledLog
 from rover_driver.tracking import TrackingStats, TrackingTrace
@@ -312,7 +312,7 @@ class Service:
 
     def __init__(
         self,
-        link: LinkBase,
+        link: Link,
         trajectory: Trajectory,
         duration_s: float,
         *,
@@ -653,10 +653,10 @@ class Service:
             self._reconnecting.join()  # lock-step: nothing moves while the link reopens
 
     def _reopen_link(self) -> None:
-        """Close and reopen the link (its own thread: opening waits for the vehicle)."""
-        self.link.close()
+        """Close and reopen the link (its own thread: opening waits for the vehicle; a split
+        link reopens the half that is unhealthy)."""
         try:
-            self.link.open()
+            self.link.reopen()
         except LinkError as exc:
             self._throttled.warning(f"reconnect failed: {exc}")
         except Exception as exc:  # the thread must not die silently

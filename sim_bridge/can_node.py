@@ -7,6 +7,10 @@ stops the wheels when no valid setpoint has arrived for ``setpoint_timeout_s``.
 
 Time is the simulation's (``rover.state.t``): the node is driven by a runner
 (:mod:`sim_bridge.runner`) in real time or in lock-step.
+
+With ``drives_plant = False`` it is only the rover's pose source (the project's pose frames
+beside wheels on ODrive, :mod:`sim_bridge.split_node`): it publishes as before but neither
+moves the plant nor takes setpoints.
 """
 
 from __future__ import annotations
@@ -48,13 +52,20 @@ class CanSimNode(BusNode):
         rover: SimulatedRover,
         bus_params: CanLinkParams | None = None,
         params: CanNodeParams | None = None,
+        *,
+        drives_plant: bool = True,
+        plant_lock: threading.RLock | None = None,
     ) -> None:
         super().__init__(bus_params or CanLinkParams())
         self.bus_params: CanLinkParams
         self.rover = rover
         self.params = params or CanNodeParams()
         self.codec = RoverCanCodec(self.bus_params.ids)
-        self._lock = threading.Condition()
+        #: False: only the rover's pose source (its wheels are another node's): no setpoints,
+        #: no watchdog, the plant left to the node that drives it, other nodes' frames ignored
+        self.drives_plant = drives_plant
+        self._own_ids = frozenset(self.codec.frame_ids().values())
+        self._lock = threading.Condition(plant_lock)  # (shared with the node driving the plant)
         self._counters_in = CounterCheck(
             self.bus_params.max_counter_delta, self.bus_params.counter_resync_s
         )
@@ -98,7 +109,10 @@ class CanSimNode(BusNode):
     # --- time steps (called by a runner) ----------------------------------------------
 
     def advance(self, dt: float) -> None:
-        """Advance the plant by ``dt`` and apply the watchdog."""
+        """Advance the plant by ``dt`` and apply the watchdog (a pose source only: nothing,
+        the node that drives the plant advances it)."""
+        if not self.drives_plant:
+            return
         with self._lock:
             self.rover.advance(dt)
             t = self.rover.state.t
@@ -198,6 +212,8 @@ class CanSimNode(BusNode):
         return self._transmit(frame) and intact
 
     def _on_frame(self, frame: CanFrame) -> None:
+        if not self.drives_plant and frame.arbitration_id not in self._own_ids:
+            return  # the wheels' node shares the bus: its traffic is not ours
         decoded = self.codec.decode(frame, accept=DRIVER_FRAMES)
         with self._lock:
             if isinstance(decoded, Rejection):
@@ -209,6 +225,9 @@ class CanSimNode(BusNode):
                 return
             if decoded.kind is FrameKind.WHEEL_SETPOINT:
                 wheels = WheelSpeeds(decoded.signals["Left"], decoded.signals["Right"])
+                if not self.drives_plant:
+                    self.setpoints_ignored += 1  # the wheels are another node's
+                    return
                 if self.reported_flags or self.reported_state is VehicleState.FAULT:
                     self.rover.stop()  # stopped by its own fault: setpoints do nothing
                     self.setpoints_ignored += 1

@@ -32,19 +32,25 @@ import urllib.parse
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
 
 from rover_driver import __version__
 from rover_driver.console import add_logging_arguments, run_command
 from rover_driver.control import unicycle
 from rover_driver.errors import UsageError
 from rover_driver.links.can import CanLinkParams
-from rover_driver.links.mavlink import connection_problem
+from rover_driver.links.mavlink import connection_problem, peer_connection
 from rover_driver.links.odrive import OdriveLinkParams
 from rover_driver.types import Twist
 
 from sim_bridge import plant
-from sim_bridge.config import load_sim_config
+from sim_bridge.config import SIM_POSE_LINKS, load_sim_config
 from sim_bridge.runner import RealTimeRunner
+from sim_bridge.split_node import SplitSimNode, rover_nodes
+
+if TYPE_CHECKING:
+    from sim_bridge.can_node import CanSimNode
+    from sim_bridge.odrive_node import OdriveSimNode
 
 log = logging.getLogger("sim_bridge")
 
@@ -125,6 +131,19 @@ def _bus_node_arguments(command: argparse.ArgumentParser, kind: str) -> None:
         "--step", type=float, default=0.001, metavar="S", help="plant step (default 0.001 s)"
     )
     command.add_argument(
+        "--pose-link",
+        choices=SIM_POSE_LINKS,
+        help="also publish the rover's pose on this link, as the driver's split link takes "
+        "it ([link] pose_link): 'can' (the project's pose frames, [link.can]) or 'mavlink' "
+        "(an autopilot's estimate); default: the config's [link] pose_link",
+    )
+    command.add_argument(
+        "--pose-connect",
+        metavar="STRING",
+        help="with --pose-link mavlink: the vehicle's pymavlink connection (default: the "
+        "other end of [link.mavlink] connect, e.g. udpout:127.0.0.1:14550 for udpin:...)",
+    )
+    command.add_argument(
         "--serve-remote",
         nargs="?",
         const="",
@@ -147,76 +166,103 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def run_can(args: argparse.Namespace) -> int:
-    """``sim-bridge can`` and ``sim-bridge odrive``: a simulated node on a CAN bus."""
+    """``sim-bridge can`` and ``sim-bridge odrive``: the simulated rover's wheels on a CAN
+    bus and, with a pose source, its pose on that link too."""
     kind = args.command
+    config = load_sim_config(args.config, args.set)
+    pose_link = config.pose_link if args.pose_link is None else args.pose_link
+    pose_link = "" if pose_link == kind else pose_link
+    buses = [kind] + (["can"] if pose_link == "can" else [])
     overrides = list(args.set)
-    for key in ("interface", "channel"):
-        if getattr(args, key) is not None:  # as a TOML string, so "0" stays a string
-            overrides.append(f"link.{kind}.{key}={json.dumps(getattr(args, key))}")
-    if args.bitrate is not None:
-        overrides.append(f"link.{kind}.bitrate={args.bitrate}")
+    for bus in buses:  # --interface, --channel, --bitrate: every CAN bus of the rover
+        for key in ("interface", "channel"):
+            if getattr(args, key) is not None:  # as a TOML string, so "0" stays a string
+                overrides.append(f"link.{bus}.{key}={json.dumps(getattr(args, key))}")
+        if args.bitrate is not None:
+            overrides.append(f"link.{bus}.bitrate={args.bitrate}")
     config = load_sim_config(args.config, overrides)
     _check_timing(args)
     bus_params: CanLinkParams | OdriveLinkParams = (
         config.odrive if kind == "odrive" else config.can_bus
     )
+    pose_bus = config.can_bus if pose_link == "can" else None
     served: contextlib.AbstractContextManager[object] = contextlib.nullcontext()
     if args.serve_remote is not None:
         from rover_driver.links.can_server import CanServer  # noqa: PLC0415
 
         host, port = _serve_address(args.serve_remote, bus_params)
         bus_params = dataclasses.replace(bus_params, interface="virtual", channel="sim-bridge")
+        if pose_bus is not None:  # one served bus for the wheels and the pose frames
+            pose_bus = dataclasses.replace(pose_bus, interface="virtual", channel="sim-bridge")
         served = CanServer(bus_params.interface, bus_params.channel, host, port)
     elif bus_params.in_process_bus:
         log.warning(
             "the 'virtual' bus only reaches buses of this process: no driver in another "
             "process can see this rover (use vcan0 / a real bus, or --serve-remote)"
         )
-    sim = config.simulator
-    rover = plant.SimulatedRover(sim.plant, sim.start_pose())
-    where = f"{bus_params.interface or '(python-can config)'} {bus_params.channel or ''}"
-    if kind == "odrive":
-        from sim_bridge.odrive_node import OdriveSimNode  # noqa: PLC0415 - loads python-can
-
-        assert isinstance(bus_params, OdriveLinkParams)
-        odrive = OdriveSimNode(rover, bus_params, bus_params, sim.odrive)
-        with served, odrive:
-            log.info(
-                "simulated ODrive axes on %s: left node %d, right node %d (DBC %s)",
-                where,
-                bus_params.left_node_id,
-                bus_params.right_node_id,
-                bus_params.dbc_version,
+    pose_connect = ""
+    if pose_link == "mavlink":
+        pose_connect = args.pose_connect or peer_connection(config.mavlink_connect) or ""
+        problem = connection_problem(pose_connect) if pose_connect else "is needed"
+        if problem:
+            raise UsageError(
+                f"--pose-connect {problem} (the driver's [link.mavlink] connect = "
+                f"{config.mavlink_connect!r} has no network peer to derive it from)"
             )
-            _run_until_stopped(RealTimeRunner(odrive, step_s=args.step), args.duration)
-        states = ", ".join(
-            f"{name} {odrive.codec.state_name(axis.state)}"
-            + (f" {'+'.join(odrive.codec.error_names(axis.error))}" if axis.error else "")
-            for name, axis in (("left", odrive.left), ("right", odrive.right))
-        )
-        print(
-            f"simulated {rover.state.t:.3f} s: {odrive.setpoints_received} velocity setpoints, "
-            f"rejected {dict(odrive.rejected) or 'none'}, axes {states}"
-        )
-        return 0
-    from sim_bridge.can_node import CanSimNode  # noqa: PLC0415 - loads python-can
-
-    assert isinstance(bus_params, CanLinkParams)
-    node = CanSimNode(rover, bus_params, sim.can)
+    node = rover_nodes(config.simulator, kind, bus_params, pose_link, pose_bus, pose_connect)
+    where = f"{bus_params.interface or '(python-can config)'} {bus_params.channel or ''}"
     with served, node:
-        log.info(
-            "simulated rover on %s, ids %s, plant %s",
-            where,
-            node.codec.frame_ids(),
-            dataclasses.asdict(sim.plant),
-        )
+        log.info("simulated rover: %s on %s", _wheels_name(bus_params), where)
+        if pose_link:
+            log.info("its pose on %s", pose_connect or "the project's CAN pose frames")
         _run_until_stopped(RealTimeRunner(node, step_s=args.step), args.duration)
-    print(
-        f"simulated {rover.state.t:.3f} s: {node.setpoints_received} setpoints, "
-        f"rejected {dict(node.rejected) or 'none'}, watchdog "
-        f"{'tripped' if node.watchdog_tripped else 'ok'}"
-    )
+    print(_summary(node))
     return 0
+
+
+def _wheels_name(bus_params: CanLinkParams | OdriveLinkParams) -> str:
+    if isinstance(bus_params, OdriveLinkParams):
+        return (
+            f"wheels as ODrive axes, left node {bus_params.left_node_id}, right node "
+            f"{bus_params.right_node_id} (DBC {bus_params.dbc_version})"
+        )
+    return f"CAN node, base id 0x{bus_params.ids.base_id:03X}"
+
+
+def _summary(node: CanSimNode | OdriveSimNode | SplitSimNode) -> str:
+    """The line ``sim-bridge can`` / ``odrive`` prints when it stops."""
+    from sim_bridge.can_node import CanSimNode  # noqa: PLC0415
+    from sim_bridge.odrive_node import OdriveSimNode  # noqa: PLC0415
+
+    wheels = node.wheels if isinstance(node, SplitSimNode) else node
+    t_s = wheels.rover.state.t
+    if isinstance(wheels, OdriveSimNode):
+        states = ", ".join(
+            f"{name} {wheels.codec.state_name(axis.state)}"
+            + (f" {'+'.join(wheels.codec.error_names(axis.error))}" if axis.error else "")
+            for name, axis in (("left", wheels.left), ("right", wheels.right))
+        )
+        line = (
+            f"simulated {t_s:.3f} s: {wheels.setpoints_received} velocity setpoints, "
+            f"rejected {dict(wheels.rejected) or 'none'}, axes {states}"
+        )
+    else:
+        assert isinstance(wheels, CanSimNode)
+        line = (
+            f"simulated {t_s:.3f} s: {wheels.setpoints_received} setpoints, "
+            f"rejected {dict(wheels.rejected) or 'none'}, watchdog "
+            f"{'tripped' if wheels.watchdog_tripped else 'ok'}"
+        )
+    if isinstance(node, SplitSimNode):
+        pose = node.pose
+        if isinstance(pose, CanSimNode):
+            line += f"; pose node rejected {dict(pose.rejected) or 'none'}"
+        else:
+            line += (
+                f"; pose vehicle: {pose.rejected} bad messages, {pose.setpoints_refused} "
+                "setpoints ignored"
+            )
+    return line
 
 
 def _serve_address(text: str, bus_params: CanLinkParams | OdriveLinkParams) -> tuple[str, int]:

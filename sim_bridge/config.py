@@ -5,8 +5,9 @@ The simulator reads the same TOML file as the driver but only its own sections:
 (its CAN node, ``[simulator.can.faults]``), ``[simulator.odrive]`` (its wheels as two
 ODrive axes) and ``[simulator.mavlink]`` (it as an ArduPilot-Rover-like vehicle), and
 ``[link.can]`` / ``[link.odrive]`` for the bus, ids and axes, so both ends of a bus
-agree. Other sections are the driver's and are not read here. Importing this module loads
-no bus library.
+agree, and ``[link] pose_link`` / ``[link.mavlink] connect`` for where the driver takes
+its pose from (a split link). Other sections are the driver's and are not read here.
+Importing this module loads no bus library.
 """
 
 from __future__ import annotations
@@ -16,7 +17,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rover_driver.errors import ConfigError
 from rover_driver.links.can import CanLinkParams
+from rover_driver.links.mavlink import MavlinkLinkParams
 from rover_driver.links.odrive import OdriveLinkParams
 from rover_driver.params import (
     apply_overrides,
@@ -236,6 +239,10 @@ class SimulatorParams:
         return Pose2D(0.0, self.initial_x_m, self.initial_y_m, self.initial_theta_rad)
 
 
+#: where the simulated rover can publish its pose besides its wheels' link ([link] pose_link)
+SIM_POSE_LINKS = ("", "can", "mavlink")
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """What ``sim-bridge`` reads from a config file."""
@@ -244,6 +251,10 @@ class SimConfig:
     can_bus: CanLinkParams = field(default_factory=CanLinkParams)
     odrive: OdriveLinkParams = field(default_factory=OdriveLinkParams)
     source: str = "<defaults>"
+    #: ``[link] pose_link``: the driver takes the pose from this link ("": the wheels')
+    pose_link: str = ""
+    #: ``[link.mavlink] connect``: where the driver listens for a MAVLink pose source
+    mavlink_connect: str = ""
 
 
 def load_sim_config(path: Path | str | None, overrides: Sequence[str] = ()) -> SimConfig:
@@ -253,6 +264,18 @@ def load_sim_config(path: Path | str | None, overrides: Sequence[str] = ()) -> S
     table = {} if path is None else load_toml(Path(path))
     table = apply_overrides(table, overrides, source)
     link = subtable(table, "link", source)
+    pose_link = link.get("pose_link", "")
+    if pose_link not in SIM_POSE_LINKS:
+        raise ConfigError(
+            f"{source}: [link] pose_link = {pose_link!r}: the simulated rover publishes its "
+            f"pose on one of {', '.join(repr(k) for k in SIM_POSE_LINKS)}"
+        )
+    mavlink = parse_section(
+        MavlinkLinkParams,
+        subtable(link, "mavlink", source, where="[link] mavlink"),
+        source,
+        "link.mavlink",
+    )
     return SimConfig(
         simulator=parse_section(
             SimulatorParams, subtable(table, "simulator", source), source, "simulator"
@@ -267,4 +290,6 @@ def load_sim_config(path: Path | str | None, overrides: Sequence[str] = ()) -> S
             "link.odrive",
         ),
         source=source,
+        pose_link=pose_link,
+        mavlink_connect=mavlink.connect,
     )

@@ -36,6 +36,10 @@ Real time: a :class:`~sim_bridge.runner.RealTimeRunner` calls :meth:`advance` an
 vehicle by one step and publishes the pose, so a driver in another process runs the closed
 loop as fast as the messages go; until the first setpoint the current pose is repeated
 every 0.2 s.
+
+With ``drives_plant = False`` it is only the rover's pose source (an autopilot's EKF, or any
+ODOMETRY sender, while ODrive axes drive the wheels: :mod:`sim_bridge.split_node`): it
+boots, heartbeats and streams as before, ignores setpoints and leaves the plant alone.
 """
 
 from __future__ import annotations
@@ -120,11 +124,17 @@ class MavlinkSimVehicle:
         params: MavlinkVehicleParams | None = None,
         *,
         lockstep_dt_s: float | None = None,
+        drives_plant: bool = True,
+        plant_lock: threading.RLock | None = None,
     ) -> None:
         self.rover = rover
         self.connect = connect
         p = self.params = params or MavlinkVehicleParams()
         self.lockstep_dt_s = lockstep_dt_s
+        #: False: only the rover's pose source (an autopilot's EKF while the wheels are
+        #: driven elsewhere, :mod:`sim_bridge.split_node`): setpoints are ignored, the plant
+        #: is left to the node that drives it
+        self.drives_plant = drives_plant
         self.parameters = vehicle_parameters(p, ROVER_MODES)
         # (a lock-step vehicle's clock moves only with setpoints: it boots at once)
         instant = p.ideal or lockstep_dt_s is not None
@@ -152,7 +162,7 @@ class MavlinkSimVehicle:
         self._statustext_id = 0
         self._operator_done: set[str] = set()
         self._last_statustext: dict[str, float] = {}
-        self._lock = threading.RLock()
+        self._lock = plant_lock or threading.RLock()  # (shared with the node driving the plant)
         self._setpoint_arrived = threading.Condition(self._lock)
         self._receiver: ReceiveLoop[Any] = ReceiveLoop(
             self._receive, self._on_message, self._on_error, name="sim mavlink rx"
@@ -193,9 +203,10 @@ class MavlinkSimVehicle:
         """Let ``dt`` of simulated time pass: whole vehicle loops (calibrated), or one
         plant step of ``dt`` (ideal)."""
         if self.params.ideal:
-            with self._lock:
-                self.rover.advance(dt)
-                self._guided_timeout()
+            if self.drives_plant:
+                with self._lock:
+                    self.rover.advance(dt)
+                    self._guided_timeout()
             self._operator()
             return
         self._loop_carry_s += dt
@@ -209,6 +220,15 @@ class MavlinkSimVehicle:
         then the streams that are due."""
         with self._lock:
             self._boot_events()
+        if self.drives_plant:
+            self._drive(dt)
+        self._operator()
+        if self.lockstep_dt_s is None:  # (lock-step: every setpoint publishes the pose)
+            self._publish_streams_due()
+
+    def _drive(self, dt: float) -> None:
+        """The guided timeout, the controllers and the plant, for one loop of ``dt``."""
+        with self._lock:
             self._guided_timeout()
             target = self.last_command if self._moving_allowed() else Twist(0.0, 0.0)
             if not self.armed:
@@ -221,9 +241,6 @@ class MavlinkSimVehicle:
                 twist_to_wheels(self.reported, geometry.wheel_radius_m, geometry.track_width_m)
             )
             self.rover.advance(dt)
-        self._operator()
-        if self.lockstep_dt_s is None:  # (lock-step: every setpoint publishes the pose)
-            self._publish_streams_due()
 
     def _moving_allowed(self) -> bool:
         return self.mode == _GUIDED and self.armed and not self.guided_timed_out
@@ -258,7 +275,7 @@ class MavlinkSimVehicle:
         """No more motion wanted: ideal: the wheels stop at once; calibrated: the target
         is zero and the controllers brake within their limits."""
         self.last_command = Twist(0.0, 0.0)
-        if self.params.ideal:
+        if self.params.ideal and self.drives_plant:
             self.rover.stop()
 
     def _operator(self) -> None:
@@ -689,8 +706,9 @@ class MavlinkSimVehicle:
 
     def _refusal(self, msg: Any) -> str | None:
         """None when a SET_POSITION_TARGET_LOCAL_NED is used; otherwise why not ("": a
-        silent refusal, as ArduPilot ignores setpoints outside GUIDED)."""
-        if self.mode != _GUIDED or not self.armed:
+        silent refusal, as ArduPilot ignores setpoints outside GUIDED; a pose source ignores
+        them all)."""
+        if self.mode != _GUIDED or not self.armed or not self.drives_plant:
             return ""
         if not self.boot.has_origin(self.rover.state.t):
             return ""

@@ -7,6 +7,7 @@ from benchmarks import (
     batch,
     can_processes,
     controller_step,
+    link_combinations,
     live_view,
     odrive_loop,
     recording,
@@ -26,6 +27,7 @@ QUICK = {
     live_view,
     can_processes,
     odrive_loop,
+    link_combinations,
 }
 
 

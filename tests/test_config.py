@@ -217,3 +217,67 @@ def test_paper_mode_in_a_file_starts_from_the_papers_gains(tmp_path: Path) -> No
     assert (controller.k1, controller.k2, controller.k3) == (0.30, 0.30, 4.0)
     assert controller.theta_d_dot_source == "differentiator"
     assert controller == ControllerParams.paper(k3=4.0)
+
+
+def test_a_pose_link_beside_the_wheels_makes_a_split_link_config(tmp_path: Path) -> None:
+    path = _write(
+        tmp_path,
+        """
+        [link]
+        kind = "odrive"
+        pose_link = "mavlink"
+        [link.mavlink]
+        connect = "udpin:127.0.0.1:14560"
+        pose_rate_hz = 25.0
+        [service]
+        pose_timeout_s = 0.2
+        """,
+    )
+    link = load_config(path).link
+    assert (link.kind, link.pose_link, link.split) == ("odrive", "mavlink", True)
+    assert link.pose_params.connect == "udpin:127.0.0.1:14560"
+    assert [kind for kind, _ in link.all_params()] == ["mavlink", "odrive"]
+    assert link.name == "odrive, pose from mavlink"
+    # the pose timeout is checked against the pose link's rate: 2 periods of 25 Hz
+    with pytest.raises(ConfigError, match=r"pose_timeout_s = 0.05: must be >= 0.08 .* 25 Hz"):
+        load_config(path, ["service.pose_timeout_s=0.05"])
+
+
+def test_a_pose_link_of_the_wheels_own_kind_is_the_link_itself(tmp_path: Path) -> None:
+    path = _write(tmp_path, '[link]\nkind = "can"\npose_link = "can"\n')
+    link = load_config(path).link
+    assert not link.split and link.pose_params is None and link.name == "can"
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (
+            '[link]\nkind = "mavlink"\npose_link = "can"\n',
+            r"pose_link = 'can' beside kind = 'mavlink': an autopilot drives on its own "
+            r"estimate's pose .* kind = 'can' or 'odrive'",
+        ),
+        (
+            '[link]\nkind = "can"\npose_link = "odrive"\n',
+            r"\[link\] pose_link = 'odrive': must be one of '', 'can', 'mavlink'",
+        ),
+        (
+            '[link]\nkind = "odrive"\npose_link = "mavlink"\n[link.mavlink]\nconnect = '
+            '"/dev/null"\n[simulator]\nin_process = true\n',
+            r"pose_link = 'mavlink' needs \[link.mavlink\] connect on the network",
+        ),
+        (
+            '[link]\nkind = "odrive"\npose_link = "mavlink"\n[simulator]\nin_process = true\n'
+            '[service]\nclock = "lockstep"\n',
+            r"clock = 'lockstep' with \[link\] pose_link = 'mavlink'",
+        ),
+        (
+            '[link]\nkind = "odrive"\npose_link = "can"\n[link.can]\ninterface = "socketcan"\n'
+            "[simulator]\nin_process = true\n",
+            r"in_process = true needs \[link.can\] interface = 'virtual' too",
+        ),
+    ],
+)
+def test_a_split_link_the_driver_cannot_make_is_refused(tmp_path, text, message) -> None:
+    with pytest.raises(ConfigError, match=message):
+        load_config(_write(tmp_path, text))

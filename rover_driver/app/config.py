@@ -47,8 +47,16 @@ from rover_driver.control.double_loop import ControllerParams, HeadingMode
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import PaperAperiodic, Trajectory
 from rover_driver.errors import ConfigError, TrajectoryError
-from rover_driver.links.base import LINK_KINDS, LinkNeeds, LinkParams, params_class
+from rover_driver.links.base import (
+    LINK_KINDS,
+    POSE_LINK_KINDS,
+    SEPARATE_POSE_KINDS,
+    LinkNeeds,
+    LinkParams,
+    params_class,
+)
 from rover_driver.links.can import CanLinkParams
+from rover_driver.links.mavlink import MavlinkLinkParams, peer_connection
 from rover_driver.links.odrive import OdriveLinkParams
 from rover_driver.links.pose_gate import PoseGateParams
 from rover_driver.params import (
@@ -101,7 +109,17 @@ class TrajectorySectionParams:
 class LinkSectionParams:
     """The scalar keys of ``[link]``."""
 
-    kind: str = param("can", choices=tuple(LINK_KINDS), description="which transport")
+    kind: str = param(
+        "can",
+        choices=tuple(LINK_KINDS),
+        description="which transport (with pose_link: the one that takes the setpoints)",
+    )
+    pose_link: str = param(
+        "",
+        choices=("", *POSE_LINK_KINDS),
+        description="the link the pose comes from, beside kind (its [link.<pose_link>] "
+        "too); empty: kind's own pose",
+    )
     max_pose_speed_mps: float = param(
         20.0,
         unit="m/s",
@@ -163,17 +181,55 @@ class TrajectoryConfig:
 
 @dataclass(frozen=True)
 class LinkConfig:
-    """``[link]``: which transport, and its parameters from ``[link.<kind>]``."""
+    """``[link]``: which transport, and its parameters from ``[link.<kind>]``; with
+    ``pose_link``, the pose link's from ``[link.<pose_link>]`` (a split link)."""
 
     kind: str = "can"
     params: LinkParams = field(default_factory=CanLinkParams)
     options: LinkSectionParams = field(default_factory=LinkSectionParams)
+    pose_link: str = ""  # "": the pose comes from ``kind`` itself
+    pose_params: LinkParams | None = None
+
+    @property
+    def split(self) -> bool:
+        """The pose and the setpoints go over two different links."""
+        return bool(self.pose_link)
+
+    @property
+    def name(self) -> str:
+        """How messages name it: ``odrive``, or ``odrive, pose from mavlink``."""
+        return f"{self.kind}, pose from {self.pose_link}" if self.split else self.kind
+
+    @property
+    def pose_kind(self) -> str:
+        """The kind the pose comes from."""
+        return self.pose_link or self.kind
 
     def params_as(self, cls: type[T]) -> T:
         """The parameters as ``cls`` (the in-process simulator needs the CAN bus's)."""
         if not isinstance(self.params, cls):
             raise ConfigError(f"[link] kind = {self.kind!r}: needs [link.{self.kind}] as {cls}")
         return self.params
+
+    @property
+    def pose_link_params(self) -> LinkParams:
+        """The parameters of the link the pose comes from."""
+        return self.pose_params if self.pose_params is not None else self.params
+
+    def pose_params_as(self, cls: type[T]) -> T:
+        """The pose link's parameters as ``cls``."""
+        params = self.pose_link_params
+        if not isinstance(params, cls):
+            raise ConfigError(
+                f"[link] pose_link = {self.pose_kind!r}: needs [link.{self.pose_kind}] as {cls}"
+            )
+        return params
+
+    def all_params(self) -> list[tuple[str, LinkParams]]:
+        """(kind, parameters) of each link the config makes: the pose source first."""
+        if self.pose_params is not None:
+            return [(self.pose_link, self.pose_params), (self.kind, self.params)]
+        return [(self.kind, self.params)]
 
 
 @dataclass(frozen=True)
@@ -266,18 +322,29 @@ def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Confi
         selector="name",
         kinds=TRAJECTORY_KINDS,
     )
+    link_table = subtable(table, "link", source)
     link, link_params = _parse_kinds(
-        subtable(table, "link", source),
+        link_table,
         source,
         "link",
         options_cls=LinkSectionParams,
         selector="kind",
         kinds={kind: params_class(kind) for kind in LINK_KINDS},
     )
-    if sections["simulator"].in_process and isinstance(
-        link_params, CanLinkParams | OdriveLinkParams
-    ):
-        link_params = _in_process_bus(link_params)
+    pose_link = "" if link.pose_link == link.kind else link.pose_link  # (the same link)
+    pose_params: object = None
+    if pose_link:
+        pose_params = parse_section(
+            params_class(pose_link),
+            subtable(link_table, pose_link, source),
+            source,
+            f"link.{pose_link}",
+        )
+    if sections["simulator"].in_process:
+        link_params, pose_params = (
+            _in_process_bus(p) if isinstance(p, CanLinkParams | OdriveLinkParams) else p
+            for p in (link_params, pose_params)
+        )
     config = Config(
         trajectory=TrajectoryConfig(
             trajectory.name,
@@ -286,7 +353,7 @@ def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Confi
             trajectory.anchor,
             trajectory.workspace_m,
         ),
-        link=LinkConfig(link.kind, link_params, link),  # type: ignore[arg-type]
+        link=LinkConfig(link.kind, link_params, link, pose_link, pose_params),  # type: ignore[arg-type]
         source=source,
         base_dir=base_dir,
         **sections,
@@ -309,17 +376,17 @@ def check_combination(config: Config) -> None:
             f"{where}: [service] clock = 'lockstep' needs [simulator] in_process = true "
             "(simulated time only exists with the simulated rover in the same process)"
         )
+    if link.split and link.kind not in SEPARATE_POSE_KINDS:
+        raise ConfigError(
+            f"{where}: [link] pose_link = {link.pose_link!r} beside kind = {link.kind!r}: "
+            f"an autopilot drives on its own estimate's pose (feed the external pose to it "
+            f"instead); a separate pose source works with kind = "
+            + " or ".join(repr(k) for k in SEPARATE_POSE_KINDS)
+        )
     if sim.in_process:
-        if not (link.kind in IN_PROCESS_LINK_KINDS and link.params.in_process_bus):
-            raise ConfigError(
-                f"{where}: [simulator] in_process = true needs [link] kind = 'can' or 'odrive' "
-                f"with [link.{link.kind}] interface = 'virtual'; for MAVLink run `sim-bridge "
-                "mavlink` instead"
-            )
-        pose_rate_hz: float | None = sim.can.pose_rate_hz
-    else:
-        pose_rate_hz = link.params.expected_pose_rate_hz
+        _check_in_process(config)
     _check_vehicle_can_do_it(config)
+    pose_rate_hz = _pose_rate_hz(config)
     if pose_rate_hz is not None and service.clock == "realtime":
         shortest_s = 2.0 / pose_rate_hz
         if service.pose_timeout_s < shortest_s:
@@ -328,6 +395,51 @@ def check_combination(config: Config) -> None:
                 f"{shortest_s:g} (s), two pose periods at {pose_rate_hz:g} Hz, or every "
                 "late pose is a failsafe"
             )
+
+
+def _check_in_process(config: Config) -> None:
+    """The in-process simulated rover can play this link: the wheels on a virtual CAN bus;
+    a pose source on a virtual bus too, or on a MAVLink network connection it can be the
+    other end of (real time only: the MAVLink link receives on its own thread)."""
+    where, link = config.source, config.link
+    if not (link.kind in IN_PROCESS_LINK_KINDS and link.params.in_process_bus):
+        raise ConfigError(
+            f"{where}: [simulator] in_process = true needs [link] kind = 'can' or 'odrive' "
+            f"with [link.{link.kind}] interface = 'virtual'; for MAVLink run `sim-bridge "
+            "mavlink` instead"
+        )
+    if not link.split:
+        return
+    pose = link.pose_params
+    if isinstance(pose, MavlinkLinkParams):
+        if peer_connection(pose.connect) is None:
+            raise ConfigError(
+                f"{where}: [simulator] in_process = true with [link] pose_link = 'mavlink' "
+                f"needs [link.mavlink] connect on the network (udpin:/udpout:/tcp:/tcpin: "
+                f"HOST:PORT) for the simulated vehicle to answer, not {pose.connect!r}"
+            )
+        if config.service.clock == "lockstep":
+            raise ConfigError(
+                f"{where}: [service] clock = 'lockstep' with [link] pose_link = 'mavlink': "
+                "the MAVLink link receives on its own thread; use clock = 'realtime'"
+            )
+    elif pose is not None and not pose.in_process_bus:
+        raise ConfigError(
+            f"{where}: [simulator] in_process = true needs [link.{link.pose_link}] "
+            "interface = 'virtual' too (the simulated rover publishes its pose there)"
+        )
+
+
+def _pose_rate_hz(config: Config) -> float | None:
+    """The rate poses are expected at: the in-process simulated rover's, or the rate the
+    pose link asks the vehicle for (None: the vehicle's own)."""
+    sim, link = config.simulator, config.link
+    kind = link.pose_kind
+    if sim.in_process and kind == "can":
+        return sim.can.pose_rate_hz
+    if sim.in_process and kind == "odrive":
+        return sim.odrive.encoder_rate_hz
+    return link.pose_link_params.expected_pose_rate_hz
 
 
 def _in_process_bus(
@@ -344,10 +456,12 @@ def _in_process_bus(
 def vehicle_problem(config: Config) -> str:
     """Why no vehicle can ever answer on this config's link ("" when one can): a bus that
     only reaches this process with no simulated rover in it."""
-    link = config.link
-    if link.params.in_process_bus and not config.simulator.in_process:
+    if config.simulator.in_process:
+        return ""
+    virtual = [kind for kind, params in config.link.all_params() if params.in_process_bus]
+    if virtual:
         return (
-            f"{config.source}: [link.{link.kind}] is python-can's 'virtual' bus, which only "
+            f"{config.source}: [link.{virtual[0]}] is python-can's 'virtual' bus, which only "
             "reaches buses of this same process, and [simulator] in_process = false: nothing "
             "can answer. Set [simulator] in_process = true for the simulated rover in this "
             "process; for `sim-bridge can` in another process use a real bus or vcan0 "
@@ -378,9 +492,12 @@ def link_needs(config: Config) -> LinkNeeds:
 def check_link(config: Config) -> None:
     """The link's own protocol checks (bandwidth, the ranges its protocol carries) against
     what the service will ask of it; the first problem is a ConfigError."""
-    problems = config.link.params.problems(link_needs(config))
-    if problems:
-        raise ConfigError(f"{config.source}: {problems[0]}")
+    needs = link_needs(config)
+    for kind, params in config.link.all_params():
+        pose_only = kind == config.link.pose_link  # it carries no setpoint
+        problems = params.problems(LinkNeeds(0.0, 0.0) if pose_only else needs)
+        if problems:
+            raise ConfigError(f"{config.source}: {problems[0]}")
 
 
 def _parse_kinds(
@@ -419,6 +536,8 @@ def config_as_dict(config: Config) -> dict[str, Any]:
     data["base_dir"] = str(config.base_dir)
     data["trajectory"]["params_type"] = type(config.trajectory.params).__name__
     data["link"]["params_type"] = type(config.link.params).__name__
+    if config.link.pose_params is not None:
+        data["link"]["pose_params_type"] = type(config.link.pose_params).__name__
     return data
 
 

@@ -15,14 +15,16 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from sim_bridge.plant import SimulatedRover
 from sim_bridge.runner import RealTimeRunner
+from sim_bridge.split_node import SplitSimNode, rover_nodes
 
 from rover_driver.app.config import Config, check_link, checked_trajectory_of, config_as_dict
+from rover_driver.app.links import configured_link, link_setup
 from rover_driver.clock import Clock, LockStepClock, MonotonicClock
 from rover_driver.errors import RecordingError
-from rover_driver.links.base import LinkBase, LinkSetup, make_link
+from rover_driver.links.base import Link
 from rover_driver.links.can import CanLinkParams
+from rover_driver.links.mavlink import MavlinkLinkParams, peer_connection
 from rover_driver.links.odrive import OdriveLinkParams
 from rover_driver.links.pose_gate import PoseGate
 from rover_driver.recording import topics
@@ -44,7 +46,7 @@ class LockStepCanHooks:
     link takes the frames off the bus; after it the rover takes the setpoint and advances
     one period. No receive threads, no hand-offs: fast and deterministic."""
 
-    def __init__(self, node: CanSimNode | OdriveSimNode, link: LinkBase) -> None:
+    def __init__(self, node: CanSimNode | OdriveSimNode | SplitSimNode, link: Link) -> None:
         self.node = node
         self.link = link
 
@@ -67,28 +69,31 @@ class Stack:
     service: Service
     clock: Clock
     duration_s: float
-    node: CanSimNode | OdriveSimNode | None = None
+    node: CanSimNode | OdriveSimNode | SplitSimNode | None = None
     runner: RealTimeRunner | None = None
     log_path: Path | None = None
 
 
-def _in_process_node(config: Config) -> CanSimNode | OdriveSimNode:
+def _in_process_node(config: Config) -> CanSimNode | OdriveSimNode | SplitSimNode:
     """The simulated rover on the link's in-process bus: speaking the project's CAN
-    protocol, or as two ODrive axes."""
-    sim = config.simulator
-    rover = SimulatedRover(sim.plant, sim.start_pose())
-    if config.link.kind == "odrive":
-        from sim_bridge.odrive_node import OdriveSimNode  # noqa: PLC0415
-
-        axes = config.link.params_as(OdriveLinkParams)
-        return OdriveSimNode(rover, axes, axes, sim.odrive)
-    from sim_bridge.can_node import CanSimNode  # noqa: PLC0415
-
-    return CanSimNode(rover, config.link.params_as(CanLinkParams), sim.can)
+    protocol, or as two ODrive axes; with a pose source, its pose on that link too (the
+    project's pose frames on a virtual bus, or MAVLink as the other end of
+    ``[link.mavlink] connect``)."""
+    link = config.link
+    pose_params, pose_connect = None, ""
+    if isinstance(link.pose_params, MavlinkLinkParams):
+        pose_connect = peer_connection(link.pose_params.connect) or ""  # (config checked it)
+    elif isinstance(link.pose_params, CanLinkParams):
+        pose_params = link.pose_params
+    wheels = link.params
+    assert isinstance(wheels, CanLinkParams | OdriveLinkParams)  # (config checked it)
+    return rover_nodes(
+        config.simulator, link.kind, wheels, link.pose_link, pose_params, pose_connect
+    )
 
 
 def open_recorder(
-    config: Config, clock: Clock, link: LinkBase, live: Any = None
+    config: Config, clock: Clock, link: Link, live: Any = None
 ) -> McapRecorder | None:
     """The run's MCAP recorder per ``[recording]`` and the live view (None when neither is
     wanted), tapped into the link's wire traffic."""
@@ -106,17 +111,23 @@ def open_recorder(
         source=config.source,
         live=live,
     )  # raises RecordingError when the file cannot be created
-    wire = {direction: topics.wire_topic(link.kind, direction) for direction in ("rx", "tx")}
+    for part in link.parts:  # (a split link: each half on its own topics)
+        part.wire_tap = _wire_tap(recorder, part.kind)
+    return recorder
+
+
+def _wire_tap(recorder: McapRecorder, kind: str) -> Callable[[str, Any], None]:
+    """A link's wire tap into the log: ``/<kind>/rx`` and ``/<kind>/tx``."""
+    wire = {direction: topics.wire_topic(kind, direction) for direction in ("rx", "tx")}
 
     def tap(direction: str, record: Any) -> None:
         recorder.wire(wire[direction], record)
 
-    link.wire_tap = tap
-    return recorder
+    return tap
 
 
 def _recording(
-    config: Config, clock: Clock, link: LinkBase, recorder: Recorder | None, live: Any
+    config: Config, clock: Clock, link: Link, recorder: Recorder | None, live: Any
 ) -> tuple[Recorder | None, Path | None, Callable[[], str] | None]:
     """The run's recorder, where its log goes, and how to ask it what went wrong."""
     if recorder is not None:
@@ -152,16 +163,10 @@ def build_stack(
     check_link(config)
     lockstep = config.service.clock == "lockstep"
     clock: Clock = LockStepClock() if lockstep else MonotonicClock()
-    setup = LinkSetup(
-        clock=clock.now,
-        # the lock-step hooks drain the bus on the service's thread
-        receive="poll" if lockstep else "thread",
-        max_wheel_speed_radps=config.vehicle.max_wheel_speed_radps,
-        wheel_radius_m=config.vehicle.wheel_radius_m,
-        track_width_m=config.vehicle.track_width_m,
-    )
-    link = make_link(config.link.kind, config.link.params, setup)
-    link.pose_gate = PoseGate(config.link.options.gate())
+    # (lock-step: the hooks drain the bus on the service's thread)
+    setup = link_setup(config, clock.now, "poll" if lockstep else "thread")
+    link = configured_link(config, setup)
+    link.pose_part.pose_gate = PoseGate(config.link.options.gate())
     trajectory, duration_s = checked_trajectory_of(config)
     recorder, log_path, recording_problem = _recording(config, clock, link, recorder, live)
     node = runner = hooks = None

@@ -25,7 +25,7 @@ def run(args: argparse.Namespace) -> int:
     _, duration = checked_trajectory_of(config)
     simulator = " with the in-process simulated rover" if config.simulator.in_process else ""
     print(
-        f"{config.source}: OK — link {config.link.kind}{simulator}, trajectory "
+        f"{config.source}: OK — link {config.link.name}{simulator}, trajectory "
         f"{config.trajectory.name} ({duration:g} s, {config.trajectory.anchor}), controller "
         f"{config.controller.mode}, {config.service.rate_hz:g} Hz {config.service.clock}"
     )

@@ -1,6 +1,7 @@
 """``rover-driver link-check``: connect to the vehicle of a config and report what comes.
 
-Opens the ``[link]`` of the config (CAN or MAVLink), listens for ``--duration`` seconds and
+Opens the ``[link]`` of the config (CAN, MAVLink or ODrive; both halves of a split link),
+listens for ``--duration`` seconds and
 prints the vehicle's state, the stream rates it granted, how many poses arrived (and at
 what rate), the last pose, and every rejected frame or message by reason. It never sends a
 setpoint; it changes the vehicle's mode or arms it only when asked (``--guided``,
@@ -14,9 +15,9 @@ import math
 import time
 
 from rover_driver.app.config import check_link, load_config, vehicle_problem
+from rover_driver.app.links import configured_link, link_setup
 from rover_driver.cli.output import add_config_argument, config_path
 from rover_driver.errors import LinkError, UsageError
-from rover_driver.links.base import LinkSetup, make_link
 
 HELP = "connect to the configured vehicle, listen, and report poses, state and rejections"
 
@@ -47,14 +48,8 @@ def run(args: argparse.Namespace) -> int:
     problem = vehicle_problem(config)
     if problem:
         raise LinkError(problem)
-    vehicle = config.vehicle
-    setup = LinkSetup(
-        max_wheel_speed_radps=vehicle.max_wheel_speed_radps,
-        wheel_radius_m=vehicle.wheel_radius_m,
-        track_width_m=vehicle.track_width_m,
-    )
-    link = make_link(config.link.kind, config.link.params, setup)
-    print(f"link {config.link.kind}: {link.describe()}")
+    link = configured_link(config, link_setup(config))
+    print(f"link {link.kind}: {link.describe()}")
     with link:
         if args.guided or args.arm:  # the vehicle may still be booting: wait as run does
             link.wait_until_ready(config.service.ready_timeout_s)

@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
                 signal.signal(sig, handler)
     heading = (
         f"rover-driver run: {config.source}, trajectory {config.trajectory.name} "
-        f"({stack.duration_s:g} s), link {config.link.kind}, {config.service.rate_hz:g} Hz"
+        f"({stack.duration_s:g} s), link {config.link.name}, {config.service.rate_hz:g} Hz"
     )
     print_run_result(result, as_json=args.json, heading=heading, log_path=stack.log_path)
     return int(result.reason)

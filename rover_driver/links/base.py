@@ -20,7 +20,14 @@ frame or message off the wire), ``_handle`` (hand what it means to ``_deliver_po
 
 Link kinds are a literal registry (:data:`LINK_KINDS`, loaded lazily as python-can's
 ``BACKENDS``): kind → the module and class of its ``[link.<kind>]`` parameters (cheap to
-import: config validation never loads a transport library) and of its link.
+import: config validation never loads a transport library) and of its link, and which
+halves of a split link it can be (:class:`LinkKind`).
+
+A link has a role (:data:`LinkRole`): ``"full"`` (the pose and the setpoints: the vehicle
+is one box) or ``"pose"`` (only the pose, beside another link that takes the setpoints:
+:class:`~rover_driver.links.split.SplitLink`); a pose-only link sends no setpoint and no
+driver status, and does not judge the vehicle's obedience to setpoints it never sent. What
+the service and the assembly layer use of either is :class:`Link`.
 """
 
 from __future__ import annotations
@@ -47,30 +54,48 @@ T = TypeVar("T")
 Command = Twist | WheelSpeeds
 #: "thread": a receive thread per link; "poll": the caller drains the wire with poll()
 ReceiveMode = Literal["thread", "poll"]
+#: "full": pose and setpoints; "pose": only the pose, beside the link that takes setpoints
+LinkRole = Literal["full", "pose"]
 #: how long one blocking receive waits; bounds how long stopping a receive loop takes
 RECEIVE_POLL_S = 0.05
 
 
 @dataclass(frozen=True, slots=True)
 class LinkKind:
-    """One registry entry: ``module:Class`` of the kind's parameters and of its link."""
+    """One registry entry: ``module:Class`` of the kind's parameters and of its link, and
+    the halves of a split link it can be."""
 
     params: str
     link: str
+    #: it can be the pose source beside another link (``[link] pose_link``)
+    pose_only: bool = False
+    #: it can take setpoints while the pose comes from another link (motor controllers);
+    #: an autopilot that drives on its own estimate cannot
+    separate_pose: bool = False
 
 
 #: the literal registry of link kinds; a new kind is one line here and its two modules
 LINK_KINDS: dict[str, LinkKind] = {
-    "can": LinkKind("rover_driver.links.can:CanLinkParams", "rover_driver.links.can_link:CanLink"),
+    "can": LinkKind(
+        "rover_driver.links.can:CanLinkParams",
+        "rover_driver.links.can_link:CanLink",
+        pose_only=True,
+        separate_pose=True,
+    ),
     "mavlink": LinkKind(
         "rover_driver.links.mavlink:MavlinkLinkParams",
         "rover_driver.links.mavlink_link:MavlinkLink",
+        pose_only=True,
     ),
     "odrive": LinkKind(
         "rover_driver.links.odrive:OdriveLinkParams",
         "rover_driver.links.odrive_link:OdriveLink",
+        separate_pose=True,
     ),
 }
+#: the kinds that can be ``[link] pose_link``, and those that can take setpoints beside it
+POSE_LINK_KINDS = tuple(kind for kind, entry in LINK_KINDS.items() if entry.pose_only)
+SEPARATE_POSE_KINDS = tuple(kind for kind, entry in LINK_KINDS.items() if entry.separate_pose)
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,6 +138,7 @@ class LinkSetup:
     #: wheels (odometry); None: not given
     wheel_radius_m: float | None = None
     track_width_m: float | None = None
+    role: LinkRole = "full"
 
 
 def _load(target: str) -> Any:
@@ -259,6 +285,51 @@ class LinkHealth:
         return sum(self.rejected.values())
 
 
+class Link(Protocol):
+    """What the service and the assembly layer use of a link: one :class:`LinkBase`, or a
+    :class:`~rover_driver.links.split.SplitLink` of a pose source and the link that takes
+    the setpoints (see :class:`LinkBase` for each method)."""
+
+    @property
+    def kind(self) -> str: ...
+    @property
+    def command_type(self) -> type: ...
+    @property
+    def parts(self) -> tuple[LinkBase, ...]:
+        """The links on the wire (each with its own wire tap and topic)."""
+        ...
+
+    @property
+    def pose_part(self) -> LinkBase:
+        """The part the pose comes from (its pose gate checks every pose)."""
+        ...
+
+    def open(self) -> None: ...
+    def close(self) -> None: ...
+    def reopen(self) -> None: ...
+    def poll(self) -> int: ...
+    def latest_pose(self) -> PoseSample | None: ...
+    def wait_for_pose(self, newer_than_t: float, timeout_s: float) -> PoseSample: ...
+    def wait_for_new_pose(self, newer_than_t: float, until_monotonic_s: float) -> bool: ...
+    def send(self, command: Command) -> None: ...
+    def send_status(self, state: DriverState) -> None: ...
+    def describe(self) -> str: ...
+    def report(self) -> list[str]: ...
+    def problem(self) -> str: ...
+    def disobedience(self) -> str: ...
+    def readiness(self) -> str: ...
+    def wait_until_ready(self, timeout_s: float) -> None: ...
+    def finish(self) -> None: ...
+    def health(self) -> LinkHealth: ...
+    def __enter__(self) -> Self: ...
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None: ...
+
+
 class LinkBase:
     """Thread-safe pose slot, counters, health and the receive loop of every backend."""
 
@@ -285,6 +356,7 @@ class LinkBase:
     def __init__(self, setup: LinkSetup | None = None) -> None:
         setup = setup or LinkSetup()
         self._clock = setup.clock
+        self.role: LinkRole = setup.role
         self._receiver: ReceiveLoop[Any] = ReceiveLoop(
             self._receive,
             self._handle,
@@ -314,6 +386,14 @@ class LinkBase:
         self.pose_gate: PoseGate | None = None
 
     # --- the public, non-blocking surface ----------------------------------------------
+
+    @property
+    def parts(self) -> tuple[LinkBase, ...]:
+        return (self,)
+
+    @property
+    def pose_part(self) -> LinkBase:
+        return self
 
     def open(self) -> None:
         if self._is_open:
@@ -357,6 +437,8 @@ class LinkBase:
             return True
 
     def send(self, command: Command) -> None:
+        if self.role == "pose":
+            raise LinkError(f"{self.kind} link is the pose source only: it takes no setpoints")
         if not isinstance(command, self.command_type):
             raise LinkError(
                 f"{self.kind} link sends {self.command_type.__name__}, not {type(command).__name__}"
@@ -366,7 +448,7 @@ class LinkBase:
         self._send_command(command)
 
     def send_status(self, state: DriverState) -> None:
-        if self._is_open:
+        if self._is_open and self.role == "full":  # (a pose source is not driven)
             self._send_status(state)
 
     def describe(self) -> str:
@@ -445,6 +527,11 @@ class LinkBase:
         self._is_open = False
         self._receiver.stop()
         self._close()
+
+    def reopen(self) -> None:
+        """Close and open again (the service's reconnect); LinkError if opening fails."""
+        self.close()
+        self.open()
 
     def __enter__(self) -> Self:
         self.open()

@@ -7,6 +7,10 @@ at a time (:meth:`CanLink._handle`): each is checked with
 :class:`~rover_driver.links.can_codec.CounterCheck`, the two pose halves are paired, and the
 latest valid pose (with the vehicle's measurement time) goes to the slot; rejected frames
 are counted by reason. The control loop never waits on the bus.
+
+As the pose source beside another link (``role = "pose"``, e.g. wheels on ODrive on the same
+bus) it hears only the protocol's own ids, sends nothing, and its wheel feedback is not
+checked against setpoints (it sends none).
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from collections import deque
 from rover_driver.errors import ConfigError
 from rover_driver.links.base import Command, LinkSetup
 from rover_driver.links.can import CanLinkParams
-from rover_driver.links.can_bus_link import CanBusLink
+from rover_driver.links.can_bus_link import IMPERSONATION_HOLD_S, CanBusLink
 from rover_driver.links.can_codec import (
     DRIVER_FRAMES,
     MEAS_TIME_WRAP_US,
@@ -64,8 +68,6 @@ class _TimeUnwrapper:
 
 #: the vehicle's reports that mean it is not obeying (status flags, then states)
 _DISOBEYING_FLAGS = ("EmergencyStop", "MotorFault", "LocalisationLost")
-#: how long frames on the driver's own ids keep the link in ``impersonation``
-IMPERSONATION_HOLD_S = 1.0
 #: the window over which contested pose counters are counted
 _CONTEST_WINDOW_S = 1.0
 #: the feedback tolerance's part proportional to the setpoint
@@ -104,6 +106,7 @@ class CanLink(CanBusLink):
         #: local times of the latest contested pose counters, as many as the limit
         self._contested_s: deque[float] = deque(maxlen=self.params.contested_counters_per_s)
         self._vehicle_flags: tuple[int, tuple[str, ...]] | None = None  # (state, flags)
+        self._own_ids = frozenset(self.codec.frame_ids().values())
 
     # --- LinkBase ---------------------------------------------------------------------
 
@@ -179,6 +182,8 @@ class CanLink(CanBusLink):
         )
 
     def _handle(self, frame: CanFrame) -> None:
+        if self.role == "pose" and not self._is_own(frame):
+            return  # the bus is shared with the link that takes the setpoints: its frames
         self._count_received()
         if self.wire_tap is not None:
             self.wire_tap("rx", CanFrameRecord.of(frame))
@@ -217,6 +222,12 @@ class CanLink(CanBusLink):
         elif decoded.kind is FrameKind.VEHICLE_STATUS:
             self._take_status(signals)
 
+    def _is_own(self, frame: CanFrame) -> bool:
+        """A frame on one of the protocol's ids (or an error frame: the bus's own)."""
+        return frame.is_error_frame or (
+            not frame.is_extended_id and frame.arbitration_id in self._own_ids
+        )
+
     def _take_pose_half(
         self,
         position: tuple[int, float, float] | None = None,
@@ -248,7 +259,12 @@ class CanLink(CanBusLink):
 
     def _take_feedback(self, wheels: WheelSpeeds, now: float) -> None:
         """Wheel feedback against the setpoint: a contradiction that lasts
-        ``feedback_window_s`` means somebody else drives the wheels."""
+        ``feedback_window_s`` means somebody else drives the wheels (a pose source sends no
+        setpoint: its wheels are another link's business)."""
+        if self.role == "pose":
+            with self._lock:
+                self._feedback = wheels
+            return
         commanded = self._commanded
         tolerance = self.params.feedback_tolerance_radps
         contradicts = any(

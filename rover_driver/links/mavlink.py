@@ -47,6 +47,25 @@ def connection_problem(connect: str) -> str:
     return f"{connect!r} is not a connection pymavlink can open; expected {EXPECTED_FORMS}"
 
 
+#: the form the other end of a network connection uses (pymavlink's ``udp:`` listens)
+_PEER_FORMS = {
+    "udpin": "udpout",
+    "udp": "udpout",
+    "udpout": "udpin",
+    "tcp": "tcpin",
+    "tcpin": "tcp",
+}
+
+
+def peer_connection(connect: str) -> str | None:
+    """The connection string the other end of ``connect`` opens (``udpin:H:P`` →
+    ``udpout:H:P``, ``tcp:H:P`` → ``tcpin:H:P``, ...); None for a serial device or a
+    broadcast, which no simulated vehicle in this process can be the other end of."""
+    form, sep, rest = connect.partition(":")
+    peer = _PEER_FORMS.get(form) if sep else None
+    return None if peer is None or connection_problem(connect) else f"{peer}:{rest}"
+
+
 @dataclass(frozen=True, slots=True)
 class MavlinkLinkParams:
     """``[link.mavlink]``: where the vehicle is, who we are, what to ask of it."""

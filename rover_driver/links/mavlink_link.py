@@ -21,6 +21,11 @@ Any pymavlink connection string works (``udpin:127.0.0.1:14550``, ``udpout:...``
    A reopened link (after a reconnect) never changes the mode or arms: whether the vehicle
    still obeys is the obedience monitor's call.
 
+As the pose source beside another link (``role = "pose"``: an autopilot's EKF, or any
+ODOMETRY sender, while the wheels are driven elsewhere) it only listens: no GUIDED, no
+arming, no setpoints, no ``on_finish``, and the vehicle's mode is not an obedience
+question; a lost heartbeat is still a failsafe.
+
 At the end of a run :meth:`finish` applies ``on_finish`` (only while the vehicle is still
 in GUIDED: an operator who took it over keeps it): HOLD, then disarm once stopped.
 
@@ -174,7 +179,7 @@ class MavlinkLink(LinkBase):
             self._receiver.stop()
             self._close()
             raise
-        if not self._prepared_once and (p.set_guided or p.arm):
+        if self.role == "full" and not self._prepared_once and (p.set_guided or p.arm):
             self._readiness = "waiting for the vehicle's heartbeat to show GUIDED and armed"
             self._start_thread(self._prepare_loop, "mavlink prepare")
         self._prepared_once = True
@@ -240,8 +245,11 @@ class MavlinkLink(LinkBase):
     def _disobedience(self, now: float) -> str:
         """ArduPilot Rover follows SET_POSITION_TARGET_LOCAL_NED only in GUIDED and armed:
         an operator's mode switch (HOLD, MANUAL, RTL, ...) or a disarm, seen in its
-        HEARTBEAT, means it no longer obeys."""
+        HEARTBEAT, means it no longer obeys. A pose source (``role = "pose"``) is not
+        driven: its mode and arming are not the driver's business."""
         del now
+        if self.role == "pose":
+            return ""
         with self._events:
             heartbeat = self._heartbeat
         if heartbeat is None:
@@ -520,7 +528,7 @@ class MavlinkLink(LinkBase):
         vehicle is in GUIDED, i.e. still ours. Best effort: a failure is logged."""
         policy = self.params.on_finish
         mode = self.vehicle_mode()
-        if policy == "keep" or not self._is_open or mode is None:
+        if policy == "keep" or self.role == "pose" or not self._is_open or mode is None:
             return
         if mode[0] != "GUIDED":
             log.info("on_finish = %s: vehicle in %s, left as it is", policy, mode[0])

@@ -5,8 +5,9 @@ import time
 from pathlib import Path
 
 import pytest
-import rover_driver.app.stack
+import rover_driver.app.links
 from rover_driver.cli import main
+from rover_driver.links.base import POSE_LINK_KINDS, SEPARATE_POSE_KINDS
 from rover_driver.links.signing import load_signing_key
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -19,7 +20,7 @@ def no_link(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("a link was built although the config is bad")
 
-    monkeypatch.setattr(rover_driver.app.stack, "make_link", refuse)
+    monkeypatch.setattr(rover_driver.app.links, "make_link", refuse)
 
 
 @pytest.mark.parametrize(
@@ -57,6 +58,18 @@ def test_check_config_accepts_every_shipped_config(capsys) -> None:
     for path in sorted((ROOT / "configs").glob("*.toml")):
         assert main(["check-config", str(path)]) == 0
         assert capsys.readouterr().out.startswith(f"{path}: OK")
+
+
+def test_every_split_link_combination_ships_a_real_and_a_simulated_config(capsys) -> None:
+    # from the registry: each kind that can take setpoints beside another link's pose,
+    # with each kind that can be that pose link
+    combinations = [(k, p) for k in SEPARATE_POSE_KINDS for p in POSE_LINK_KINDS if p != k]
+    assert combinations == [("can", "mavlink"), ("odrive", "can"), ("odrive", "mavlink")]
+    for kind, pose in combinations:
+        for name in (f"{pose}-pose-{kind}.toml", f"sim-{pose}-pose-{kind}.toml"):
+            path = ROOT / "configs" / name
+            assert main(["check-config", str(path)]) == 0
+            assert f"OK — link {kind}, pose from {pose}" in capsys.readouterr().out
 
 
 def test_check_config_reports_a_bad_file(tmp_path: Path, capsys) -> None:

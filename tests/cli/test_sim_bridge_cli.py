@@ -85,3 +85,25 @@ def test_odrive_axes_run_in_real_time_for_a_bounded_duration(capsys) -> None:
     assert captured.out.startswith("simulated 0.2")
     assert "0 velocity setpoints" in captured.out and "axes left IDLE, right IDLE" in captured.out
     assert "no driver in another process can see this rover" in captured.err
+
+
+def test_odrive_axes_with_their_pose_as_can_frames_share_one_bus(capsys) -> None:
+    # the project's pose frames from [link.can] on the axes' bus: the pose node ignores
+    # the axes' heartbeats and encoder estimates (other ids), so it rejects none
+    argv = ["odrive", "--pose-link", "can", "--interface", "virtual", "--channel", "cli-split"]
+    assert main([*argv, "--duration", "0.2"]) == 0
+    out = capsys.readouterr().out
+    assert "axes left IDLE, right IDLE; pose node rejected none" in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "why"),
+    [
+        (["--pose-link", "mavlink", "--set", 'link.mavlink.connect="/dev/null"'], "is needed"),
+        (["--pose-link", "mavlink", "--pose-connect", "udpout:nowhere"], "needs HOST:PORT"),
+    ],
+)
+def test_a_mavlink_pose_needs_a_network_connection_to_send_to(capsys, argv, why) -> None:
+    base = ["odrive", "--interface", "virtual", "--channel", "cli-split-bad", "--duration", "0.1"]
+    assert main([*base, *argv]) == 2
+    assert why in capsys.readouterr().err

@@ -15,11 +15,15 @@ from pathlib import Path
 import can
 import cantools
 import pytest
-from sim_bridge.process import can_sim
+from rover_driver.app.config import checked_trajectory_of, load_config
+from rover_driver.app.simulation import SimulationSetup, simulate
+from rover_driver.tracking import summarize
+from sim_bridge.process import can_sim, free_udp_port
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = str(ROOT / "configs" / "can-remote.toml")
 ODRIVE = str(ROOT / "configs" / "sim-odrive.toml")
+SPLIT = str(ROOT / "configs" / "sim-mavlink-pose-odrive.toml")
 RUN_S = 4.0
 #: the paper's aperiodic reference against a rover that stays at the origin, for 4 s
 STANDING_STILL_RMS_M = 3.66
@@ -45,31 +49,29 @@ def _result(process: subprocess.Popen[str], timeout_s: float = 60.0) -> tuple[in
     return process.returncode, json.loads(out), err
 
 
+def _offline_rms_m(config: str) -> float:
+    """The RMS error of ``config``'s first RUN_S seconds in the offline simulation: exact
+    poses every period, no bus (the in-process runs track within 0.5 % of it)."""
+    loaded = load_config(config, [f"trajectory.duration_s={RUN_S}"])
+    trajectory, duration_s = checked_trajectory_of(loaded)
+    setup = SimulationSetup(trajectory, duration_s, 100.0, loaded.controller, loaded.vehicle)
+    return summarize(simulate(setup)).rms_error_m
+
+
 def test_the_driver_tracks_the_rover_of_another_process_as_it_does_in_one(tmp_path) -> None:
     with can_sim(tmp_path / "sim.log", "--config", CONFIG) as sim:
         code, apart, err = _result(_run(tmp_path, f'link.can.channel="{sim.url}"'))
     assert code == 0, err
-    # the same config with the simulated rover in the driver's process, on a virtual bus
-    code, together, err = _result(
-        _run(
-            tmp_path,
-            "simulator.in_process=true",
-            'link.can.interface="virtual"',
-            'link.can.channel="together"',
-        )
-    )
-    assert code == 0, err
-    for result in (apart, together):
-        assert result["exit_reason"] == "finished" and result["failsafes"] == 0
-    # two WebSocket hops cost tenths of a millisecond: the runs track alike — in real time
-    # on a shared machine, where the in-process rover also competes with the driver for the
-    # interpreter (measured: within 2 % when quiet, 16 % under load) — far better than a
-    # rover that stood still (RMS 3.66 m over these 4 s); no pose was stale while tracking
-    # (that is a failsafe, excluded above; the run's max pose age also counts the periods
-    # after the end, where this VM's stalls reached 0.24 s)
-    assert apart["rms_error_m"] == pytest.approx(together["rms_error_m"], rel=0.3)
+    assert apart["exit_reason"] == "finished" and apart["failsafes"] == 0
+    # two WebSocket hops cost tenths of a millisecond: the run tracks as the offline
+    # simulation does — in real time on a shared machine (measured: within 2 % when quiet,
+    # 16 % under load) — far better than a rover that stood still (RMS 3.66 m over these
+    # 4 s); no pose was stale while tracking (that is a failsafe, excluded above; the run's
+    # max pose age also counts the periods after the end, where this VM's stalls reached
+    # 0.24 s)
+    assert apart["rms_error_m"] == pytest.approx(_offline_rms_m(CONFIG), rel=0.3)
     assert apart["rms_error_m"] < STANDING_STILL_RMS_M / 2
-    assert apart["samples"] >= 0.95 * together["samples"]
+    assert apart["samples"] >= 0.95 * RUN_S * 100
 
 
 def test_python_can_and_cantools_read_the_rovers_frames_from_another_process(tmp_path) -> None:
@@ -114,11 +116,30 @@ def test_the_driver_tracks_odrive_axes_of_another_process_as_it_does_in_one(tmp_
         run = _run(tmp_path, *apart_sets, f'link.odrive.channel="{sim.url}"', config=ODRIVE)
         code, apart, err = _result(run)
     assert code == 0, err
-    code, together, err = _result(_run(tmp_path, config=ODRIVE))
-    assert code == 0, err
-    for result in (apart, together):
-        assert result["exit_reason"] == "finished" and result["failsafes"] == 0
-    assert apart["rms_error_m"] == pytest.approx(together["rms_error_m"], rel=0.3)
+    assert apart["exit_reason"] == "finished" and apart["failsafes"] == 0
+    assert apart["rms_error_m"] == pytest.approx(_offline_rms_m(ODRIVE), rel=0.3)
     assert apart["rms_error_m"] < STANDING_STILL_RMS_M / 2
     # the driver left both axes IDLE (zero velocity first), as the simulated ODrive reports
     assert "axes left IDLE, right IDLE" in (tmp_path / "sim.log").read_text()
+
+
+def test_the_pose_over_mavlink_and_the_odrive_axes_of_another_process(tmp_path) -> None:
+    # one sim-bridge process plays the whole split rover: its ODrive axes on the served
+    # bus, its ArduPilot-like pose stream sent over UDP to the driver's port
+    port = free_udp_port()
+    connect = f'link.mavlink.connect="udpin:127.0.0.1:{port}"'
+    sim_args = ["--config", SPLIT, "--set", connect]
+    with can_sim(tmp_path / "sim.log", *sim_args, kind="odrive") as sim:
+        apart_sets = [
+            connect,
+            "simulator.in_process=false",
+            'link.odrive.interface="remote"',
+            f'link.odrive.channel="{sim.url}"',
+        ]
+        code, apart, err = _result(_run(tmp_path, *apart_sets, config=SPLIT))
+    assert code == 0, err
+    assert apart["exit_reason"] == "finished" and apart["failsafes"] == 0
+    assert apart["rms_error_m"] == pytest.approx(_offline_rms_m(SPLIT), rel=0.3)
+    summary = (tmp_path / "sim.log").read_text()
+    assert "axes left IDLE, right IDLE" in summary
+    assert "pose vehicle: 0 bad messages, 0 setpoints ignored" in summary

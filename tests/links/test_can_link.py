@@ -6,6 +6,7 @@ test that does not.
 """
 
 import math
+import time
 from collections.abc import Iterator
 from dataclasses import replace
 
@@ -374,3 +375,35 @@ def test_a_pose_frame_that_sat_in_a_queue_carries_its_delay_from_measure_time() 
     # the measurement time on the local clock: received less the delay, on a 25 ms grid
     measured = [s.measured_s - samples[0].measured_s for s in samples]
     assert measured == pytest.approx([0.0, 0.025, 0.050, 0.075, 0.100], abs=1e-4)
+
+
+def test_as_the_pose_link_it_hears_only_its_ids_sends_nothing_and_judges_no_feedback(
+    bus_params: CanLinkParams, raw_bus
+) -> None:
+    # wheels on ODrive share the bus: their heartbeat (node 0, 0x001) is not this link's
+    # to count; the pose node's wheels turn at 5 rad/s while this link commanded nothing,
+    # which for the link that drives them would be someone else driving (impersonation)
+    params = replace(bus_params, feedback_window_s=0.01)
+    rover = SimulatedRover(PlantParams(), Pose2D(1.0, 2.0, 3.0, 0.5))
+    rover.command(WheelSpeeds(5.0, 5.0))
+    rover.advance(0.5)
+    with (
+        CanLink(params, LinkSetup(role="pose")) as link,
+        CanSimNode(rover, params, drives_plant=False) as node,
+    ):
+        for _ in range(3):
+            raw_bus.send(can.Message(arbitration_id=0x001, data=bytes(8), is_extended_id=False))
+            node.publish_feedback()
+            node.publish_pose()
+        link.wait_for_pose(-math.inf, TIMEOUT_S)
+        link.send_status(DriverState.TRACKING)
+        with pytest.raises(LinkError, match="pose source only"):
+            link.send(WheelSpeeds(0.0, 0.0))
+        deadline = time.monotonic() + TIMEOUT_S
+        while link.latest_wheel_feedback() is None or link.health().frames_received < 9:
+            assert time.monotonic() < deadline, link.health()
+            time.sleep(0.01)
+        health = link.health()
+        assert health.frames_received == 9 and health.frames_rejected == 0  # 3 × 3 own
+        assert health.frames_sent == 0 and link.disobedience() == ""
+        assert link.latest_wheel_feedback().left == pytest.approx(5.0, abs=0.05)

@@ -14,7 +14,7 @@ from rover_driver.links.mavlink import MavlinkLinkParams
 from rover_driver.links.mavlink_adapter import ROVER_MODES, MavlinkConnection, mavlink
 from rover_driver.links.mavlink_link import MavlinkLink
 from rover_driver.links.pose_gate import PoseGate
-from rover_driver.types import Twist, WheelSpeeds
+from rover_driver.types import Pose2D, Twist, WheelSpeeds
 from sim_bridge.config import MavlinkVehicleParams
 from sim_bridge.mavlink_node import MavlinkSimVehicle
 from sim_bridge.plant import SimulatedRover
@@ -358,3 +358,29 @@ def test_only_the_configured_pose_source_makes_poses(pose_source: str) -> None:
     expected = (1.02, 1.0, 2.0, 0.5) if pose_source == "odometry" else (1.0, 5.0, 6.0, 0.25)
     assert (pose.t, pose.x, pose.y, pose.theta) == pytest.approx(expected, abs=1e-6)
     assert link.health().poses_received == 1
+
+
+def test_as_the_pose_link_it_never_asks_for_guided_or_arming_nor_judges_the_mode() -> None:
+    # an autopilot that only localises (the wheels on ODrive): in MANUAL and disarmed it is
+    # ready and obeying; set_guided / arm / on_finish do not apply; its estimate streams
+    port = free_udp_port()
+    rover = SimulatedRover(start=Pose2D(0.0, 1.5, -2.0, 0.5))
+    vehicle = MavlinkSimVehicle(
+        rover,
+        f"udpout:127.0.0.1:{port}",
+        MavlinkVehicleParams(boot_time_s=0.0, initial_mode="MANUAL"),
+        drives_plant=False,
+    )
+    params = _params(port, set_guided=True, arm=True, on_finish="disarm", pose_rate_hz=25)
+    setup = LinkSetup(role="pose")
+    with vehicle, RealTimeRunner(vehicle, step_s=0.002), MavlinkLink(params, setup) as link:
+        pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
+        assert (pose.x, pose.y, pose.theta) == pytest.approx((1.5, -2.0, 0.5), abs=1e-6)
+        assert link.readiness() == "" and link.disobedience() == ""
+        assert link.vehicle_mode() == ("MANUAL", False)
+        assert link.stream_rates()["LOCAL_POSITION_NED"] == 25.0
+        link.finish()
+        time.sleep(0.3)  # a mode change or arming would have been acknowledged by now
+        assert (vehicle.mode, vehicle.armed) == (ROVER_MODES["MANUAL"], False)
+        assert vehicle.setpoints_received == 0
+        assert link.problem() == ""
