@@ -3,7 +3,8 @@
 The paper's aperiodic case (20 s at 100 Hz) on the shipped simulated configs, whose
 vehicle and plant are the same (r = 0.10 m, b = 0.50 m, 2 m/s, 3 rad/s, ideal wheels): the
 project's CAN protocol alone, ODrive axes alone (their odometry as the pose), the project's
-CAN pose frames beside ODrive wheels on one bus — in lock-step and in real time — and the
+CAN pose frames beside ODrive wheels and the ODrive axes' odometry beside the project's CAN
+wheels, each on one bus — in lock-step and in real time — and the
 pose over MAVLink (an ArduPilot-like estimator's 40 Hz LOCAL_POSITION_NED + ATTITUDE, or
 ODOMETRY, over UDP on 127.0.0.1) beside ODrive wheels or the project's CAN wheel frames, in
 real time (the MAVLink link receives on its own thread). ``--quick``: the lock-step cases.
@@ -28,9 +29,11 @@ CASES = (
     ("CAN alone", "sim-can.toml", "lockstep"),
     ("ODrive alone (odometry)", "sim-odrive.toml", "lockstep"),
     ("CAN pose + ODrive wheels", "sim-can-pose-odrive.toml", "lockstep"),
+    ("ODrive pose (odometry) + CAN wheels", "sim-odrive-pose-can.toml", "lockstep"),
     ("CAN alone", "sim-can.toml", "realtime"),
     ("ODrive alone (odometry)", "sim-odrive.toml", "realtime"),
     ("CAN pose + ODrive wheels", "sim-can-pose-odrive.toml", "realtime"),
+    ("ODrive pose (odometry) + CAN wheels", "sim-odrive-pose-can.toml", "realtime"),
     ("MAVLink pose + ODrive wheels", "sim-mavlink-pose-odrive.toml", "realtime"),
     ("MAVLink pose + CAN wheels", "sim-mavlink-pose-can.toml", "realtime"),
 )

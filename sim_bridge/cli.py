@@ -134,8 +134,9 @@ def _bus_node_arguments(command: argparse.ArgumentParser, kind: str) -> None:
         "--pose-link",
         choices=SIM_POSE_LINKS,
         help="also publish the rover's pose on this link, as the driver's split link takes "
-        "it ([link] pose_link): 'can' (the project's pose frames, [link.can]) or 'mavlink' "
-        "(an autopilot's estimate); default: the config's [link] pose_link",
+        "it ([link] pose_link): 'can' (the project's pose frames, [link.can]), 'odrive' (two "
+        "axes' encoder estimates, [link.odrive]) or 'mavlink' (an autopilot's estimate); "
+        "default: the config's [link] pose_link",
     )
     command.add_argument(
         "--pose-connect",
@@ -172,7 +173,7 @@ def run_can(args: argparse.Namespace) -> int:
     config = load_sim_config(args.config, args.set)
     pose_link = config.pose_link if args.pose_link is None else args.pose_link
     pose_link = "" if pose_link == kind else pose_link
-    buses = [kind] + (["can"] if pose_link == "can" else [])
+    buses = [kind] + ([pose_link] if pose_link in ("can", "odrive") else [])
     overrides = list(args.set)
     for bus in buses:  # --interface, --channel, --bitrate: every CAN bus of the rover
         for key in ("interface", "channel"):
@@ -185,7 +186,11 @@ def run_can(args: argparse.Namespace) -> int:
     bus_params: CanLinkParams | OdriveLinkParams = (
         config.odrive if kind == "odrive" else config.can_bus
     )
-    pose_bus = config.can_bus if pose_link == "can" else None
+    pose_bus: CanLinkParams | OdriveLinkParams | None = None
+    if pose_link == "can":
+        pose_bus = config.can_bus
+    elif pose_link == "odrive":
+        pose_bus = config.odrive
     served: contextlib.AbstractContextManager[object] = contextlib.nullcontext()
     if args.serve_remote is not None:
         from rover_driver.links.can_server import CanServer  # noqa: PLC0415
@@ -255,7 +260,7 @@ def _summary(node: CanSimNode | OdriveSimNode | SplitSimNode) -> str:
         )
     if isinstance(node, SplitSimNode):
         pose = node.pose
-        if isinstance(pose, CanSimNode):
+        if isinstance(pose, CanSimNode | OdriveSimNode):
             line += f"; pose node rejected {dict(pose.rejected) or 'none'}"
         else:
             line += (

@@ -240,7 +240,7 @@ class SimulatorParams:
 
 
 #: where the simulated rover can publish its pose besides its wheels' link ([link] pose_link)
-SIM_POSE_LINKS = ("", "can", "mavlink")
+SIM_POSE_LINKS = ("", "can", "mavlink", "odrive")
 
 
 @dataclass(frozen=True)

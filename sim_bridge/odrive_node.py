@@ -82,10 +82,14 @@ class OdriveSimNode(BusNode):
         axes: OdriveLinkParams | None = None,
         params: OdriveNodeParams | None = None,
         *,
+        drives_plant: bool = True,
         plant_lock: threading.RLock | None = None,
     ) -> None:
         super().__init__(bus_params or CanLinkParams())
         self.rover = rover
+        #: False: only the rover's pose source (its encoders, while another node drives the
+        #: wheels): the plant is left to that node
+        self.drives_plant = drives_plant
         self.axes_params = a = axes or OdriveLinkParams()
         self.params = params or OdriveNodeParams()
         self.codec = OdriveCodec(a.dbc_version)
@@ -111,7 +115,10 @@ class OdriveSimNode(BusNode):
     # --- time steps (called by a runner) ----------------------------------------------
 
     def advance(self, dt: float) -> None:
-        """The watchdogs, the velocity ramps, then the plant by ``dt``."""
+        """The watchdogs, the velocity ramps, then the plant by ``dt`` (a pose source only:
+        nothing, the node that drives the plant advances it)."""
+        if not self.drives_plant:
+            return
         with self._lock:
             t = self.rover.state.t
             timeout_s = self.params.watchdog_timeout_s

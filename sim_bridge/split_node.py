@@ -3,7 +3,8 @@
 The driver's split link (``[link] pose_link``) takes the pose from one link and sends the
 setpoints to another; :class:`SplitSimNode` is the rover at the far end: the wheels' node
 (two ODrive axes, or the project's CAN node) drives the one plant, and the pose node — the
-project's CAN pose frames, or a MAVLink autopilot streaming its estimate — publishes that
+project's CAN pose frames, two ODrive axes' encoder estimates, or a MAVLink autopilot
+streaming its estimate — publishes that
 plant's pose without moving it (``drives_plant = False``). Both share one lock around the
 plant. A runner drives it like any node: :meth:`advance` (the wheels' node moves the plant,
 the pose node's clock follows), :meth:`publish_due` (both).
@@ -33,13 +34,20 @@ class SplitSimNode:
     """The rover's wheels on ``wheels`` (it moves the plant) and its pose on ``pose``."""
 
     def __init__(
-        self, wheels: CanSimNode | OdriveSimNode, pose: CanSimNode | MavlinkSimVehicle
+        self,
+        wheels: CanSimNode | OdriveSimNode,
+        pose: CanSimNode | OdriveSimNode | MavlinkSimVehicle,
     ) -> None:
+        from sim_bridge.can_node import CanSimNode  # noqa: PLC0415 - (loaded with the nodes)
+        from sim_bridge.odrive_node import OdriveSimNode  # noqa: PLC0415
+
         if pose.rover is not wheels.rover:
             raise ValueError("the wheels and the pose of one rover need one plant")
         self.wheels = wheels
         self.pose = pose
         self.rover = wheels.rover
+        #: the pose node is on a CAN bus (polled in lock-step), not a MAVLink vehicle
+        self._pose_bus = pose if isinstance(pose, CanSimNode | OdriveSimNode) else None
 
     @property
     def setpoints_received(self) -> int:
@@ -59,10 +67,8 @@ class SplitSimNode:
             raise
 
     def _open_pose(self, poll: bool) -> None:
-        from sim_bridge.can_node import CanSimNode  # noqa: PLC0415
-
-        if isinstance(self.pose, CanSimNode):
-            self.pose.open(poll=poll)
+        if self._pose_bus is not None:
+            self._pose_bus.open(poll=poll)
         else:
             self.pose.open()
 
@@ -80,9 +86,7 @@ class SplitSimNode:
         self.close()
 
     def poll(self) -> int:
-        from sim_bridge.can_node import CanSimNode  # noqa: PLC0415
-
-        pose = self.pose.poll() if isinstance(self.pose, CanSimNode) else 0
+        pose = self._pose_bus.poll() if self._pose_bus is not None else 0
         return self.wheels.poll() + pose
 
     def advance(self, dt: float) -> None:
@@ -93,11 +97,9 @@ class SplitSimNode:
     def publish_due(self, poses: bool = True) -> None:
         """What both nodes have due (``poses=False``: all but the pose, which a lock-step
         run publishes itself once a period; the wheels' encoder estimates are not it)."""
-        from sim_bridge.can_node import CanSimNode  # noqa: PLC0415
-
         self.wheels.publish_due()
-        if isinstance(self.pose, CanSimNode):
-            self.pose.publish_due(poses=poses)
+        if self._pose_bus is not None:
+            self._pose_bus.publish_due(poses=poses)
         else:
             self.pose.publish_due()
 
@@ -112,13 +114,14 @@ def rover_nodes(
     wheels_kind: str,
     wheels_params: CanLinkParams | OdriveLinkParams,
     pose_kind: str = "",
-    pose_params: CanLinkParams | None = None,
+    pose_params: CanLinkParams | OdriveLinkParams | None = None,
     pose_connect: str = "",
 ) -> CanSimNode | OdriveSimNode | SplitSimNode:
     """The simulated rover of ``sim``: its wheels as ``wheels_kind`` ("can": the project's
     protocol, "odrive": two axes) on ``wheels_params``' bus and, with ``pose_kind``, its
-    pose on another link as well ("can": the project's pose frames on ``pose_params``' bus;
-    "mavlink": an autopilot's estimate on ``pose_connect``)."""
+    pose on another link as well ("can": the project's pose frames, "odrive": two axes'
+    encoder estimates, each on ``pose_params``' bus; "mavlink": an autopilot's estimate on
+    ``pose_connect``)."""
     from sim_bridge.can_node import CanSimNode  # noqa: PLC0415 - loads python-can
     from sim_bridge.odrive_node import OdriveSimNode  # noqa: PLC0415
 
@@ -133,12 +136,16 @@ def rover_nodes(
         wheels = CanSimNode(rover, wheels_params, sim.can, plant_lock=lock)
     if not pose_kind:
         return wheels
-    pose: CanSimNode | MavlinkSimVehicle
+    pose: CanSimNode | OdriveSimNode | MavlinkSimVehicle
     if pose_kind == "mavlink":
         from sim_bridge.mavlink_node import MavlinkSimVehicle  # noqa: PLC0415 - pymavlink
 
         pose = MavlinkSimVehicle(
             rover, pose_connect, sim.mavlink, drives_plant=False, plant_lock=lock
+        )
+    elif isinstance(pose_params, OdriveLinkParams):
+        pose = OdriveSimNode(
+            rover, pose_params, pose_params, sim.odrive, drives_plant=False, plant_lock=lock
         )
     else:
         pose = CanSimNode(rover, pose_params, sim.can, drives_plant=False, plant_lock=lock)

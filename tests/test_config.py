@@ -258,8 +258,8 @@ def test_a_pose_link_of_the_wheels_own_kind_is_the_link_itself(tmp_path: Path) -
             r"estimate's pose .* kind = 'can' or 'odrive'",
         ),
         (
-            '[link]\nkind = "can"\npose_link = "odrive"\n',
-            r"\[link\] pose_link = 'odrive': must be one of '', 'can', 'mavlink'",
+            '[link]\nkind = "can"\npose_link = "serial"\n',
+            r"\[link\] pose_link = 'serial': must be one of '', 'can', 'mavlink', 'odrive'",
         ),
         (
             '[link]\nkind = "odrive"\npose_link = "mavlink"\n[link.mavlink]\nconnect = '

@@ -1,6 +1,7 @@
 """The link a config asks for: one link of ``[link] kind``, or, with ``[link] pose_link``,
 a :class:`~rover_driver.links.split.SplitLink` of the pose source (``role = "pose"``) and
-the link that takes the setpoints. ``run``, ``demo`` and ``link-check`` make it here."""
+the link that takes the setpoints (``role = "wheels"``). ``run``, ``demo`` and
+``link-check`` make it here."""
 
 from __future__ import annotations
 
@@ -33,8 +34,11 @@ def link_setup(
 def configured_link(config: Config, setup: LinkSetup) -> Link:
     """The link of ``config`` (not yet open)."""
     section = config.link
-    actuator = make_link(section.kind, section.params, setup)
     if section.pose_params is None:
-        return actuator
+        return make_link(section.kind, section.params, setup)
     pose_setup = dataclasses.replace(setup, role="pose")
-    return SplitLink(make_link(section.pose_link, section.pose_params, pose_setup), actuator)
+    wheels_setup = dataclasses.replace(setup, role="wheels")
+    return SplitLink(
+        make_link(section.pose_link, section.pose_params, pose_setup),
+        make_link(section.kind, section.params, wheels_setup),
+    )

@@ -76,14 +76,14 @@ class Stack:
 
 def _in_process_node(config: Config) -> CanSimNode | OdriveSimNode | SplitSimNode:
     """The simulated rover on the link's in-process bus: speaking the project's CAN
-    protocol, or as two ODrive axes; with a pose source, its pose on that link too (the
-    project's pose frames on a virtual bus, or MAVLink as the other end of
-    ``[link.mavlink] connect``)."""
+    protocol, or as two ODrive axes; with a pose link, its pose on that link too (the
+    project's pose frames or two axes' encoder estimates on a virtual bus, or MAVLink as the
+    other end of ``[link.mavlink] connect``)."""
     link = config.link
     pose_params, pose_connect = None, ""
     if isinstance(link.pose_params, MavlinkLinkParams):
         pose_connect = peer_connection(link.pose_params.connect) or ""  # (config checked it)
-    elif isinstance(link.pose_params, CanLinkParams):
+    elif isinstance(link.pose_params, CanLinkParams | OdriveLinkParams):
         pose_params = link.pose_params
     wheels = link.params
     assert isinstance(wheels, CanLinkParams | OdriveLinkParams)  # (config checked it)

@@ -24,9 +24,11 @@ import: config validation never loads a transport library) and of its link, and 
 halves of a split link it can be (:class:`LinkKind`).
 
 A link has a role (:data:`LinkRole`): ``"full"`` (the pose and the setpoints: the vehicle
-is one box) or ``"pose"`` (only the pose, beside another link that takes the setpoints:
-:class:`~rover_driver.links.split.SplitLink`); a pose-only link sends no setpoint and no
-driver status, and does not judge the vehicle's obedience to setpoints it never sent. What
+is one box), or one half of a :class:`~rover_driver.links.split.SplitLink`: ``"pose"``
+(only the pose; it sends no setpoint and no driver status, and does not judge the
+vehicle's obedience to setpoints it never sent) or ``"wheels"`` (the setpoints; its own
+pose, if any, is not used). Either half may share a bus with the other: it hears only its
+own ids. What
 the service and the assembly layer use of either is :class:`Link`.
 """
 
@@ -54,8 +56,9 @@ T = TypeVar("T")
 Command = Twist | WheelSpeeds
 #: "thread": a receive thread per link; "poll": the caller drains the wire with poll()
 ReceiveMode = Literal["thread", "poll"]
-#: "full": pose and setpoints; "pose": only the pose, beside the link that takes setpoints
-LinkRole = Literal["full", "pose"]
+#: "full": pose and setpoints; a split link's halves: "pose" (only the pose), "wheels" (the
+#: setpoints, beside the pose link)
+LinkRole = Literal["full", "pose", "wheels"]
 #: how long one blocking receive waits; bounds how long stopping a receive loop takes
 RECEIVE_POLL_S = 0.05
 
@@ -90,6 +93,7 @@ LINK_KINDS: dict[str, LinkKind] = {
     "odrive": LinkKind(
         "rover_driver.links.odrive:OdriveLinkParams",
         "rover_driver.links.odrive_link:OdriveLink",
+        pose_only=True,
         separate_pose=True,
     ),
 }
@@ -448,7 +452,7 @@ class LinkBase:
         self._send_command(command)
 
     def send_status(self, state: DriverState) -> None:
-        if self._is_open and self.role == "full":  # (a pose source is not driven)
+        if self._is_open and self.role != "pose":  # (a pose source is not driven)
             self._send_status(state)
 
     def describe(self) -> str:

@@ -8,9 +8,9 @@ at a time (:meth:`CanLink._handle`): each is checked with
 latest valid pose (with the vehicle's measurement time) goes to the slot; rejected frames
 are counted by reason. The control loop never waits on the bus.
 
-As the pose source beside another link (``role = "pose"``, e.g. wheels on ODrive on the same
-bus) it hears only the protocol's own ids, sends nothing, and its wheel feedback is not
-checked against setpoints (it sends none).
+As a half of a split link it hears only the protocol's own ids (the other half may share the
+bus: ODrive axes, say). As the pose source (``role = "pose"``) it sends nothing, and its
+wheel feedback is not checked against setpoints (it sends none).
 """
 
 from __future__ import annotations
@@ -182,8 +182,8 @@ class CanLink(CanBusLink):
         )
 
     def _handle(self, frame: CanFrame) -> None:
-        if self.role == "pose" and not self._is_own(frame):
-            return  # the bus is shared with the link that takes the setpoints: its frames
+        if self.role != "full" and not self._is_own(frame):
+            return  # a split link's other half may share the bus: its frames are not ours
         self._count_received()
         if self.wire_tap is not None:
             self.wire_tap("rx", CanFrameRecord.of(frame))

@@ -179,7 +179,7 @@ class MavlinkLink(LinkBase):
             self._receiver.stop()
             self._close()
             raise
-        if self.role == "full" and not self._prepared_once and (p.set_guided or p.arm):
+        if self.role != "pose" and not self._prepared_once and (p.set_guided or p.arm):
             self._readiness = "waiting for the vehicle's heartbeat to show GUIDED and armed"
             self._start_thread(self._prepare_loop, "mavlink prepare")
         self._prepared_once = True

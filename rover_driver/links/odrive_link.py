@@ -13,9 +13,15 @@ loop, each step confirmed by the axis's heartbeat and repeated after
 an error (ODrive's own names: ``WATCHDOG_TIMER_EXPIRED``, ``DRV_FAULT``, ...) or leaves
 closed-loop control makes the vehicle "not obeying" (the service stops the run), as does
 a command to the axes that the link did not send (another node driving them: impersonation,
-for ``IMPERSONATION_HOLD_S`` after the last one); a heartbeat older than ``heartbeat_timeout_s`` makes the link unhealthy (failsafe). At the
-end (:meth:`OdriveLink.finish`) both axes get zero velocity, and IDLE once their encoders
-say the wheels stopped (or after ``finish_timeout_s``).
+for ``IMPERSONATION_HOLD_S`` after the last one); a heartbeat older than
+``heartbeat_timeout_s`` makes the link unhealthy (failsafe). At the end
+(:meth:`OdriveLink.finish`) both axes get zero velocity, and IDLE once their encoders say
+the wheels stopped (or after ``finish_timeout_s``).
+
+As the pose link beside another that takes the setpoints (``role = "pose"``: the axes'
+encoders as the pose while another controller drives them) it only listens: no start-up,
+no setpoint, no IDLE at the end; an axis error or a lost heartbeat is a problem (its
+encoder estimates are the pose), commands from other nodes are not its business.
 """
 
 from __future__ import annotations
@@ -154,6 +160,12 @@ class OdriveLink(CanBusLink):
 
     def _readiness_now(self) -> str:
         now = self._clock()
+        if self.role == "pose":  # another controller drives the axes: no start-up of ours
+            return "; ".join(
+                f"{axis.label()}: no heartbeat yet"
+                for axis in self._axes.values()
+                if axis.heartbeat_s is None
+            )
         waiting = [reason for axis in self._axes.values() if (reason := self._start_up(axis, now))]
         return "; ".join(waiting)
 
@@ -167,26 +179,40 @@ class OdriveLink(CanBusLink):
             age_s = now - heartbeat_s
             if age_s > self.params.heartbeat_timeout_s:
                 lost.append(f"{axis.label()}: heartbeat lost ({age_s:.1f} s old)")
+        if self.role == "pose":  # an axis in error may not report its encoder truly
+            lost += self._axis_errors()
         return "; ".join(lost)
 
+    def _axis_errors(self) -> list[str]:
+        """Each axis's active errors by ODrive's names."""
+        reasons = []
+        for axis in self._axes.values():
+            with self._lock:
+                error = axis.error
+            if error:
+                reasons.append(f"{axis.label()}: {', '.join(self.codec.error_names(error))}")
+        return reasons
+
     def _disobedience(self, now: float) -> str:
+        if self.role == "pose":
+            return ""  # the axes are not driven by this link: their state is not its call
         reasons = []
         with self._lock:
             impersonated = self._impersonated
         if impersonated is not None and now - impersonated[0] < IMPERSONATION_HOLD_S:
             reasons.append(f"impersonation: another node sent {impersonated[1]}")
+        reasons += self._axis_errors()
         for axis in self._axes.values():
             with self._lock:
                 error, state, ready_once = axis.error, axis.state, axis.ready_once
-            if error:
-                reasons.append(f"{axis.label()}: {', '.join(self.codec.error_names(error))}")
-            elif ready_once and state != AXIS_STATE_CLOSED_LOOP_CONTROL:
+            if not error and ready_once and state != AXIS_STATE_CLOSED_LOOP_CONTROL:
                 reasons.append(f"{axis.label()}: left closed loop ({self.codec.state_name(state)})")
         return "; ".join(reasons)
 
     def finish(self) -> None:
-        """Zero velocity, then IDLE once the wheels stopped (bounded; never raises)."""
-        if self._bus is None:
+        """Zero velocity, then IDLE once the wheels stopped (bounded; never raises); a pose
+        link leaves the axes to whoever drives them."""
+        if self._bus is None or self.role == "pose":
             return
         try:
             for axis in self._axes.values():
@@ -303,6 +329,8 @@ class OdriveLink(CanBusLink):
             return
         axis = self._axes[decoded.node_id]
         if decoded.command not in FROM_ODRIVE:  # a command to our axes that we did not send
+            if self.role == "pose":
+                return  # (the controller that drives them)
             self._reject("impersonation")
             with self._lock:
                 self._impersonated = (self._clock(), f"{decoded.command.value} to {axis.label()}")

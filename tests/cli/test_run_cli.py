@@ -64,7 +64,12 @@ def test_every_split_link_combination_ships_a_real_and_a_simulated_config(capsys
     # from the registry: each kind that can take setpoints beside another link's pose,
     # with each kind that can be that pose link
     combinations = [(k, p) for k in SEPARATE_POSE_KINDS for p in POSE_LINK_KINDS if p != k]
-    assert combinations == [("can", "mavlink"), ("odrive", "can"), ("odrive", "mavlink")]
+    assert combinations == [
+        ("can", "mavlink"),
+        ("can", "odrive"),
+        ("odrive", "can"),
+        ("odrive", "mavlink"),
+    ]
     for kind, pose in combinations:
         for name in (f"{pose}-pose-{kind}.toml", f"sim-{pose}-pose-{kind}.toml"):
             path = ROOT / "configs" / name

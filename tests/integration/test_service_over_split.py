@@ -23,6 +23,7 @@ from sim_bridge.process import free_udp_port
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 CAN_POSE = CONFIGS / "sim-can-pose-odrive.toml"
+ODRIVE_POSE = CONFIGS / "sim-odrive-pose-can.toml"
 MAVLINK_POSE = CONFIGS / "sim-mavlink-pose-odrive.toml"
 _channels = itertools.count()
 #: a side slope: the body turns 0.02 rad/s that the wheels never see
@@ -43,10 +44,10 @@ class TimedHooks(LockStepCanHooks):
         super().after_period(now_s, dt_s)
 
 
-def _lockstep(*extra: str, at_s: float = math.inf, act: Callable = print):
+def _lockstep(*extra: str, at_s: float = math.inf, act: Callable = print, path=CAN_POSE):
     channel = f'"split-{next(_channels)}"'
     overrides = ['service.clock="lockstep"', f"link.odrive.channel={channel}"]
-    config = load_config(CAN_POSE, [*overrides, f"link.can.channel={channel}", *extra])
+    config = load_config(path, [*overrides, f"link.can.channel={channel}", *extra])
     with build_stack(config, recorder=NullRecorder()) as stack:
         stack.service.hooks = TimedHooks(stack.service.hooks, at_s, act)
         result = stack.service.run()
@@ -68,6 +69,20 @@ def test_pose_frames_and_odrive_wheels_on_one_bus_track_like_the_offline_simulat
     assert health.kind == "can+odrive" and health.frames_rejected == 0
     assert node.pose.rejected == {} and node.wheels.rejected == {}
     assert node.pose.setpoints_ignored == 0  # no wheel setpoint on the pose node's ids
+
+
+def test_odrive_encoders_as_the_pose_beside_can_wheels_track_like_the_offline_simulation():
+    # the wheels' odometry from two ODrive axes that this driver never commands, the
+    # setpoints to the project's CAN rover, one bus
+    config, result, health, node = _lockstep(path=ODRIVE_POSE)
+    assert result.reason is ExitReason.FINISHED and result.stats.failsafes == 0
+    trajectory, duration_s = checked_trajectory_of(config)
+    setup = SimulationSetup(trajectory, duration_s, 100.0, config.controller, config.vehicle)
+    offline = summarize(simulate(setup))
+    assert result.tracking.summary().rms_error_m == pytest.approx(offline.rms_error_m, rel=0.005)
+    assert health.kind == "odrive+can" and health.frames_rejected == 0
+    assert node.pose.rejected == {} and dict(node.pose.received) == {}  # axes never commanded
+    assert node.wheels.setpoints_received > 1900  # 100 Hz for the 20 s
 
 
 def test_an_external_pose_keeps_the_rover_on_track_where_odometry_drifts() -> None:

@@ -29,7 +29,9 @@ DT = 0.01
 class Bench:
     """The link and the simulated axes on one virtual channel, stepped together."""
 
-    def __init__(self, plant: PlantParams = PLANT, **link_params) -> None:
+    def __init__(
+        self, plant: PlantParams = PLANT, role: str = "full", **link_params: object
+    ) -> None:
         channel = f"odrive-link-{next(_channels)}"
         self.params = OdriveLinkParams(interface="virtual", channel=channel, **link_params)
         self.node = OdriveSimNode(
@@ -37,12 +39,17 @@ class Bench:
             CanLinkParams(interface="virtual", channel=channel),
             self.params,
             OdriveNodeParams(watchdog_timeout_s=0.2),
+            drives_plant=role == "full",  # (a pose link's axes are driven by another node)
         )
         self.now = 0.0
-        self.link = OdriveLink(
-            self.params,
-            LinkSetup(clock=lambda: self.now, receive="poll", wheel_radius_m=R, track_width_m=B),
+        setup = LinkSetup(
+            clock=lambda: self.now,
+            receive="poll",
+            wheel_radius_m=R,
+            track_width_m=B,
+            role=role,
         )
+        self.link = OdriveLink(self.params, setup)
         self.node.open(poll=True)
         self.link.open()
 
@@ -50,16 +57,19 @@ class Bench:
         self.link.close()
         self.node.close()
 
-    def step(self, command: WheelSpeeds = WheelSpeeds(0.0, 0.0)) -> str:  # noqa: B008
+    def step(self, command: WheelSpeeds | None = WheelSpeeds(0.0, 0.0)) -> str:  # noqa: B008
         """One period: the axes publish, the link reads and sends ``command`` (zero by
-        default, as the service sends while it waits: it feeds the axes' watchdogs), the
-        axes take it and advance; the link's readiness."""
+        default, as the service sends while it waits: it feeds the axes' watchdogs; None:
+        nothing), the axes take it and advance; the link's readiness."""
         self.node.publish_due()
         self.truth = self.node.rover.state  # what the published estimates say
         self.link.poll()
         ready = self.link.readiness()
-        self.link.send(command)
+        if command is not None:
+            self.link.send(command)
         self.node.poll()
+        if not self.node.drives_plant:  # another controller drives the wheels
+            self.node.rover.advance(DT)
         self.node.advance(DT)
         self.now += DT
         return ready
@@ -229,3 +239,27 @@ def test_finish_sends_zero_then_idle_once_the_wheels_stopped() -> None:
         bench.close()
     assert bench.node.left.state == bench.node.right.state == 1  # IDLE
     assert bench.node.rover.wheels == WheelSpeeds(0.0, 0.0)  # stopped before IDLE
+
+
+def test_as_the_pose_link_it_only_listens_and_an_axis_error_is_a_problem() -> None:
+    # the axes' encoders as the pose while another controller drives the wheels at 10 rad/s
+    # (1 m/s with r = 0.1 m): no start-up, no setpoint, no IDLE from this link
+    bench = Bench(role="pose")
+    try:
+        bench.node.rover.command(WheelSpeeds(10.0, 10.0))
+        assert bench.step(None) == ""  # ready as soon as both heartbeats came
+        for _ in range(100):
+            bench.step(None)
+        pose = bench.link.latest_pose().pose
+        assert (pose.x, pose.y) == pytest.approx((bench.truth.x, bench.truth.y), abs=1e-3)
+        assert bench.truth.x == pytest.approx(1.0, abs=0.02)
+        bench.node.set_error(0, DRV_FAULT)
+        for _ in range(12):  # the next heartbeat (10 Hz)
+            bench.step(None)
+        assert bench.link.problem() == "ODrive left (node 0): DRV_FAULT"
+        assert bench.link.disobedience() == ""  # not driven by this link
+        bench.link.finish()
+        bench.node.poll()
+        assert dict(bench.node.received) == {}  # it never sent the axes a thing
+    finally:
+        bench.close()
