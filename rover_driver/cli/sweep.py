@@ -12,43 +12,18 @@ running shards 0..n−1 cover the grid exactly once; concatenate their CSVs.
 from __future__ import annotations
 
 import argparse
-import csv
-import itertools
 import math
 from pathlib import Path
 
-import numpy as np
-
+from rover_driver.app import gain_grid
 from rover_driver.app.config import load_config
+from rover_driver.app.gain_grid import Scenario, combinations, parse_grid
 from rover_driver.app.trajectory_catalog import build_trajectory, resolve_duration_s
 from rover_driver.cli.output import ProgressBar, add_config_argument, config_path
-from rover_driver.control.batch import BatchDisturbance, BatchGains, simulate_batch
 from rover_driver.control.trajectories import Trajectory, start_off_path
 from rover_driver.errors import UsageError
 
 HELP = "run a grid of gains on the simulated rover at once; CSV, best combinations, heat map"
-
-GRID_NAMES = {
-    "k1": "k1",
-    "k2": "k2",
-    "k3": "k3",
-    "eta3": "eta3",
-    "eta": "eta3",
-    "boundary_layer_rad": "boundary_layer_rad",
-    "phi": "boundary_layer_rad",
-    "bandwidth_R": "bandwidth_R",
-    "R": "bandwidth_R",
-}
-DISTURBANCES = ("v_bias_mps", "omega_bias_radps", "v_noise_std_mps", "omega_noise_std_radps")
-#: disturbances that are one number for every rover (BatchDisturbance's scalar fields)
-SCENARIO_DISTURBANCES = (
-    "omega_sine_amplitude_radps",
-    "omega_sine_frequency_radps",
-    "pose_noise_xy_m",
-    "pose_noise_theta_rad",
-)
-CHUNK = 5000  # rovers per vectorised pass
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_argument(parser, required=False, help="TOML config (trajectory, vehicle, gains)")
@@ -98,28 +73,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--top", type=int, default=5, help="print this many best combinations")
 
 
-def parse_grid(specs: list[str]) -> dict[str, np.ndarray]:
-    grid: dict[str, np.ndarray] = {}
-    for spec in specs:
-        name, _, values = spec.partition("=")
-        field = GRID_NAMES.get(name.strip())
-        parts = values.split(":")
-        if field is None:
-            raise UsageError(f"--grid {spec!r}: unknown gain; use one of {', '.join(GRID_NAMES)}")
-        try:
-            start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
-        except (IndexError, ValueError) as exc:
-            raise UsageError(f"--grid {spec!r}: expected NAME=START:STOP:COUNT") from exc
-        if not (math.isfinite(start) and math.isfinite(stop) and 1 <= count <= 10_000):
-            raise UsageError(f"--grid {spec!r}: finite bounds and 1..10000 values")
-        if min(start, stop) <= 0.0 and field != "eta3":
-            raise UsageError(f"--grid {spec!r}: {field} must be > 0")
-        grid[field] = np.linspace(start, stop, count)
-    if not grid:
-        raise UsageError("give at least one --grid NAME=START:STOP:COUNT")
-    return grid
-
-
 def parse_shard(text: str) -> tuple[int, int]:
     try:
         index, count = (int(p) for p in text.split("/"))
@@ -131,30 +84,21 @@ def parse_shard(text: str) -> tuple[int, int]:
 
 
 def parse_disturbances(items: list[str]) -> dict[str, float]:
-    """``--disturbance KEY=VALUE`` items → every disturbance's value (0 where not given)."""
-    values = dict.fromkeys((*DISTURBANCES, *SCENARIO_DISTURBANCES), 0.0)
-    values["omega_sine_frequency_radps"] = 1.0
+    """``--disturbance KEY=VALUE`` items → the disturbances given."""
+    values: dict[str, float] = {}
     for item in items:
         key, _, text = item.partition("=")
-        if key not in values:
-            raise UsageError(f"--disturbance {item!r}: use one of {', '.join(values)}")
         try:
             number = float(text)
         except ValueError:
             raise UsageError(f"--disturbance {item!r}: {text!r} is not a number") from None
-        if not (math.isfinite(number) and abs(number) <= 10.0):
-            raise UsageError(f"--disturbance {item!r}: must be a finite number within ±10")
-        if ("_std_" in key or key.startswith("pose_noise")) and number < 0.0:
-            raise UsageError(f"--disturbance {item!r}: a standard deviation is >= 0")
+        gain_grid.check_disturbance(key, number, f"--disturbance {item!r}")
         values[key] = number
     return values
 
 
-def parse_start_offset(
-    text: str | None, trajectory: Trajectory
-) -> tuple[float, float, float] | None:
-    """``--start-offset M[,RAD]`` → the start pose: M metres to the left of the path's start
-    (its heading's normal), the heading RAD off the path's; None when not given."""
+def parse_offset(text: str | None) -> tuple[float, float] | None:
+    """``--start-offset M[,RAD]`` → (metres left of the path's start, heading offset)."""
     if text is None:
         return None
     try:
@@ -166,21 +110,16 @@ def parse_start_offset(
     offset_m, turn_rad = parts[0], parts[1] if len(parts) == 2 else 0.0
     if abs(offset_m) > 1000.0 or abs(turn_rad) > math.pi:
         raise UsageError(f"--start-offset {text!r}: within ±1000 m and ±π rad")
-    return start_off_path(trajectory, offset_m, turn_rad)
+    return offset_m, turn_rad
 
 
-def combinations(
-    grid: dict[str, np.ndarray], shard: tuple[int, int]
-) -> list[tuple[int, dict[str, float]]]:
-    """(index, values) of every grid point in this shard, in a fixed order."""
-    names = list(grid)
-    points = itertools.product(*(grid[name] for name in names))
-    index, count = shard
-    return [
-        (i, dict(zip(names, map(float, point), strict=True)))
-        for i, point in enumerate(points)
-        if i % count == index
-    ]
+def parse_start_offset(
+    text: str | None, trajectory: Trajectory
+) -> tuple[float, float, float] | None:
+    """``--start-offset M[,RAD]`` → the start pose: M metres to the left of the path's start
+    (its heading's normal), the heading RAD off the path's; None when not given."""
+    offset = parse_offset(text)
+    return None if offset is None else start_off_path(trajectory, *offset)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -197,6 +136,13 @@ def run(args: argparse.Namespace) -> int:
     disturbance_values = parse_disturbances(args.disturbance)
     if not (math.isfinite(args.score_after) and args.score_after >= 0.0):
         raise UsageError(f"--score-after {args.score_after}: must be >= 0")
+    scenario = Scenario(
+        "command line",
+        pose_latency_s=args.pose_latency,
+        start_offset=parse_offset(args.start_offset),
+        score_after_s=args.score_after,
+        disturbance=disturbance_values,
+    )
     periods = args.pose_latency * config.service.rate_hz
     if not (0.0 <= args.pose_latency <= 1.0 and abs(periods - round(periods)) < 1e-6):
         raise UsageError(
@@ -204,136 +150,32 @@ def run(args: argparse.Namespace) -> int:
             f"(1/{config.service.rate_hz:g} s) from 0 to 1 s"
         )
     trajectory = build_trajectory(config.trajectory.params, config.base_dir)
-    offset_start = parse_start_offset(args.start_offset, trajectory)
     duration_s = resolve_duration_s(config.trajectory.duration_s, trajectory)
     points = combinations(grid, shard)
     rows = [(i, values, seed) for i, values in points for seed in range(args.seeds)]
+    names = list(grid)
     if not rows:  # more shards than grid points: this one has nothing to do
-        _write_csv(args.output, [], list(grid))
+        gain_grid.write_csv(args.output, [], names)
         total = math.prod(len(values) for values in grid.values())
         print(f"shard {shard[0]}/{shard[1]}: no combinations (the grid has {total}); {args.output}")
         return 0
     results: list[dict[str, float]] = []
     bar = ProgressBar()
-    start_pose = config.simulator.start_pose()
-    start = offset_start or (start_pose.x, start_pose.y, start_pose.theta)
-    for begin in range(0, len(rows), CHUNK):
-        chunk = rows[begin : begin + CHUNK]
-        gains = BatchGains.uniform(config.controller, len(chunk))
-        for field in grid:
-            setattr(gains, field, np.array([values[field] for _, values, _ in chunk]))
-        n = len(chunk)
-        disturbance = BatchDisturbance(
-            np.full(n, disturbance_values["v_bias_mps"]),
-            np.full(n, disturbance_values["omega_bias_radps"]),
-            np.full(n, disturbance_values["v_noise_std_mps"]),
-            np.full(n, disturbance_values["omega_noise_std_radps"]),
-            np.array([seed for _, _, seed in chunk], dtype=np.int64),
-            **{key: disturbance_values[key] for key in SCENARIO_DISTURBANCES},
-        )
-        batch = simulate_batch(
-            trajectory,
-            duration_s,
-            config.service.rate_hz,
-            gains,
-            config.vehicle,
-            start=start,
-            disturbance=disturbance,
-            score_after_s=args.score_after,
-            pose_latency_s=args.pose_latency,
-        )
-        for j, (i, values, seed) in enumerate(chunk):
-            results.append(
-                {
-                    "combination": i,
-                    **values,
-                    "seed": seed,
-                    "rms_error_m": float(batch.rms_error_m[j]),
-                    "max_error_m": float(batch.max_error_m[j]),
-                    "final_error_m": float(batch.final_error_m[j]),
-                    "max_abs_omega_radps": float(batch.max_abs_omega_radps[j]),
-                    "saturated_s": float(batch.saturated_s[j]),
-                }
-            )
-        bar.fraction((begin + n) / len(rows), f"{begin + n}/{len(rows)} rovers")
+    for begin in range(0, len(rows), gain_grid.CHUNK):
+        chunk = rows[begin : begin + gain_grid.CHUNK]
+        results += gain_grid.evaluate(config, scenario, chunk)
+        bar.fraction(len(results) / len(rows), f"{len(results)}/{len(rows)} rovers")
     bar.finish()
-    _write_csv(args.output, results, list(grid))
-    best = _best(results, list(grid), args.top)
+    gain_grid.write_csv(args.output, results, names)
     print(
         f"{len(points)} combinations × {args.seeds} seeds on {config.trajectory.name} "
         f"({duration_s:g} s at {config.service.rate_hz:g} Hz), shard {shard[0]}/{shard[1]}: "
         f"{args.output}"
     )
     print("best (mean RMS error over the seeds):")
-    for values, rms in best:
+    for values, rms in gain_grid.best(results, names, args.top):
         print("  " + ", ".join(f"{k} = {v:g}" for k, v in values.items()) + f": {rms:.6g} m")
     if args.plot is not None:
-        _plot(args.plot, grid, results)
+        gain_grid.plot(args.plot, grid, results, "rover-driver sweep")
         print(f"plot written to {args.plot}")
     return 0
-
-
-RESULT_COLUMNS = (
-    "rms_error_m",
-    "max_error_m",
-    "final_error_m",
-    "max_abs_omega_radps",
-    "saturated_s",
-)
-
-
-def _write_csv(path: Path, results: list[dict[str, float]], names: list[str]) -> None:
-    fieldnames = ["combination", *names, "seed", *RESULT_COLUMNS]
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        handle = path.open("w", newline="", encoding="utf-8")
-    except OSError as exc:
-        raise UsageError(f"-o {path}: cannot write the CSV: {exc}") from exc
-    with handle:
-        writer = csv.DictWriter(handle, fieldnames=fieldnames)
-        writer.writeheader()
-        writer.writerows(results)
-
-
-def _means(results: list[dict[str, float]], names: list[str]) -> dict[tuple[float, ...], float]:
-    totals: dict[tuple[float, ...], list[float]] = {}
-    for row in results:
-        totals.setdefault(tuple(row[n] for n in names), []).append(row["rms_error_m"])
-    return {key: float(np.mean(values)) for key, values in totals.items()}
-
-
-def _best(
-    results: list[dict[str, float]], names: list[str], top: int
-) -> list[tuple[dict[str, float], float]]:
-    means = _means(results, names)
-    ranked = sorted(means.items(), key=lambda item: item[1])[: max(top, 1)]
-    return [(dict(zip(names, key, strict=True)), rms) for key, rms in ranked]
-
-
-def _plot(path: Path, grid: dict[str, np.ndarray], results: list[dict[str, float]]) -> None:
-    import matplotlib  # noqa: PLC0415
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    names = list(grid)
-    means = _means(results, names)
-    fig, ax = plt.subplots(figsize=(8, 6), constrained_layout=True)
-    if len(names) >= 2:
-        a, b = names[0], names[1]
-        image = np.full((len(grid[b]), len(grid[a])), np.nan)
-        for key, rms in means.items():
-            i = int(np.argmin(np.abs(grid[a] - key[0])))
-            j = int(np.argmin(np.abs(grid[b] - key[1])))
-            image[j, i] = rms if math.isnan(image[j, i]) else min(image[j, i], rms)
-        mesh = ax.pcolormesh(grid[a], grid[b], image, shading="nearest")
-        fig.colorbar(mesh, ax=ax, label="mean RMS position error (m)")
-        ax.set(xlabel=a, ylabel=b)
-    else:
-        keys = sorted(means)
-        ax.plot([k[0] for k in keys], [means[k] for k in keys], "o-")
-        ax.set(xlabel=names[0], ylabel="mean RMS position error (m)")
-    ax.set_title("rover-driver sweep")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
