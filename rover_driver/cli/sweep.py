@@ -25,6 +25,7 @@ from rover_driver.errors import UsageError
 
 HELP = "run a grid of gains on the simulated rover at once; CSV, best combinations, heat map"
 
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_argument(parser, required=False, help="TOML config (trajectory, vehicle, gains)")
     parser.add_argument(
