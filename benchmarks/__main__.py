@@ -7,6 +7,7 @@ import time
 from benchmarks import (
     ardupilot_calibration,
     batch,
+    campaign_scaling,
     can_loop,
     can_processes,
     controller_step,
@@ -38,6 +39,7 @@ BENCHMARKS = (
     service_loop,
     soak,
     batch,
+    campaign_scaling,
     ardupilot_calibration,
     live_view,
 )

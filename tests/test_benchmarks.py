@@ -5,6 +5,7 @@ Nothing here asserts a time: the figures are for the closing notes and the READM
 import pytest
 from benchmarks import (
     batch,
+    campaign_scaling,
     can_processes,
     controller_step,
     link_combinations,
@@ -28,6 +29,7 @@ QUICK = {
     can_processes,
     odrive_loop,
     link_combinations,
+    campaign_scaling,
 }
 
 

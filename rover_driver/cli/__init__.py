@@ -16,12 +16,14 @@ from types import ModuleType
 
 from rover_driver import __version__
 from rover_driver.cli import (
+    campaign,
     check_config,
     demo,
     export,
     layout,
     link_check,
     logs,
+    report,
     run,
     simulate,
     sweep,
@@ -47,10 +49,12 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "demo": _module(demo),
     "simulate": _module(simulate),
     "sweep": _module(sweep),
+    "campaign": _module(campaign),
     "link-check": _module(link_check),
     "info": Subcommand(logs.INFO_HELP, logs.add_info_arguments, logs.run_info),
     "plot": Subcommand(logs.PLOT_HELP, logs.add_plot_arguments, logs.run_plot),
     "replay": Subcommand(logs.REPLAY_HELP, logs.add_replay_arguments, logs.run_replay),
+    "report": _module(report),
     "export": _module(export),
     "layout": _module(layout),
 }

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from rover_driver.app.config import load_config
+from rover_driver.app.log_report import outcome
 from rover_driver.app.plotting import plot_tracking
 from rover_driver.app.replay import replay_rows
 from rover_driver.cli.output import (
@@ -58,14 +59,7 @@ def add_info_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run_info(args: argparse.Namespace) -> int:
     contents = read_with_progress(args.log)
-    failsafes = [text for _, _, text in contents.logs if "-> FAILSAFE" in text]
-    # how the run ended: its last transition to FINISHED, or an emergency stop after it
-    endings = [
-        text
-        for _, _, text in contents.logs
-        if "-> FINISHED" in text or text.startswith("emergency stop")
-    ]
-    ended = endings[-1] if endings else "no end recorded (the run was killed?)"
+    failsafes, ended = outcome(contents)
     try:
         summary = summarize(contents.tracking_trace())
     except RecordingError:

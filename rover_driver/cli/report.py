@@ -1,0 +1,103 @@
+"""``rover-driver report DIR|GLOB...``: many run logs summarised in parallel.
+
+Every MCAP log under a directory (recursively) or matching a glob is read on the campaign
+engine (Dask: an embedded ``LocalCluster``, ``--workers``, or ``--scheduler``); one row per
+log — the tracking figures, failsafes, how it ended, rejections, the link's traffic and
+pose rate — printed as a table, written as CSV (``-o``) and, with ``--plot``, drawn.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import glob
+from pathlib import Path
+from typing import Any
+
+from rover_driver.app.campaign import open_client
+from rover_driver.app.log_report import COLUMNS, finite, report
+from rover_driver.errors import UsageError
+
+HELP = "summarise many run logs (a directory or globs) in parallel: table, CSV, plot"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("logs", nargs="+", help="directories (searched for *.mcap) or globs")
+    parser.add_argument("-o", "--output", type=Path, help="write the table as CSV")
+    parser.add_argument("--plot", type=Path, metavar="PNG", help="draw RMS error and failsafes")
+    parser.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler")
+    parser.add_argument("--workers", type=int, default=2, metavar="N", help="embedded workers")
+
+
+def find_logs(specs: list[str]) -> list[str]:
+    """Every log the arguments name, each once, sorted."""
+    found: set[str] = set()
+    for spec in specs:
+        path = Path(spec)
+        if path.is_dir():
+            found.update(str(p) for p in path.rglob("*.mcap"))
+        else:
+            found.update(glob.glob(spec, recursive=True))
+    if not found:
+        raise UsageError(f"no logs found in {' '.join(specs)}")
+    return sorted(found)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not 1 <= args.workers <= 256:
+        raise UsageError(f"--workers {args.workers}: must be 1..256")
+    paths = find_logs(args.logs)
+    with open_client(args.scheduler, None if args.scheduler else args.workers) as client:
+        rows = report(paths, client)
+    shown = ("log", "duration_s", "link", "rms_error_m", "failsafes", "rejected", "pose_rate_hz")
+    print("  ".join(shown))
+    for row in rows:
+        cells = [_cell(row[c]) for c in shown]
+        print("  ".join(cells) + (f"  ({row['error']})" if row["error"] else ""))
+    rms = [row["rms_error_m"] for row in rows if finite(row["rms_error_m"])]
+    print(
+        f"{len(rows)} logs, {sum(int(r['failsafes'] or 0) for r in rows)} failsafes"
+        + (f", RMS error {min(rms):.4g} … {max(rms):.4g} m" if rms else "")
+    )
+    if args.output is not None:
+        _write(args.output, rows)
+        print(f"table written to {args.output}")
+    if args.plot is not None:
+        _plot(args.plot, rows)
+        print(f"plot written to {args.plot}")
+    return 0
+
+
+def _cell(value: Any) -> str:
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
+def _write(path: Path, rows: list[dict[str, Any]]) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("w", newline="", encoding="utf-8") as handle:
+            writer = csv.DictWriter(handle, fieldnames=COLUMNS)
+            writer.writeheader()
+            writer.writerows(rows)
+    except OSError as exc:
+        raise UsageError(f"-o {path}: cannot write the CSV: {exc}") from exc
+
+
+def _plot(path: Path, rows: list[dict[str, Any]]) -> None:
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    names = [Path(r["log"]).name for r in rows]
+    rms = [r["rms_error_m"] if finite(r["rms_error_m"]) else 0.0 for r in rows]
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), sharex=True, constrained_layout=True)
+    top.bar(range(len(rows)), rms)
+    top.set_ylabel("RMS position error (m)")
+    bottom.bar(range(len(rows)), [int(r["failsafes"] or 0) for r in rows], color="tab:red")
+    bottom.set_ylabel("failsafes")
+    bottom.set_xticks(range(len(rows)), names, rotation=60, ha="right", fontsize=7)
+    top.set_title("rover-driver report")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,225 @@
+"""Campaigns on a real Dask ``LocalCluster`` (two single-threaded worker processes on
+127.0.0.1, shared by the tests of this module): the results equal ``sweep``'s in one
+process, a killed worker's task is rescheduled, a re-run resumes, a failing task is
+retried and reported."""
+
+import csv
+import json
+import os
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from rover_driver.app.campaign import load_campaign, open_client, plan, run_campaign
+from rover_driver.app.log_report import report
+from rover_driver.cli import main
+from rover_driver.errors import ConfigError, UsageError
+
+ROOT = Path(__file__).resolve().parents[1]
+CAMPAIGN = """
+config = "{config}"
+seeds = 2
+task_rovers = 4
+duration_s = 4.0
+[grid]
+k3 = [2.0, 10.0, 3]
+eta3 = [0.1, 0.5, 2]
+[[scenario]]
+name = "noisy at 50 Hz"
+rate_hz = 50.0
+disturbance = {{ omega_noise_std_radps = 0.2, pose_noise_xy_m = 0.01 }}
+[[scenario]]
+name = "late"
+pose_latency_s = 0.02
+"""
+
+
+#: the threads Dask keeps for the cluster's life (and its process-wide offload pool); the
+#: cluster is shared by this module's tests, so they outlive each test by design
+DASK_THREADS = ("Dask-", "AsyncProcess Dask", "QueueFeederThread", "TCP-Executor")
+
+
+@pytest.fixture(scope="module")
+def client():
+    with open_client(workers=2) as opened:
+        yield opened
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_buses_or_threads():
+    """The suite's leak guard (tests/conftest.py), for threads that are not Dask's."""
+    before = set(threading.enumerate())
+    yield
+    deadline = time.monotonic() + 2.0
+    while True:
+        leaked = [
+            t
+            for t in threading.enumerate()
+            if t not in before and t.is_alive() and not t.name.startswith(DASK_THREADS)
+        ]
+        if not leaked or time.monotonic() > deadline:
+            break
+        time.sleep(0.01)
+    assert not leaked, f"test left threads running: {leaked}"
+
+
+def _campaign_file(tmp_path: Path, text: str = CAMPAIGN, **values: str) -> Path:
+    path = tmp_path / "campaign.toml"
+    config = ROOT / "configs" / "paper-aperiodic.toml"
+    path.write_text(textwrap.dedent(text.format(config=config, **values)), encoding="utf-8")
+    return path
+
+
+def _read(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="", encoding="utf-8") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_a_campaign_on_two_workers_equals_sweep_in_one_process(tmp_path, client) -> None:
+    campaign = load_campaign(_campaign_file(tmp_path))
+    tasks = plan(campaign)
+    # 6 combinations × 2 seeds = 12 rows per scenario, 4 per task: 3 tasks per scenario
+    assert [t.key for t in tasks][:4] == [
+        "s000-t000000",
+        "s000-t000001",
+        "s000-t000002",
+        "s001-t000000",
+    ]
+    result = run_campaign(campaign, tmp_path / "out", client)
+    assert (result.tasks, result.run, result.failed) == (6, 6, {})
+    rows = _read(tmp_path / "out" / "campaign.csv")
+    sweep = tmp_path / "sweep.csv"
+    argv = ["sweep", str(ROOT / "configs" / "paper-aperiodic.toml"), "--seeds", "2"]
+    argv += ["--grid", "k3=2:10:3", "--grid", "eta3=0.1:0.5:2", "--duration", "4", "--rate", "50"]
+    argv += ["--disturbance", "omega_noise_std_radps=0.2", "--disturbance", "pose_noise_xy_m=0.01"]
+    assert main([*argv, "-o", str(sweep)]) == 0
+    noisy = [row for row in rows if row["scenario"] == "noisy at 50 Hz"]
+    expected = _read(sweep)
+    assert len(noisy) == len(expected) == 12
+    for got, want in zip(noisy, expected, strict=True):  # the same code, bit for bit
+        assert {k: got[k] for k in want} == want
+    # per combination: the worst of its 4 runs (2 scenarios × 2 seeds), most robust first
+    table = _read(tmp_path / "out" / "robustness.csv")
+    assert [int(r["runs"]) for r in table] == [4] * 6
+    worst = [float(r["worst_rms_m"]) for r in table]
+    assert worst == sorted(worst)
+    first = [r for r in rows if r["combination"] == table[0]["combination"]]
+    assert worst[0] == max(float(r["rms_error_m"]) for r in first)
+
+
+def test_a_worker_killed_mid_campaign_leaves_the_result_complete(tmp_path, client) -> None:
+    campaign = load_campaign(_campaign_file(tmp_path))
+    killed = []
+
+    def kill_a_worker(done: int, total: int) -> None:
+        if not killed:  # after the first task: one worker process dies (SIGKILL)
+            victim = min(client.run(os.getpid).values())
+            os.kill(victim, 9)
+            killed.append(victim)
+
+    result = run_campaign(campaign, tmp_path / "out", client, on_done=kill_a_worker)
+    clean = run_campaign(campaign, tmp_path / "clean", client)
+    assert killed and result.failed == {} and len(result.rows) == 24
+    assert result.rows == clean.rows
+
+
+def test_a_rerun_resumes_from_the_tasks_on_disk(tmp_path, client) -> None:
+    campaign = load_campaign(_campaign_file(tmp_path))
+    first = run_campaign(campaign, tmp_path / "out", client)
+    (tmp_path / "out" / "tasks" / "s001-t000002.csv").unlink()  # as if it never finished
+    again = run_campaign(campaign, tmp_path / "out", client)
+    assert (again.tasks, again.run) == (6, 1)
+    assert again.rows == first.rows
+
+
+def test_another_campaigns_directory_is_refused(tmp_path, client) -> None:
+    run_campaign(load_campaign(_campaign_file(tmp_path)), tmp_path / "out", client)
+    other = load_campaign(_campaign_file(tmp_path, CAMPAIGN.replace("seeds = 2", "seeds = 1")))
+    with pytest.raises(UsageError, match="holds the results of another campaign"):
+        run_campaign(other, tmp_path / "out", client)
+
+
+def test_a_task_that_fails_is_retried_and_reported_not_dropped(tmp_path, client) -> None:
+    # the waypoint file the config names is gone when the workers read it: every attempt
+    # of every task fails, and the campaign says which and why instead of a short table
+    waypoints = tmp_path / "path.csv"
+    waypoints.write_text("0,0,0\n2,1,0\n4,2,1\n", encoding="utf-8")
+    config = tmp_path / "rover.toml"
+    config.write_text(
+        f'[trajectory]\nname = "waypoints"\n[trajectory.waypoints]\nfile = "{waypoints}"\n',
+        encoding="utf-8",
+    )
+    path = tmp_path / "campaign.toml"
+    path.write_text(f'config = "{config}"\nretries = 1\n[grid]\nk3 = [2.0, 4.0, 2]\n')
+    campaign = load_campaign(path)
+    waypoints.unlink()
+    result = run_campaign(campaign, tmp_path / "out", client)
+    assert list(result.failed) == ["s000-t000000"]
+    assert "TrajectoryError" in result.failed["s000-t000000"]
+    assert not (tmp_path / "out" / "campaign.csv").exists()
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("seeds = 0\n[grid]\nk3 = [1.0, 2.0, 2]\n", r"\[campaign\] seeds = 0: must be >= 1"),
+        (
+            "[grid]\nk3 = [1.0, 2.0]\n",
+            r"\[grid\] k3 = \[1.0, 2.0\]: expected \[start, stop, count\]",
+        ),
+        ("[grid]\ngain = [1.0, 2.0, 2]\n", "unknown gain"),
+        ("[grid]\n", r"\[grid\] needs at least one gain"),
+        (
+            "[grid]\nk3 = [1.0, 2.0, 2]\n[[scenario]]\npose_latency_s = 0.015\n",
+            "a whole number of periods",
+        ),
+        (
+            "[grid]\nk3 = [1.0, 2.0, 2]\n[[scenario]]\ndisturbance = { wind = 1.0 }\n",
+            "unknown disturbance 'wind'",
+        ),
+    ],
+)
+def test_a_bad_campaign_file_is_refused_naming_the_key(tmp_path, text, message) -> None:
+    path = tmp_path / "campaign.toml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(ConfigError, match=message):
+        load_campaign(path)
+
+
+def test_report_summarises_a_directory_of_logs_on_the_workers(tmp_path, client, capsys) -> None:
+    # two real runs (lock-step, 2 s, one of them with a pose dropout: a failsafe) and a
+    # file that is not a log: a row each, the bad one saying why
+    logs = tmp_path / "logs"
+    results = []
+    for extra in (
+        [],
+        [
+            "--set",
+            "simulator.can.faults.pose_dropout_start_s=1.0",
+            "--set",
+            "simulator.can.faults.pose_dropout_s=0.5",
+        ],
+    ):
+        argv = ["run", "--config", str(ROOT / "configs" / "sim-can.toml"), "--quiet", "--json"]
+        argv += ["--set", 'service.clock="lockstep"', "--set", "trajectory.duration_s=2"]
+        argv += ["--set", f'recording.directory="{logs}"', *extra]
+        main(argv)
+        results.append(json.loads(capsys.readouterr().out))
+    (logs / "broken.mcap").write_bytes(b"not an mcap file at all")
+    rows = report(sorted(str(p) for p in logs.glob("*.mcap")), client)
+    assert [Path(r["log"]).name == "broken.mcap" for r in rows] == [True, False, False]
+    assert rows[0]["error"] and rows[0]["rms_error_m"] == ""
+    runs = rows[1:]
+    assert [r["rms_error_m"] for r in runs] == pytest.approx([r["rms_error_m"] for r in results])
+    assert [r["failsafes"] for r in runs] == [r["failsafes"] for r in results] == [0, 1]
+    assert all(r["link"] == "can" and r["pose_rate_hz"] > 50 for r in runs)
+
+
+def test_every_shipped_campaign_file_loads() -> None:
+    shipped = sorted((ROOT / "configs" / "campaigns").glob("*.toml"))
+    assert shipped
+    for path in shipped:
+        campaign = load_campaign(path)
+        assert campaign.scenarios and plan(campaign)
