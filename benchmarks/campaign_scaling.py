@@ -43,12 +43,14 @@ def _campaign(directory: Path, **values: object) -> Path:
     return path
 
 
-def _throughput(directory: Path, workers: int, k3: int) -> tuple[float, float, int]:
+def _throughput(
+    directory: Path, workers: int, k3: int, duration_s: float
+) -> tuple[float, float, int]:
     """(rover-steps/s with the cluster up, in this process without Dask, tasks)."""
-    path = _campaign(directory, seeds=4, task_rovers=TASK_ROVERS, duration_s=20.0, k3=k3)
+    path = _campaign(directory, seeds=4, task_rovers=TASK_ROVERS, duration_s=duration_s, k3=k3)
     campaign = load_campaign(path)
     tasks = plan(campaign)
-    steps = sum(len(t.rows) for t in tasks) * round(20.0 * campaign.config.service.rate_hz)
+    steps = sum(len(t.rows) for t in tasks) * round(duration_s * campaign.config.service.rate_hz)
     with open_client(workers=workers) as client:
         client.submit(sum, [1]).result()  # the workers are up and have imported
         started = time.perf_counter()
@@ -78,7 +80,9 @@ def run(quick: bool = False) -> list[Row]:
     with tempfile.TemporaryDirectory() as scratch:
         directory = Path(scratch)
         for workers in (1,) if quick else (1, 2):
-            cluster, local, tasks = _throughput(directory, workers, k3=2 if quick else 20)
+            cluster, local, tasks = _throughput(
+                directory, workers, k3=2 if quick else 20, duration_s=2.0 if quick else 20.0
+            )
             label = f"aperiodic 100 Hz, {tasks} tasks of {TASK_ROVERS} rovers, {workers} worker(s)"
             rows.append(Row("campaign_scaling", f"{label}: throughput", cluster, "rover-steps/s"))
             rows.append(

@@ -32,10 +32,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib
 import math
+import time
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from rover_driver.control import unicycle
@@ -445,8 +448,30 @@ def run_suite(cells: Sequence[Scenario], laws: Iterable[LawFactory] = DEFAULT_LA
     results: dict[str, list[CellResult]] = {}
     for index, scenario in enumerate(cells):
         for factory in laws:
-            law = factory(scenario)
-            results.setdefault(law.name, []).append(run_cell(scenario, law, seed=index))
+            name, result = cell_task(scenario, factory, index)
+            results.setdefault(name, []).append(result)
+    return SuiteResult(list(cells), results)
+
+
+def cell_task(scenario: Scenario, factory: LawFactory, seed: int) -> tuple[str, CellResult]:
+    """One cell under one law: a task of the suite as a campaign (its law's name too)."""
+    law = factory(scenario)
+    return law.name, run_cell(scenario, law, seed=seed)
+
+
+def run_suite_on(
+    client: Any, cells: Sequence[Scenario], laws: Sequence[LawFactory] = DEFAULT_LAWS
+) -> SuiteResult:
+    """:func:`run_suite` as a campaign: every (cell, law) a task on the Dask ``client``'s
+    workers (retried twice if it fails), gathered in the same order: the same table."""
+    futures = [
+        client.submit(cell_task, scenario, factory, index, retries=2, pure=False)
+        for index, scenario in enumerate(cells)
+        for factory in laws
+    ]
+    results: dict[str, list[CellResult]] = {}
+    for name, result in client.gather(futures):
+        results.setdefault(name, []).append(result)
     return SuiteResult(list(cells), results)
 
 
@@ -515,11 +540,30 @@ def run() -> list[Row]:
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="one cell per mechanism")
+    parser.add_argument(
+        "--campaign", action="store_true", help="every (cell, law) a task on Dask workers"
+    )
+    parser.add_argument("--workers", type=int, help="--campaign: embedded workers (default cores)")
+    parser.add_argument("--scheduler", help="--campaign: a running scheduler (tcp://HOST:8786)")
     args = parser.parse_args(argv)
-    suite = run_suite(quick_scenarios() if args.quick else scenarios())
+    cells = quick_scenarios() if args.quick else scenarios()
+    started = time.perf_counter()
+    if args.campaign:
+        from rover_driver.app.campaign import open_client  # noqa: PLC0415 - loads Dask
+
+        # the module by its name (run as __main__, its functions would not be importable
+        # by the workers)
+        named = importlib.import_module("benchmarks.tracking_suite")
+        with open_client(args.scheduler, args.workers) as client:
+            suite = named.run_suite_on(client, cells)
+    else:
+        suite = run_suite(cells)
+    wall_s = time.perf_counter() - started
     print(table(suite))
     print()
-    report(rows(suite), "tracking_suite")
+    how = "as a campaign on Dask" if args.campaign else "in this process"
+    extra = [Row("tracking_suite", f"wall time of the table, {how}", wall_s, "s")]
+    report([*rows(suite), *extra], "tracking_suite")
 
 
 if __name__ == "__main__":

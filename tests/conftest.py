@@ -34,6 +34,9 @@ def _tracking_init(self, *args, **kwargs):  # type: ignore[no-untyped-def]
 can.BusABC.__init__ = _tracking_init  # type: ignore[method-assign]
 
 THREAD_GRACE_S = 2.0
+#: process-wide pools a library starts once and keeps, idle, for the process's life
+#: (distributed's offload executor): not a test's leak
+PROCESS_POOLS = ("Dask-Offload",)
 
 
 @pytest.fixture(autouse=True)
@@ -54,7 +57,9 @@ def no_leaked_buses_or_threads():
     deadline = time.monotonic() + THREAD_GRACE_S
     while True:
         leaked_threads = [
-            t for t in threading.enumerate() if t not in threads_before and t.is_alive()
+            t
+            for t in threading.enumerate()
+            if t not in threads_before and t.is_alive() and not t.name.startswith(PROCESS_POOLS)
         ]
         if not leaked_threads or time.monotonic() > deadline:
             break

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from benchmarks import tracking_suite
 from rover_driver.app.campaign import load_campaign, open_client, plan, run_campaign
 from rover_driver.app.log_report import report
 from rover_driver.cli import main
@@ -223,3 +224,12 @@ def test_every_shipped_campaign_file_loads() -> None:
     for path in shipped:
         campaign = load_campaign(path)
         assert campaign.scenarios and plan(campaign)
+
+
+def test_the_controller_table_made_as_a_campaign_equals_the_one_made_in_process(client) -> None:
+    # the scenario suite's quick cells, every (cell, law) a task on the workers
+    cells = tracking_suite.quick_scenarios()
+    here = tracking_suite.run_suite(cells)
+    there = tracking_suite.run_suite_on(client, cells)
+    assert tracking_suite.table(there) == tracking_suite.table(here)
+    assert there.count() == here.count()

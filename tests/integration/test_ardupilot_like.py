@@ -141,14 +141,14 @@ def test_a_vehicle_killed_mid_run_is_a_quiet_failsafe_and_the_loop_keeps_its_rat
             "link.mavlink.arm_retry_s=0.5",
             "trajectory.duration_s=30",
             "service.pose_timeout_s=0.3",
-            "service.resume_timeout_s=6",
+            "service.resume_timeout_s=4.5",
             f'recording.directory="{tmp_path / "logs"}"',
         ):
             argv += ["--set", key]
         driver = subprocess.Popen(
             [*argv, "--json", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
         )
-        killer = threading.Timer(6.0, sim.process.kill)  # boot 0: tracking from ~1 s
+        killer = threading.Timer(4.0, sim.process.kill)  # boot 0: tracking from ~1 s
         killer.start()
         try:
             out, err = driver.communicate(timeout=60)

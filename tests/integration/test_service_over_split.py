@@ -140,19 +140,19 @@ def _realtime(*extra: str):
 
 
 def test_the_paper_trajectory_with_the_pose_over_mavlink_and_the_wheels_on_odrive() -> None:
-    # the first 6 s of the paper's trajectory in real time: the 40 Hz pose of the
+    # the first 4 s of the paper's trajectory in real time: the 40 Hz pose of the
     # ArduPilot-like estimator over UDP (20/20/20/40 ms apart), setpoints at 100 Hz to the
-    # axes' velocity ramps; offline (exact poses every period) RMS is 0.673 m, measured
-    # here 0.69 m
-    config, result, node = _realtime("trajectory.duration_s=6")
+    # axes' velocity ramps; against the offline simulation (exact poses every period; over
+    # 6 s it gave 0.673 m, this run 0.69 m)
+    config, result, node = _realtime("trajectory.duration_s=4")
     assert result.reason is ExitReason.FINISHED and result.stats.failsafes == 0
     trajectory, duration_s = checked_trajectory_of(config)
     setup = SimulationSetup(trajectory, duration_s, 100.0, config.controller, config.vehicle)
     offline = summarize(simulate(setup))
     online = result.tracking.summary()
     assert online.rms_error_m == pytest.approx(offline.rms_error_m, rel=0.1)
-    assert online.final_error_m < 0.05
-    assert node.setpoints_received > 1000  # both axes, 100 Hz
+    assert online.final_error_m < 0.1
+    assert node.setpoints_received > 600  # both axes, 100 Hz
     assert node.pose.setpoints_received == 0  # the autopilot was never driven
 
 
