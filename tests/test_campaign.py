@@ -81,33 +81,49 @@ def _read(path: Path) -> list[dict[str, str]]:
 def test_a_campaign_on_two_workers_equals_sweep_in_one_process(tmp_path, client) -> None:
     campaign = load_campaign(_campaign_file(tmp_path))
     tasks = plan(campaign)
-    # 6 combinations × 2 seeds = 12 rows per scenario, 4 per task: 3 tasks per scenario
-    assert [t.key for t in tasks][:4] == [
-        "s000-t000000",
-        "s000-t000001",
-        "s000-t000002",
-        "s001-t000000",
-    ]
+    # the baseline (the config's gains) and 6 combinations × 2 seeds = 14 rows per
+    # scenario, 4 per task: 4 tasks per scenario
+    assert [t.key for t in tasks][3:5] == ["s000-t000003", "s001-t000000"]
+    assert tasks[0].rows[0] == (-1, {"k3": 3.0, "eta3": 0.5}, 0)  # the config: the paper's
     result = run_campaign(campaign, tmp_path / "out", client)
-    assert (result.tasks, result.run, result.failed) == (6, 6, {})
+    assert (result.tasks, result.run, result.failed) == (8, 8, {})
     rows = _read(tmp_path / "out" / "campaign.csv")
     sweep = tmp_path / "sweep.csv"
     argv = ["sweep", str(ROOT / "configs" / "paper-aperiodic.toml"), "--seeds", "2"]
     argv += ["--grid", "k3=2:10:3", "--grid", "eta3=0.1:0.5:2", "--duration", "4", "--rate", "50"]
     argv += ["--disturbance", "omega_noise_std_radps=0.2", "--disturbance", "pose_noise_xy_m=0.01"]
     assert main([*argv, "-o", str(sweep)]) == 0
-    noisy = [row for row in rows if row["scenario"] == "noisy at 50 Hz"]
+    noisy = [r for r in rows if r["scenario"] == "noisy at 50 Hz" and r["combination"] != "-1"]
     expected = _read(sweep)
     assert len(noisy) == len(expected) == 12
     for got, want in zip(noisy, expected, strict=True):  # the same code, bit for bit
         assert {k: got[k] for k in want} == want
     # per combination: the worst of its 4 runs (2 scenarios × 2 seeds), most robust first
     table = _read(tmp_path / "out" / "robustness.csv")
-    assert [int(r["runs"]) for r in table] == [4] * 6
+    assert [int(r["runs"]) for r in table] == [4] * 7
     worst = [float(r["worst_rms_m"]) for r in table]
     assert worst == sorted(worst)
     first = [r for r in rows if r["combination"] == table[0]["combination"]]
     assert worst[0] == max(float(r["rms_error_m"]) for r in first)
+    # against the baseline (the config's gains), scenario by scenario by the mean over
+    # the seeds; the baseline ties with itself
+    verdicts = {r["combination"]: (r["wins"], r["ties"], r["losses"]) for r in table}
+    assert verdicts["-1"] == ("0", "2", "0")
+    assert all(sum(map(int, v)) == 2 for v in verdicts.values())
+
+    def scenario_mean(combination: str, scenario: str) -> float:
+        runs = [r for r in rows if r["combination"] == combination and r["scenario"] == scenario]
+        return sum(float(r["rms_error_m"]) for r in runs) / len(runs)
+
+    for combination, (wins, _, losses) in verdicts.items():
+        gaps = [
+            scenario_mean(combination, s) - scenario_mean("-1", s)
+            for s in ("noisy at 50 Hz", "late")
+        ]
+        assert (int(wins), int(losses)) == (
+            sum(g < -1e-4 for g in gaps),
+            sum(g > 1e-4 for g in gaps),
+        )
 
 
 def test_a_worker_killed_mid_campaign_leaves_the_result_complete(tmp_path, client) -> None:
@@ -122,7 +138,7 @@ def test_a_worker_killed_mid_campaign_leaves_the_result_complete(tmp_path, clien
 
     result = run_campaign(campaign, tmp_path / "out", client, on_done=kill_a_worker)
     clean = run_campaign(campaign, tmp_path / "clean", client)
-    assert killed and result.failed == {} and len(result.rows) == 24
+    assert killed and result.failed == {} and len(result.rows) == 28
     assert result.rows == clean.rows
 
 
@@ -131,7 +147,7 @@ def test_a_rerun_resumes_from_the_tasks_on_disk(tmp_path, client) -> None:
     first = run_campaign(campaign, tmp_path / "out", client)
     (tmp_path / "out" / "tasks" / "s001-t000002.csv").unlink()  # as if it never finished
     again = run_campaign(campaign, tmp_path / "out", client)
-    assert (again.tasks, again.run) == (6, 1)
+    assert (again.tasks, again.run) == (8, 1)
     assert again.rows == first.rows
 
 

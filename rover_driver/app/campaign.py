@@ -25,7 +25,9 @@ a re-run skips what is on disk; ``OUT/campaign.json`` fingerprints the campaign,
 another campaign's directory is refused. At the end every row goes to
 ``OUT/campaign.csv`` (a ``scenario`` column first) and :func:`robustness` makes
 ``OUT/robustness.csv``: per combination the mean, median, 90th percentile and worst RMS
-error over every scenario and seed, and the scenario of the worst.
+error over every scenario and seed, the scenario of the worst, and the scenarios it wins,
+ties and loses against the baseline — the config's own gains, run beside the grid as
+combination -1.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ import numpy as np
 from rover_driver.app import gain_grid
 from rover_driver.app.config import Config, config_as_dict, load_config
 from rover_driver.app.gain_grid import Row, Scenario
+from rover_driver.control.batch import BatchGains
 from rover_driver.errors import ConfigError, RoverError, UsageError
 from rover_driver.params import load_toml, param, parse_section
 
@@ -186,9 +189,22 @@ def _scenario(table: dict[str, Any], source: str, index: int, config: Config) ->
     return scenario
 
 
+#: the combination index of the baseline: the config's own gains, run beside the grid
+BASELINE = -1
+#: a combination's scenario mean within this of the baseline's is a tie (as the suite's)
+TIE_M = 1e-4
+
+
+def baseline_gains(campaign: Campaign) -> dict[str, float]:
+    """The config's own values of the grid's gains (what the grid is compared with)."""
+    uniform = BatchGains.uniform(campaign.config.controller, 1)
+    return {name: float(getattr(uniform, name)[0]) for name in campaign.grid}
+
+
 def plan(campaign: Campaign) -> list[Task]:
-    """Every (scenario, rows) task of the campaign, in a fixed order and with fixed keys."""
-    points = gain_grid.combinations(campaign.grid)
+    """Every (scenario, rows) task of the campaign, in a fixed order and with fixed keys:
+    the baseline's rows (combination :data:`BASELINE`) first, then the grid's."""
+    points = [(BASELINE, baseline_gains(campaign)), *gain_grid.combinations(campaign.grid)]
     rows: list[Row] = [(i, values, seed) for i, values in points for seed in range(campaign.seeds)]
     size = campaign.task_rovers
     return [
@@ -349,19 +365,44 @@ ROBUSTNESS_COLUMNS = (
     "worst_rms_m",
     "worst_scenario",
     "worst_max_error_m",
+    "wins",
+    "ties",
+    "losses",
 )
+
+
+def _verdict(mean_m: float, baseline_m: float) -> str:
+    """A scenario won, tied or lost against the baseline (non-finite: lost)."""
+    if not math.isfinite(mean_m):
+        return "loss"
+    if math.isfinite(baseline_m) and abs(mean_m - baseline_m) <= TIE_M:
+        return "tie"
+    return "win" if not math.isfinite(baseline_m) or mean_m < baseline_m else "loss"
+
+
+def _scenario_means(runs: Sequence[Mapping[str, Any]]) -> dict[str, float]:
+    """A combination's mean RMS error in each scenario (over the seeds)."""
+    by_scenario: dict[str, list[float]] = {}
+    for run in runs:
+        by_scenario.setdefault(str(run["scenario"]), []).append(float(run["rms_error_m"]))
+    return {name: float(np.mean(values)) for name, values in by_scenario.items()}
 
 
 def robustness(rows: Sequence[Mapping[str, Any]], names: Sequence[str]) -> list[dict[str, Any]]:
     """Per combination, over every scenario and seed: the mean, median, 90th percentile
-    and worst RMS error, the scenario of the worst, the worst max error; best worst first."""
+    and worst RMS error, the scenario of the worst, the worst max error, and against the
+    baseline (the config's gains) the scenarios won, tied (within 0.1 mm) and lost by the
+    mean over the seeds; the most robust (lowest worst) first."""
     by_combination: dict[int, list[Mapping[str, Any]]] = {}
     for row in rows:
         by_combination.setdefault(int(row["combination"]), []).append(row)
+    baseline = _scenario_means(by_combination.get(BASELINE, []))
     table = []
     for combination, runs in by_combination.items():
         rms = np.array([float(r["rms_error_m"]) for r in runs])
         worst = runs[int(np.argmax(rms))]
+        means = _scenario_means(runs)
+        verdicts = [_verdict(means[s], baseline[s]) for s in means if s in baseline]
         table.append(
             {
                 "combination": combination,
@@ -373,6 +414,9 @@ def robustness(rows: Sequence[Mapping[str, Any]], names: Sequence[str]) -> list[
                 "worst_rms_m": float(rms.max()),
                 "worst_scenario": worst["scenario"],
                 "worst_max_error_m": max(float(r["max_error_m"]) for r in runs),
+                "wins": verdicts.count("win"),
+                "ties": verdicts.count("tie"),
+                "losses": verdicts.count("loss"),
             }
         )
     return sorted(table, key=lambda r: (r["worst_rms_m"], r["combination"]))

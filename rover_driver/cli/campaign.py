@@ -14,9 +14,10 @@ import argparse
 import math
 import time
 from pathlib import Path
+from typing import Any
 
 from rover_driver.app import gain_grid
-from rover_driver.app.campaign import load_campaign, open_client, plan, run_campaign
+from rover_driver.app.campaign import BASELINE, load_campaign, open_client, plan, run_campaign
 from rover_driver.cli.output import ProgressBar
 from rover_driver.errors import RoverError, UsageError
 
@@ -75,14 +76,25 @@ def run(args: argparse.Namespace) -> int:
         f"{result.tasks - result.run} from {args.output}; {wall_s:.1f} s"
     )
     print(f"results: {args.output / 'campaign.csv'}, {args.output / 'robustness.csv'}")
-    print("most robust (worst RMS error over every scenario and seed):")
-    for row in result.robust[: max(args.top, 1)]:
-        gains = ", ".join(f"{name} = {row[name]:g}" for name in names)
-        print(
-            f"  {gains}: worst {row['worst_rms_m']:.6g} m ({row['worst_scenario']}), "
-            f"mean {row['mean_rms_m']:.6g} m"
-        )
+    scenarios = len(campaign.scenarios)
+    print("most robust (worst RMS error over every scenario and seed; against the config's")
+    print(f"gains, the scenarios won / tied / lost of {scenarios}):")
+    for row in [r for r in result.robust if r["combination"] != BASELINE][: max(args.top, 1)]:
+        print(f"  {_line(row, names)}")
+    baseline = next(r for r in result.robust if r["combination"] == BASELINE)
+    print(f"baseline, the config's gains: {_line(baseline, names)}")
+    print("best (mean RMS error over every scenario and seed):")
+    for values, rms in gain_grid.best(result.rows, names, args.top):
+        print("  " + ", ".join(f"{k} = {v:g}" for k, v in values.items()) + f": {rms:.6g} m")
     if args.plot is not None:
         gain_grid.plot(args.plot, campaign.grid, result.rows, "rover-driver campaign")
         print(f"plot written to {args.plot}")
     return 0
+
+
+def _line(row: dict[str, Any], names: list[str]) -> str:
+    gains = ", ".join(f"{name} = {row[name]:g}" for name in names)
+    return (
+        f"{gains}: worst {row['worst_rms_m']:.6g} m ({row['worst_scenario']}), mean "
+        f"{row['mean_rms_m']:.6g} m, {row['wins']} / {row['ties']} / {row['losses']}"
+    )
