@@ -249,3 +249,16 @@ def test_the_controller_table_made_as_a_campaign_equals_the_one_made_in_process(
     there = tracking_suite.run_suite_on(client, cells)
     assert tracking_suite.table(there) == tracking_suite.table(here)
     assert there.count() == here.count()
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["report", "no-such-directory"], "no logs found in no-such-directory"),
+        (["campaign", "c.toml", "--workers", "0"], "--workers 0: must be 1..256"),
+        (["campaign", "c.toml", "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "not with"),
+    ],
+)
+def test_bad_campaign_and_report_invocations_are_usage_errors(argv, message, capsys) -> None:
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err

@@ -296,10 +296,13 @@ def run_campaign(
     finished = len(tasks) - len(todo)
     for future in as_completed(futures):  # type: ignore[no-untyped-call]
         task = futures[future]
-        if future.status == "error":
-            failed[task.key] = f"{type(future.exception()).__name__}: {future.exception()}"
+        try:
+            task_rows = future.result()
+        except Exception as exc:  # its own error after the retries, or Dask's: a worker it
+            # killed each time (KilledWorker), a cancelled task
+            failed[task.key] = f"{type(exc).__name__}: {exc}"
         else:
-            _write_task(tasks_dir / f"{task.key}.csv", future.result(), campaign)
+            _write_task(tasks_dir / f"{task.key}.csv", task_rows, campaign)
         finished += 1
         if on_done is not None:
             on_done(finished, len(tasks))

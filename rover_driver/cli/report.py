@@ -26,7 +26,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", type=Path, help="write the table as CSV")
     parser.add_argument("--plot", type=Path, metavar="PNG", help="draw RMS error and failsafes")
     parser.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler")
-    parser.add_argument("--workers", type=int, default=2, metavar="N", help="embedded workers")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="embedded cluster: worker processes (default: cores)",
+    )
 
 
 def find_logs(specs: list[str]) -> list[str]:
@@ -44,10 +49,12 @@ def find_logs(specs: list[str]) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    if not 1 <= args.workers <= 256:
+    if args.workers is not None and not 1 <= args.workers <= 256:
         raise UsageError(f"--workers {args.workers}: must be 1..256")
+    if args.scheduler and args.workers is not None:
+        raise UsageError("--workers is for the embedded cluster; not with --scheduler")
     paths = find_logs(args.logs)
-    with open_client(args.scheduler, None if args.scheduler else args.workers) as client:
+    with open_client(args.scheduler, args.workers) as client:
         rows = report(paths, client)
     shown = ("log", "duration_s", "link", "rms_error_m", "failsafes", "rejected", "pose_rate_hz")
     print("  ".join(shown))
