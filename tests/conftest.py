@@ -46,8 +46,11 @@ def in_a_scratch_directory(tmp_path, monkeypatch):
 
 
 @pytest.fixture(autouse=True)
-def no_leaked_buses_or_threads():
-    """Fails a test that leaves a python-can bus open or a thread running behind it."""
+def no_leaked_buses_or_threads(request):
+    """Fails a test that leaves a python-can bus open or a thread running behind it (but
+    the process-wide pools, and the threads a module's ``SHARED_THREADS`` prefixes name:
+    those of a fixture its tests share)."""
+    allowed = PROCESS_POOLS + tuple(getattr(request.module, "SHARED_THREADS", ()))
     threads_before = set(threading.enumerate())
     buses_before = set(_buses)
     yield
@@ -59,7 +62,7 @@ def no_leaked_buses_or_threads():
         leaked_threads = [
             t
             for t in threading.enumerate()
-            if t not in threads_before and t.is_alive() and not t.name.startswith(PROCESS_POOLS)
+            if t not in threads_before and t.is_alive() and not t.name.startswith(allowed)
         ]
         if not leaked_threads or time.monotonic() > deadline:
             break

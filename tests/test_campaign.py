@@ -7,8 +7,6 @@ import csv
 import json
 import os
 import textwrap
-import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -37,33 +35,15 @@ pose_latency_s = 0.02
 """
 
 
-#: the threads Dask keeps for the cluster's life (and its process-wide offload pool); the
-#: cluster is shared by this module's tests, so they outlive each test by design
-DASK_THREADS = ("Dask-", "AsyncProcess Dask", "QueueFeederThread", "TCP-Executor")
+#: the threads of the Dask cluster this module's tests share (tests/conftest.py's leak
+#: guard leaves them be): they outlive each test by design
+SHARED_THREADS = ("Dask-", "AsyncProcess Dask", "QueueFeederThread", "TCP-Executor")
 
 
 @pytest.fixture(scope="module")
 def client():
     with open_client(workers=2) as opened:
         yield opened
-
-
-@pytest.fixture(autouse=True)
-def no_leaked_buses_or_threads():
-    """The suite's leak guard (tests/conftest.py), for threads that are not Dask's."""
-    before = set(threading.enumerate())
-    yield
-    deadline = time.monotonic() + 2.0
-    while True:
-        leaked = [
-            t
-            for t in threading.enumerate()
-            if t not in before and t.is_alive() and not t.name.startswith(DASK_THREADS)
-        ]
-        if not leaked or time.monotonic() > deadline:
-            break
-        time.sleep(0.01)
-    assert not leaked, f"test left threads running: {leaked}"
 
 
 def _campaign_file(tmp_path: Path, text: str = CAMPAIGN, **values: str) -> Path:

@@ -205,25 +205,10 @@ class LinkConfig:
         """The kind the pose comes from."""
         return self.pose_link or self.kind
 
-    def params_as(self, cls: type[T]) -> T:
-        """The parameters as ``cls`` (the in-process simulator needs the CAN bus's)."""
-        if not isinstance(self.params, cls):
-            raise ConfigError(f"[link] kind = {self.kind!r}: needs [link.{self.kind}] as {cls}")
-        return self.params
-
     @property
     def pose_link_params(self) -> LinkParams:
         """The parameters of the link the pose comes from."""
         return self.pose_params if self.pose_params is not None else self.params
-
-    def pose_params_as(self, cls: type[T]) -> T:
-        """The pose link's parameters as ``cls``."""
-        params = self.pose_link_params
-        if not isinstance(params, cls):
-            raise ConfigError(
-                f"[link] pose_link = {self.pose_kind!r}: needs [link.{self.pose_kind}] as {cls}"
-            )
-        return params
 
     def all_params(self) -> list[tuple[str, LinkParams]]:
         """(kind, parameters) of each link the config makes: the pose source first."""

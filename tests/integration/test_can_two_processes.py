@@ -15,8 +15,9 @@ from pathlib import Path
 import can
 import cantools
 import pytest
-from rover_driver.app.config import checked_trajectory_of, load_config
-from rover_driver.app.simulation import SimulationSetup, simulate
+from rover_driver.app.config import load_config
+from rover_driver.app.simulation import simulate
+from rover_driver.cli.simulate import setup_from_config
 from rover_driver.tracking import summarize
 from sim_bridge.process import can_sim, free_udp_port
 
@@ -53,9 +54,7 @@ def _offline_rms_m(config: str) -> float:
     """The RMS error of ``config``'s first RUN_S seconds in the offline simulation: exact
     poses every period, no bus (the in-process runs track within 0.5 % of it)."""
     loaded = load_config(config, [f"trajectory.duration_s={RUN_S}"])
-    trajectory, duration_s = checked_trajectory_of(loaded)
-    setup = SimulationSetup(trajectory, duration_s, 100.0, loaded.controller, loaded.vehicle)
-    return summarize(simulate(setup)).rms_error_m
+    return summarize(simulate(setup_from_config(loaded, vehicle_limits=True))).rms_error_m
 
 
 def test_the_driver_tracks_the_rover_of_another_process_as_it_does_in_one(tmp_path) -> None:

@@ -12,9 +12,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from rover_driver.app.config import checked_trajectory_of, load_config
-from rover_driver.app.simulation import SimulationSetup, simulate
+from rover_driver.app.config import load_config
+from rover_driver.app.simulation import simulate
 from rover_driver.app.stack import LockStepCanHooks, build_stack
+from rover_driver.cli.simulate import setup_from_config
 from rover_driver.links.mavlink import MavlinkLinkParams
 from rover_driver.service import ExitReason, NullRecorder
 from rover_driver.tracking import summarize
@@ -59,9 +60,7 @@ def _lockstep(*extra: str, at_s: float = math.inf, act: Callable = print, path=C
 def test_pose_frames_and_odrive_wheels_on_one_bus_track_like_the_offline_simulation() -> None:
     config, result, health, node = _lockstep()
     assert result.reason is ExitReason.FINISHED and result.stats.failsafes == 0
-    trajectory, duration_s = checked_trajectory_of(config)
-    setup = SimulationSetup(trajectory, duration_s, 100.0, config.controller, config.vehicle)
-    offline = summarize(simulate(setup))
+    offline = summarize(simulate(setup_from_config(config, vehicle_limits=True)))
     online = result.tracking.summary()
     assert online.rms_error_m == pytest.approx(offline.rms_error_m, rel=0.005)
     assert online.final_error_m == pytest.approx(offline.final_error_m, abs=0.002)
@@ -76,9 +75,7 @@ def test_odrive_encoders_as_the_pose_beside_can_wheels_track_like_the_offline_si
     # setpoints to the project's CAN rover, one bus
     config, result, health, node = _lockstep(path=ODRIVE_POSE)
     assert result.reason is ExitReason.FINISHED and result.stats.failsafes == 0
-    trajectory, duration_s = checked_trajectory_of(config)
-    setup = SimulationSetup(trajectory, duration_s, 100.0, config.controller, config.vehicle)
-    offline = summarize(simulate(setup))
+    offline = summarize(simulate(setup_from_config(config, vehicle_limits=True)))
     assert result.tracking.summary().rms_error_m == pytest.approx(offline.rms_error_m, rel=0.005)
     assert health.kind == "odrive+can" and health.frames_rejected == 0
     assert node.pose.rejected == {} and dict(node.pose.received) == {}  # axes never commanded
@@ -146,9 +143,7 @@ def test_the_paper_trajectory_with_the_pose_over_mavlink_and_the_wheels_on_odriv
     # 6 s it gave 0.673 m, this run 0.69 m)
     config, result, node = _realtime("trajectory.duration_s=4")
     assert result.reason is ExitReason.FINISHED and result.stats.failsafes == 0
-    trajectory, duration_s = checked_trajectory_of(config)
-    setup = SimulationSetup(trajectory, duration_s, 100.0, config.controller, config.vehicle)
-    offline = summarize(simulate(setup))
+    offline = summarize(simulate(setup_from_config(config, vehicle_limits=True)))
     online = result.tracking.summary()
     assert online.rms_error_m == pytest.approx(offline.rms_error_m, rel=0.1)
     assert online.final_error_m < 0.1
