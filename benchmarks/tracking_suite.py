@@ -56,6 +56,7 @@ from rover_driver.control.trajectories import (
     start_off_path,
 )
 from rover_driver.types import Pose2D, Twist
+from sim_bridge.actuator import ActuatorParams, ActuatorResponse
 from sim_bridge.ardupilot_response import GuidedResponse, Limits
 
 from benchmarks.common import Row, report
@@ -71,6 +72,7 @@ NOISE_THETA_RAD = math.radians(0.5)
 DISTURBANCE_RADPS = 0.4
 FAR_START = (2.0, 2.5)  # m off the path, rad off its heading
 VEHICLE_LOOP_MS = 20
+ACTUATOR_LOOP_MS = 5  # the envelope's drivetrain is stepped this often
 AUTOPILOT_STREAM_MS = (20, 20, 20, 40)  # 40 Hz granted by a 50 Hz loop
 AUTOPILOT_LATE_MS = (5, 20)
 AUTOPILOT_LIMITS = Limits(3.0, math.radians(120.0), 1.0, 0.0, math.radians(120.0), 0.0)
@@ -110,12 +112,20 @@ class Scenario:
     noisy: bool = False
     far_start: bool = False
     autopilot: bool = False
+    #: a drivetrain the driver is not told about (the envelope, ``benchmarks.envelope``)
+    actuator: ActuatorParams | None = None
+    #: poses at this rate instead of one a control period
+    pose_rate_hz: float | None = None
 
     @property
     def label(self) -> str:
         parts = [self.trajectory, f"{self.rate_hz:g} Hz"]
+        if self.pose_rate_hz is not None:
+            parts.append(f"poses {self.pose_rate_hz:g} Hz")
         if self.autopilot:
             parts.append("ArduPilot response")
+        if self.actuator is not None:
+            parts.append(actuator_label(self.actuator))
         if self.latency_ms:
             parts.append(f"{self.latency_ms} ms late")
         if self.noisy:
@@ -130,6 +140,24 @@ class Scenario:
     def latency_floor_s(self) -> float:
         """What a user would configure as the link's known pose latency."""
         return AUTOPILOT_LATE_MS[0] / 1000.0 if self.autopilot else self.latency_ms / 1000.0
+
+
+def actuator_label(a: ActuatorParams) -> str:
+    """The drivetrain's departures from ideal, e.g. "lag 0.15 s, accel 1 m/s²"."""
+    parts = []
+    if a.time_constant_s:
+        parts.append(f"lag {a.time_constant_s:g} s")
+    if a.dead_time_s:
+        parts.append(f"dead {a.dead_time_s:g} s")
+    if math.isfinite(a.accel_mps2):
+        parts.append(f"accel {a.accel_mps2:g} m/s²")
+    if math.isfinite(a.yaw_accel_radps2):
+        parts.append(f"yaw accel {a.yaw_accel_radps2:g} rad/s²")
+    if a.speed_gain != 1.0:
+        parts.append(f"speed ×{a.speed_gain:g}")
+    if a.turn_gain != 1.0:
+        parts.append(f"turn ×{a.turn_gain:g}")
+    return ", ".join(parts) or "ideal drivetrain"
 
 
 def scenarios() -> list[Scenario]:
@@ -170,6 +198,8 @@ class Law:
     ``arrival_s``) at time ``now_s``, within the vehicle's limits."""
 
     name = "law"
+    #: set by a law whose run ended in a failsafe (the service would stop the vehicle)
+    failsafe = False
 
     def command(self, now_s: float, pose: Pose2D, arrival_s: float, loop_dt_s: float) -> Twist:
         raise NotImplementedError
@@ -190,6 +220,8 @@ class ProjectLaw(Law):
         # the service: trajectory time of the measurement, its age on the local clock
         measured_s = arrival_s - self._floor_s
         row = self._cycle.track(now_s, pose, now_s - measured_s, measured_s, loop_dt_s)
+        if row.diverging:  # the service's failsafe: it stops the vehicle and the run
+            self.failsafe = True
         return Twist(row.v, row.omega)
 
 
@@ -272,10 +304,16 @@ class CellResult:
     omega_jitter_radps: float
     diverged: bool
     chatter: bool
+    #: the law stopped the run (the driver's divergence failsafe) at this time (s)
+    failsafe_s: float | None = None
+
+    @property
+    def failsafe(self) -> bool:
+        return self.failsafe_s is not None
 
     @property
     def failed(self) -> bool:
-        return self.diverged or self.chatter
+        return self.diverged or self.chatter or self.failsafe
 
 
 def start_pose(scenario: Scenario) -> tuple[float, float, float]:
@@ -309,10 +347,24 @@ def _schedule(
         control = list(range(7, duration_ms + 1, period_ms))  # not in phase with the vehicle
         vehicle = list(range(0, duration_ms + 1, VEHICLE_LOOP_MS))
         return _Clock(control, measure, vehicle), late
-    measure = list(range(0, duration_ms + 1, period_ms))
+    pose_ms = period_ms if scenario.pose_rate_hz is None else round(1000.0 / scenario.pose_rate_hz)
+    measure = list(range(0, duration_ms + 1, pose_ms))
     late = dict.fromkeys(measure, scenario.latency_ms)
     control = list(range(0, duration_ms + 1, period_ms))
-    return _Clock(control, measure), late
+    vehicle = [] if scenario.actuator is None else list(range(0, duration_ms + 1, ACTUATOR_LOOP_MS))
+    return _Clock(control, measure, vehicle), late
+
+
+def _response(scenario: Scenario) -> Callable[[Twist], Twist] | None:
+    """The vehicle's own loop, one step with the latest command held; None: the command
+    is the motion."""
+    if scenario.autopilot:
+        guided = GuidedResponse()
+        return lambda command: guided.step(command, AUTOPILOT_LIMITS, VEHICLE_LOOP_MS / 1000.0)
+    if scenario.actuator is not None:
+        drivetrain = ActuatorResponse(scenario.actuator)
+        return lambda command: drivetrain.step(command, ACTUATOR_LOOP_MS / 1000.0)
+    return None
 
 
 def run_cell(scenario: Scenario, law: Law, seed: int = 0) -> CellResult:  # noqa: PLR0912, PLR0915
@@ -322,7 +374,7 @@ def run_cell(scenario: Scenario, law: Law, seed: int = 0) -> CellResult:  # noqa
     clock, late = _schedule(scenario, duration_ms, rng)
     noise = rng.normal(size=(len(clock.measure), 3))
     x, y, theta = start_pose(scenario)
-    response = GuidedResponse() if scenario.autopilot else None
+    response = _response(scenario)
     applied = Twist(0.0, 0.0)  # what the wheels do now
     latest_command = Twist(0.0, 0.0)
     in_flight: deque[tuple[int, Pose2D]] = deque()  # (arrival ms, pose), in arrival order
@@ -336,6 +388,7 @@ def run_cell(scenario: Scenario, law: Law, seed: int = 0) -> CellResult:  # noqa
     omegas: list[float] = []
     error = 0.0
     last_control_ms: int | None = None
+    failsafe_s: float | None = None
     for t_ms in events:
         # --- the plant up to this event --------------------------------------------------
         span_ms = t_ms - t_prev_ms
@@ -366,7 +419,7 @@ def run_cell(scenario: Scenario, law: Law, seed: int = 0) -> CellResult:  # noqa
             in_flight.append((t_ms + late[t_ms], pose))
         # --- the vehicle's own loop takes the latest command ---------------------------
         if response is not None and t_ms in vehicle_set:
-            applied = response.step(latest_command, AUTOPILOT_LIMITS, VEHICLE_LOOP_MS / 1000.0)
+            applied = response(latest_command)
         # --- the driver's control period ------------------------------------------------
         if t_ms in control_set:
             while in_flight and in_flight[0][0] <= t_ms:
@@ -385,6 +438,10 @@ def run_cell(scenario: Scenario, law: Law, seed: int = 0) -> CellResult:  # noqa
                 command = Twist(0.0, 0.0)
             else:
                 command = law.command(t_s, current[1], current[0] / 1000.0, loop_dt_s)
+            if law.failsafe and failsafe_s is None:
+                failsafe_s = t_s
+            if failsafe_s is not None:
+                command = Twist(0.0, 0.0)  # stopped: what a real run does after a failsafe
             latest_command = command
             if response is None:
                 applied = command
@@ -410,6 +467,7 @@ def run_cell(scenario: Scenario, law: Law, seed: int = 0) -> CellResult:  # noqa
         omega_jitter_radps=jitter,
         diverged=rms > DIVERGED_RMS_M,
         chatter=reversal_share > CHATTER_SHARE and not scenario.noisy,
+        failsafe_s=failsafe_s,
     )
 
 

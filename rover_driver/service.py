@@ -565,10 +565,25 @@ class Service:
         if not row.valid:
             self._failsafe("the controller rejected the pose or reference")
             return row._replace(state=self._state.name)
+        if row.diverging:
+            self._failsafe(self._divergence_reason(row))
+            return row._replace(state=self._state.name)
         if self._episode_since_s is not None and now - self._state_since >= _STABLE_TRACKING_S:
             log.info("tracking held %g s: the failsafe episode is over", _STABLE_TRACKING_S)
             self._episode_since_s, self._episode_failsafes = None, 0
         return row
+
+    def _divergence_reason(self, row: ControlRow) -> str:
+        """Why a growing tracking error stopped the run, with what the monitor measured."""
+        assert row.x is not None and row.y is not None
+        assert row.x_ref is not None and row.y_ref is not None
+        error_m = math.hypot(row.x - row.x_ref, row.y - row.y_ref)
+        reason = (
+            f"tracking error {error_m:.2f} m and growing: the rover cannot follow the "
+            "reference (slower, or more limited, than [vehicle] and [controller] say)"
+        )
+        report = self._cycle.mismatch_report
+        return reason if report is None else f"{reason}; {report}"
 
     def _run_t(self, now: float) -> float:
         """Service clock time since the run started (the rows' ``t``)."""

@@ -125,6 +125,7 @@ def _service(
     anchor="absolute",
     trajectory=None,
     clock_start_s=0.0,
+    controller=None,
 ):
     clock = LockStepClock(clock_start_s)
     link = ScriptedLink(clock, pose_at)
@@ -135,7 +136,7 @@ def _service(
         duration_s,
         # the full heading law without the pose-age compensation: x_e is then the distance
         # from the reference at the pose's own time, which these tests read the clock by
-        controller=ControllerParams.paper(mode="full"),
+        controller=controller or ControllerParams.paper(mode="full"),
         vehicle=vehicle,
         params=params or ServiceParams(rate_hz=RATE_HZ, pose_timeout_s=0.25),
         clock=clock,
@@ -750,3 +751,23 @@ def test_a_reconnect_that_completes_after_the_run_ended_leaves_the_link_closed()
     link.release.set()  # now the vehicle answers: the late open must not stay open
     reconnect.join(5.0)
     assert not reconnect.is_alive() and not link.health().is_open
+
+
+def test_a_tracking_error_that_keeps_growing_is_a_failsafe_not_a_runaway() -> None:
+    # the rover stays at the origin while Line(speed 1) runs away: the error is t metres;
+    # above divergence_error_m = 2 m and 1.25× what it was 3 s before first at t = 3.0 s
+    params = ServiceParams(rate_hz=RATE_HZ, pose_timeout_s=0.25, resume_after_failsafe=False)
+    service, link, recorder = _service(
+        lambda now: Pose2D(now, 0.0, 0.0, 0.0),
+        duration_s=10.0,
+        params=params,
+        controller=ControllerParams.paper(mode="full", divergence_error_m=2.0),
+    )
+    result = service.run()
+    assert result.reason is ExitReason.FAILSAFE_STOP
+    failsafe = [e for e in recorder.events if "-> FAILSAFE" in e]
+    assert failsafe == [
+        "TRACKING -> FAILSAFE: tracking error 3.00 m and growing: the rover cannot follow the "
+        "reference (slower, or more limited, than [vehicle] and [controller] say)"
+    ]
+    assert link.sent[-1][1] == Twist(0.0, 0.0)

@@ -125,7 +125,7 @@ def _step_towards(current: Array, target: Array, max_step: Array) -> Array:
 
 #: ``full``-mode extensions the batch simulator does not have yet (README, "Controller
 #: extensions"): a sweep with one of them on would not be the controller the service runs
-UNBATCHED_EXTENSIONS = ("speed_observer_s", "actuator_delay_s")
+UNBATCHED_EXTENSIONS = ("speed_observer_s", "actuator_delay_s", "response_monitor")
 
 
 def unbatched_extensions(params: ControllerParams) -> list[str]:
@@ -193,6 +193,8 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
     compensate = full and base.pose_age_compensation
     half = 0.5 * dt if compensate and base.half_step_lead else 0.0
     observe = full and base.disturbance_observer_radps > 0.0
+    d_bound = min(vehicle.max_yaw_rate_radps, base.disturbance_bound_radps)
+    frozen = np.zeros(n, dtype=bool)  # the last command was cut by a limit
     d_hat = np.zeros(n)  # the heading observer's d̂, ḋ̂ and θ̂ (HeadingDisturbanceObserver)
     d_rate = np.zeros(n)
     theta_hat = np.zeros(n)
@@ -265,7 +267,7 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
             if first:
                 theta_hat = meas.copy()
             else:
-                theta_hat, d_hat, d_rate = heading_observer_step(
+                theta_hat, d_new, rate_new = heading_observer_step(
                     theta_hat,
                     d_hat,
                     d_rate,
@@ -275,7 +277,9 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
                     base.disturbance_observer_radps,
                     np,
                 )
-                d_hat = np.clip(d_hat, -vehicle.max_yaw_rate_radps, vehicle.max_yaw_rate_radps)
+                # frozen where the last command was cut by a limit (the cycle's anti-windup)
+                d_hat = np.where(frozen, d_hat, np.clip(d_new, -d_bound, d_bound))
+                d_rate = np.where(frozen, 0.0, rate_new)
             bias = d_hat
         measured_prev_s = measured_s
         px, py, ptheta = mx, my, meas
@@ -286,8 +290,8 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
             if observe:
                 bias = np.clip(
                     d_hat + d_rate * ((measured_s - 0.0 + lead) - (measured_s - 0.0)),
-                    -vehicle.max_yaw_rate_radps,
-                    vehicle.max_yaw_rate_radps,
+                    -d_bound,
+                    d_bound,
                 )
             px, py, ptheta = history.propagate(mx, my, meas, measured_s - 0.0, t + half, bias)
             cref = trajectory.sample(trajectory_t + lead)
@@ -373,6 +377,7 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
             new_v = np.where(broken, last_v + fraction * (new_v - last_v), new_v)
             new_w = np.where(broken, last_omega + fraction * (new_w - last_omega), new_w)
         limited = (tv != v) | (tw != omega) | (new_v != tv) | (new_w != tw)
+        frozen = limited
         saturated += np.where(limited, dt, 0.0)
         last_v, last_omega = new_v, new_w
         history.append(t, new_v, new_w)

@@ -35,6 +35,11 @@ from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.limiter import CommandLimiter, LimitedCommand
 from rover_driver.control.observer import HeadingDisturbanceObserver, SpeedScaleObserver
 from rover_driver.control.prediction import CommandHistory
+from rover_driver.control.response_monitor import (
+    DivergenceWatch,
+    ResponseMonitor,
+    fallback_gain_scale,
+)
 from rover_driver.control.trajectories import Trajectory
 from rover_driver.types import Pose2D, Reference
 
@@ -87,6 +92,11 @@ class ControlRow(NamedTuple):
     wheel_right: float
     saturated: bool  # a speed or wheel limit cut the request
     rate_limited: bool  # an acceleration limit held the command back
+    # the mismatch monitor (response_monitor.py): None without it, or outside tracking
+    mismatch: bool | None = None  # the rover's turn response departs from the configured
+    response_delay_s: float | None = None  # the measured response: dead time, s
+    response_lag_s: float | None = None  # and first-order lag, s
+    diverging: bool | None = None  # the error keeps growing above divergence_error_m
 
     @property
     def pose(self) -> Pose2D | None:
@@ -141,7 +151,9 @@ class ControlCycle:
             HeadingDisturbanceObserver(
                 controller.disturbance_observer_radps,
                 controller.reset_after_s,
-                max_estimate_radps=vehicle.max_yaw_rate_radps,
+                max_estimate_radps=min(
+                    vehicle.max_yaw_rate_radps, controller.disturbance_bound_radps
+                ),
             )
             if full and controller.disturbance_observer_radps > 0.0
             else None
@@ -151,6 +163,14 @@ class ControlCycle:
             if full and controller.speed_observer_s > 0.0
             else None
         )
+        self._monitor = (
+            ResponseMonitor(controller.actuator_delay_s)
+            if full and controller.response_monitor
+            else None
+        )
+        self._divergence = DivergenceWatch(controller.divergence_error_m if full else 0.0)
+        self._gain_scale = 1.0
+        self._saturated = False  # the last command was cut by a limit
 
     def restart(self, trajectory: Trajectory | None = None) -> None:
         """Tracking starts or resumes: forget the controller's history (and follow
@@ -163,6 +183,31 @@ class ControlCycle:
             self._observer.reset()
         if self._speed_observer is not None:
             self._speed_observer.reset()
+        if self._monitor is not None:
+            self._monitor.reset()
+            self._fall_back(mismatch=False)
+        self._divergence.reset()
+
+    @property
+    def mismatch_report(self) -> str | None:
+        """What the mismatch monitor says while the rover departs from the config."""
+        monitor = self._monitor
+        return monitor.report() if monitor is not None and monitor.mismatch else None
+
+    def _fall_back(self, mismatch: bool) -> None:
+        """Enter, adjust or leave the mismatch fallback: the heading gain below the measured
+        response time; the heading observer's estimate, which a lagging rover winds up,
+        dropped and frozen while it lasts."""
+        monitor, observer = self._monitor, self._observer
+        assert monitor is not None
+        if not mismatch:
+            self._gain_scale = 1.0
+            return
+        if observer is not None:
+            observer.estimate_radps = observer.rate_radps2 = 0.0
+        self._gain_scale = min(
+            fallback_gain_scale(self._controller.heading_gain, monitor.measured), 1.0 - 1e-12
+        )
 
     def track(
         self,
@@ -183,9 +228,15 @@ class ControlCycle:
         delay_s = self._delay_s  # the commands act this much after they were sent
         # the pose's time on the clock of the commands that moved the rover to it
         sent_s = (t - age_s) - delay_s
+        monitor = self._monitor
+        if monitor is not None:
+            was = monitor.mismatch
+            if monitor.update(pose.theta, t - age_s, self._history) or was:
+                self._fall_back(monitor.mismatch)
         bias = 0.0
         if self._observer is not None:
-            bias = self._observer.update(pose.theta, sent_s, self._history)
+            frozen = self._saturated or (monitor is not None and monitor.mismatch)
+            bias = self._observer.update(pose.theta, sent_s, self._history, frozen)
         scale = 1.0
         if self._speed_observer is not None:
             scale = self._speed_observer.update(
@@ -202,16 +253,19 @@ class ControlCycle:
             )
             used = Pose2D(pose.t, x, y, theta)
             aimed = self.trajectory.sample(trajectory_t + lead_s)
-        output = self._controller.step(used, aimed, dt, bias)
+        output = self._controller.step(used, aimed, dt, bias, self._gain_scale)
         if output.valid:
             v = output.v if scale == 1.0 else output.v / scale
             command = self._limiter.limit_values(v, output.omega, loop_dt_s)
         else:
             command = self._limiter.limit_values(0.0, 0.0, loop_dt_s)
         self._history.append(t, command.v, command.omega)
+        self._saturated = command.saturated or command.rate_limited
         disturbance = None if self._observer is None else bias
         speed_scale = None if self._speed_observer is None else scale
-        return _row(
+        error_m = math.hypot(pose.x - reference.x, pose.y - reference.y)
+        diverging = self._divergence.update(t, error_m) if self._divergence.error_m else None
+        row = _row(
             t,
             state,
             loop_dt_s,
@@ -225,6 +279,15 @@ class ControlCycle:
             disturbance,
             speed_scale,
             None if lead_s is None else aimed,
+        )
+        if monitor is None:
+            return row if diverging is None else row._replace(diverging=diverging)
+        measured = monitor.measured
+        return row._replace(
+            mismatch=monitor.mismatch,
+            response_delay_s=measured.delay_s,
+            response_lag_s=measured.lag_s,
+            diverging=diverging,
         )
 
     def hold(

@@ -179,4 +179,4 @@ class LinearDifferentiator:
             self.derivative = self.x2
         else:
             self.derivative = (self.x1 - x1_old) / dt
-        return self.derivative
+        return float(self.derivative)  # (the transition's step is typed for arrays too)

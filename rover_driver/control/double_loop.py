@@ -134,6 +134,15 @@ class ControllerParams:
         le=100.0,
         description="full mode: bandwidth ω_o of the heading disturbance observer; 0: off",
     )
+    disturbance_bound_radps: float = param(
+        0.5,
+        unit="rad/s",
+        gt=0.0,
+        le=100.0,
+        description="full mode: the heading disturbance observer's |d̂| stays below this (and "
+        "below max_yaw_rate_radps): what a slope or a pulling wheel can do, not what a "
+        "lagging actuator's shortfall adds up to",
+    )
     speed_observer_s: float = param(
         0.0,
         unit="s",
@@ -141,6 +150,21 @@ class ControllerParams:
         le=600.0,
         description="full mode: time constant of the speed-scale observer (the vehicle moves "
         "ĝ·v for a command v; v/ĝ is sent); 0: off",
+    )
+    response_monitor: bool = param(
+        False,
+        description="full mode, experimental: measure the rover's turn response against the "
+        "configured one (actuator_delay_s, no lag); while they differ, report it and fall "
+        "back (observer frozen, heading gain below the measured response time). Off by "
+        "default: it reads a varying disturbance that the observer cancels as a lag",
+    )
+    divergence_error_m: float = param(
+        2.0,
+        unit="m",
+        ge=0.0,
+        le=1000.0,
+        description="full mode: a position error above this that keeps growing for 3 s "
+        "is a failsafe (the rover cannot follow); 0: off",
     )
     pose_age_compensation: bool = param(
         True,
@@ -193,6 +217,8 @@ class ControllerParams:
             disturbance_observer_radps=0.0,
             pose_age_compensation=False,
             half_step_lead=False,
+            response_monitor=False,
+            divergence_error_m=0.0,
         )
         return dataclasses.replace(base, **changes)  # type: ignore[arg-type]
 
@@ -304,12 +330,23 @@ class DoubleLoopController:
         self._theta_d: float | None = None
         self._theta: float | None = None
 
+    @property
+    def heading_gain(self) -> float:
+        """The heading loop's linear gain inside the boundary layer, K = k3 + η3/φ (1/s)."""
+        return self._k3 + self._eta3 / self._phi
+
     def step(  # noqa: PLR0912, PLR0915
-        self, pose: Pose2D, reference: Reference, dt: float, omega_bias_radps: float = 0.0
+        self,
+        pose: Pose2D,
+        reference: Reference,
+        dt: float,
+        omega_bias_radps: float = 0.0,
+        heading_gain_scale: float = 1.0,
     ) -> ControlOutput:
         """One control period: measured pose and reference at the same time, ``dt`` (s)
         since the previous step; ``omega_bias_radps`` is an estimated heading disturbance
-        (θ̇ = ω + d), subtracted from ω.
+        (θ̇ = ω + d), subtracted from ω; ``heading_gain_scale`` (≤ 1) scales k3 and η3 (the
+        mismatch fallback).
 
         Runs every period, so it is written for speed (one finiteness check on a sum, the
         gains cached, the common cases of the angle wraps inline) with the same arithmetic
@@ -369,9 +406,12 @@ class DoubleLoopController:
 
         z = theta_e / self._phi
         sat = -1.0 if z < -1.0 else (1.0 if z > 1.0 else z)
-        omega = theta_d_dot - self._k3 * theta_e - self._eta3 * sat
+        k3, eta3 = self._k3, self._eta3
+        if heading_gain_scale != 1.0:
+            k3, eta3 = k3 * heading_gain_scale, eta3 * heading_gain_scale
+        omega = theta_d_dot - k3 * theta_e - eta3 * sat
         if self._two_accel < math.inf:  # the stopping bound (off: the arithmetic as above)
-            feedback = self._k3 * theta_e + self._eta3 * sat
+            feedback = k3 * theta_e + eta3 * sat
             if feedback * feedback > self._two_accel * abs(theta_e):
                 bound = math.sqrt(self._two_accel * abs(theta_e))
                 omega = theta_d_dot - math.copysign(bound, theta_e)

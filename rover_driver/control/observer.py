@@ -97,8 +97,16 @@ class HeadingDisturbanceObserver:
         d = self.estimate_radps + self.rate_radps2 * (t_s - self._t_s)
         return _within(d, self.max_estimate_radps)
 
-    def update(self, theta_meas: float, t_meas_s: float, history: CommandHistory) -> float:
-        """d̂ after the heading ``theta_meas`` measured at local time ``t_meas_s``."""
+    def update(
+        self,
+        theta_meas: float,
+        t_meas_s: float,
+        history: CommandHistory,
+        frozen: bool = False,
+    ) -> float:
+        """d̂ after the heading ``theta_meas`` measured at local time ``t_meas_s``;
+        ``frozen``: θ̂ follows the measurement, d̂ is held and ḋ̂ bled to 0 (the command
+        saturates: what the rover does then says nothing about a disturbance)."""
         if not (math.isfinite(theta_meas) and math.isfinite(t_meas_s)):
             return self.estimate_radps
         last = self._theta
@@ -115,7 +123,7 @@ class HeadingDisturbanceObserver:
         if gap_s == 0.0:  # the same pose again
             return self.estimate_radps
         turned = history.heading_change(self._t_s, t_meas_s)
-        self._theta, d, self.rate_radps2 = heading_observer_step(
+        self._theta, d, rate = heading_observer_step(
             last,
             self.estimate_radps,
             self.rate_radps2,
@@ -125,6 +133,10 @@ class HeadingDisturbanceObserver:
             self.bandwidth_radps,
         )
         self._t_s = t_meas_s
+        if frozen:
+            self.rate_radps2 = 0.0
+            return self.estimate_radps
+        self.rate_radps2 = rate
         self.estimate_radps = _within(d, self.max_estimate_radps)
         return self.estimate_radps
 

@@ -1,0 +1,152 @@
+"""Anti-windup of the heading disturbance observer, the divergence watch and the
+mismatch monitor (issue 24): worked values, and the closed loop on rovers the config
+does not describe."""
+
+import math
+
+import pytest
+from benchmarks import envelope
+from benchmarks.tracking_suite import Scenario, default_law, run_cell
+from rover_driver.control.cycle import ControlCycle
+from rover_driver.control.double_loop import ControllerParams
+from rover_driver.control.kinematics import VehicleParams
+from rover_driver.control.observer import HeadingDisturbanceObserver
+from rover_driver.control.prediction import CommandHistory
+from rover_driver.control.response_monitor import (
+    DivergenceWatch,
+    Response,
+    ResponseMonitor,
+    fallback_gain_scale,
+)
+from rover_driver.control.trajectories import Circle
+from rover_driver.types import Pose2D, Twist
+from sim_bridge.actuator import ActuatorParams, ActuatorResponse
+
+# one update 0.1 s after the first pose, with ω = 1 rad/s commanded and the rover not
+# turning at all: predicted θ̂⁻ = 0.1, innovation e = −0.1, p = exp(−8·0.1) = 0.449329
+P = math.exp(-0.8)
+THETA_HAT = 0.1 + (1.0 - P**3) * -0.1  # 0.0090718
+D_UNBOUNDED = 1.5 * (1.0 - P) ** 2 * (1.0 + P) / 0.1 * -0.1  # −0.659239 rad/s
+RATE = 2.0 * (1.0 - P) ** 3 / 0.01 * -0.1  # −3.339694 rad/s²
+
+
+def _commanded_but_not_turning(observer: HeadingDisturbanceObserver, frozen: bool) -> float:
+    history = CommandHistory()
+    history.append(0.0, 1.0, 1.0)
+    observer.update(0.0, 0.0, history)
+    return observer.update(0.0, 0.1, history, frozen=frozen)
+
+
+def test_the_observer_update_has_the_worked_values_when_free() -> None:
+    observer = HeadingDisturbanceObserver(8.0, reset_after_s=0.5, max_estimate_radps=3.0)
+    assert _commanded_but_not_turning(observer, frozen=False) == pytest.approx(D_UNBOUNDED)
+    assert round(D_UNBOUNDED, 6) == -0.659239
+    assert observer.rate_radps2 == pytest.approx(RATE)
+
+
+def test_a_frozen_observer_holds_its_estimate_and_bleeds_its_rate_but_follows_the_heading() -> None:
+    observer = HeadingDisturbanceObserver(8.0, reset_after_s=0.5, max_estimate_radps=3.0)
+    assert _commanded_but_not_turning(observer, frozen=True) == 0.0
+    assert observer.rate_radps2 == 0.0
+    # θ̂ took the correction: the next prediction starts from 0.0090718, not from 0.1
+    assert observer._theta == pytest.approx(THETA_HAT)
+
+
+def test_the_estimate_is_bounded_by_the_physical_disturbance_bound() -> None:
+    observer = HeadingDisturbanceObserver(8.0, reset_after_s=0.5, max_estimate_radps=0.5)
+    assert _commanded_but_not_turning(observer, frozen=False) == -0.5
+
+
+def test_a_rover_that_ignores_every_turn_command_does_not_wind_the_default_up() -> None:
+    """Before: |d̂| was bounded only by max_yaw_rate_radps (unlimited here) and ω ran to
+    thousands of rad/s."""
+    cycle = ControlCycle(
+        Circle(center_x_m=0.0, center_y_m=3.0, radius_m=3.0, speed_mps=1.0),
+        ControllerParams(),
+        VehicleParams.unlimited(),
+        0.02,
+    )
+    x = 0.0
+    for k in range(500):  # 10 s; the rover drives straight on, whatever it is told
+        t = 0.02 * k
+        row = cycle.track(t, Pose2D(t, x, 0.0, 0.0), 0.0, t, 0.02)
+        x += row.v * 0.02
+        assert row.omega_disturbance is not None and abs(row.omega_disturbance) <= 0.5
+    assert abs(row.omega) < 20.0
+
+
+def test_the_divergence_watch_needs_the_error_above_the_bound_and_growing_for_its_window() -> None:
+    watch = DivergenceWatch(2.0)
+    # 2.5 m growing to 3.2 m over 3 s: 3.2 > 1.25 × 2.5 = 3.125
+    assert [watch.update(0.1 * k, 2.5 + 0.7 * k / 30) for k in range(31)][-1] is True
+    watch.reset()
+    # the same error, shrinking (a far start coming in): never
+    assert not any(watch.update(0.1 * k, 3.2 - 0.7 * k / 30) for k in range(31))
+    watch.reset()
+    # growing only ×1.2 over 3 s: not divergence
+    assert not any(watch.update(0.1 * k, 2.5 * (1 + 0.2 * k / 30)) for k in range(31))
+    off = DivergenceWatch(0.0)
+    assert not any(off.update(0.1 * k, 10.0 * k) for k in range(31))
+
+
+def test_the_fallback_keeps_the_heading_gain_below_one_over_the_response_time() -> None:
+    # K = 13 1/s (k3 8 + η3/φ 0.5/0.1); T = 0.04 + 0.11 s → K ≤ 1/0.15 = 6.667: × 0.5128
+    assert fallback_gain_scale(13.0, Response(0.04, 0.11)) == pytest.approx(1 / 0.15 / 13.0)
+    assert fallback_gain_scale(13.0, Response(0.0, 0.05)) == 1.0  # 20 1/s > 13: unchanged
+    assert fallback_gain_scale(13.0, Response(0.0, 0.0)) == 1.0
+
+
+def test_the_monitor_measures_the_lag_of_a_rover_that_lags() -> None:
+    """A 0.15 s first-order lag under a turn-rate square wave: the monitor finds a lag of
+    0.15 s (a grid point) and no dead time, and calls it a mismatch."""
+    monitor = ResponseMonitor(configured_delay_s=0.0)
+    drivetrain = ActuatorResponse(ActuatorParams(time_constant_s=0.15))
+    history = CommandHistory()
+    theta, dt = 0.0, 0.005
+    mismatch, held = False, Twist(0.0, 0.0)
+    for k in range(1200):  # 6 s
+        t = k * dt
+        if k % 4 == 0:  # 50 Hz commands and poses
+            held = Twist(0.0, 0.5 if int(t / 0.76) % 2 == 0 else -0.5)
+            history.append(t, held.v, held.omega)
+            mismatch = monitor.update(theta, t, history)
+        theta += drivetrain.step(held, dt).omega * dt
+    assert mismatch
+    assert monitor.measured.lag_s == pytest.approx(0.15)
+    assert monitor.measured.delay_s == 0.0
+    assert "measured delay ≈ 0.00 s, lag ≈ 0.15 s" in monitor.report()
+
+
+def test_the_monitor_sees_no_mismatch_on_a_rover_that_matches_its_config() -> None:
+    monitor = ResponseMonitor(configured_delay_s=0.0)
+    history = CommandHistory()
+    theta = 0.0
+    for k in range(300):  # 6 s at 50 Hz, turning exactly as commanded
+        t = 0.02 * k
+        omega_sent = 0.5 if int(t / 0.75) % 2 == 0 else -0.5
+        history.append(t, 0.0, omega_sent)
+        assert not monitor.update(theta, t, history)
+        theta += omega_sent * 0.02
+    assert monitor.measured == monitor.configured
+
+
+@pytest.mark.parametrize("trajectory", envelope.TRAJECTORIES)
+def test_the_default_tracks_the_issues_lagging_ramping_rover(trajectory: str) -> None:
+    """Wheel rims behind 0.15 s and a 1 m/s² ramp the config does not mention. Before:
+    RMS 2.4–17.7 m (the observer wound up); now within 0.2 m and no failsafe."""
+    scenario = Scenario(trajectory, 50.0, actuator=envelope.ISSUE_CASE)
+    result = run_cell(scenario, default_law(scenario))
+    assert not result.diverged and not result.failsafe
+    assert result.rms_m < 0.2
+
+
+def test_the_envelopes_quick_subset_has_no_runaway() -> None:
+    """Where the reference is beyond the rover (Kanayama diverges too) the default ends
+    in the divergence failsafe; nowhere does it run away."""
+    cells = envelope.cells(envelope.quick_conditions())
+    results = envelope.run_envelope(cells)
+    tally = envelope.counts(results)
+    assert tally["runaway"] == 0
+    assert tally["failsafe"] >= 1  # the worst drivetrain is beyond the rover
+    for cell, (ours, _) in zip(cells, results, strict=True):
+        assert not ours.diverged or ours.failsafe, cell
