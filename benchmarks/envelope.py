@@ -3,8 +3,8 @@
 
 Every cell is one trajectory (the paper's aperiodic, the circle, the figure-eight; clean
 and with the suite's heading disturbance) behind one drivetrain the driver's config does
-not describe (:class:`sim_bridge.actuator.ActuatorParams`: first-order lag 0–0.3 s, dead
-time 0–0.1 s, linear acceleration limit 0.3 m/s²–∞, yaw acceleration limit 1 rad/s²–∞,
+not describe (:class:`rover_driver.control.drivetrain.DrivetrainParams`: first-order lag
+0–0.3 s, dead time 0–0.1 s, linear acceleration limit 0.3 m/s²–∞, yaw acceleration limit 1 rad/s²–∞,
 speed and turn gain 0.8–1.2), or with poses at 5–100 Hz or noisy — one factor at a time
 from the ideal rover, then combinations. The driver runs its default config for the
 trajectory (the suite's, :mod:`benchmarks.tracking_suite`), Kanayama's law beside it
@@ -29,7 +29,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from sim_bridge.actuator import ActuatorParams
+from rover_driver.control.drivetrain import DrivetrainParams
 
 from benchmarks.common import Row, report
 from benchmarks.tracking_suite import (
@@ -46,7 +46,7 @@ CLOSE_M = 1e-3
 TIE_M = 1e-4
 TRAJECTORIES = ("aperiodic", "circle", "figure_eight")
 #: the issue's measured failure: wheel rims behind 0.15 s and a 1 m/s² ramp
-ISSUE_CASE = ActuatorParams(time_constant_s=0.15, accel_mps2=1.0)
+ISSUE_CASE = DrivetrainParams(time_constant_s=0.15, accel_mps2=1.0)
 
 
 @dataclass(frozen=True)
@@ -54,14 +54,14 @@ class Condition:
     """One column of the envelope: what the rover does that the config does not say."""
 
     name: str
-    actuator: ActuatorParams = dataclasses.field(default_factory=ActuatorParams)
+    drivetrain: DrivetrainParams = dataclasses.field(default_factory=DrivetrainParams)
     rate_hz: float = 50.0
     pose_rate_hz: float | None = None
     noisy: bool = False
 
 
 def conditions() -> list[Condition]:
-    a = ActuatorParams
+    a = DrivetrainParams
     out = [Condition("ideal")]
     out += [Condition(f"lag {s:g} s", a(time_constant_s=s)) for s in (0.05, 0.1, 0.15, 0.2, 0.3)]
     out += [Condition(f"dead {s:g} s", a(dead_time_s=s)) for s in (0.02, 0.05, 0.1)]
@@ -109,7 +109,7 @@ def scenario_of(trajectory: str, disturbed: bool, condition: Condition) -> Scena
         condition.rate_hz,
         disturbed,
         noisy=condition.noisy,
-        actuator=None if condition.actuator.ideal else condition.actuator,
+        drivetrain=None if condition.drivetrain.ideal else condition.drivetrain,
         pose_rate_hz=condition.pose_rate_hz,
     )
 

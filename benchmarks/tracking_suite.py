@@ -45,6 +45,7 @@ from rover_driver.control import unicycle
 from rover_driver.control.angles import wrap_to_pi
 from rover_driver.control.cycle import ControlCycle
 from rover_driver.control.double_loop import ControllerParams
+from rover_driver.control.drivetrain import Drivetrain, DrivetrainParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.limiter import CommandLimiter
 from rover_driver.control.trajectories import (
@@ -56,7 +57,6 @@ from rover_driver.control.trajectories import (
     start_off_path,
 )
 from rover_driver.types import Pose2D, Twist
-from sim_bridge.actuator import ActuatorParams, ActuatorResponse
 from sim_bridge.ardupilot_response import GuidedResponse, Limits
 
 from benchmarks.common import Row, report
@@ -113,7 +113,7 @@ class Scenario:
     far_start: bool = False
     autopilot: bool = False
     #: a drivetrain the driver is not told about (the envelope, ``benchmarks.envelope``)
-    actuator: ActuatorParams | None = None
+    drivetrain: DrivetrainParams | None = None
     #: poses at this rate instead of one a control period
     pose_rate_hz: float | None = None
 
@@ -124,8 +124,8 @@ class Scenario:
             parts.append(f"poses {self.pose_rate_hz:g} Hz")
         if self.autopilot:
             parts.append("ArduPilot response")
-        if self.actuator is not None:
-            parts.append(actuator_label(self.actuator))
+        if self.drivetrain is not None:
+            parts.append(drivetrain_label(self.drivetrain))
         if self.latency_ms:
             parts.append(f"{self.latency_ms} ms late")
         if self.noisy:
@@ -142,7 +142,7 @@ class Scenario:
         return AUTOPILOT_LATE_MS[0] / 1000.0 if self.autopilot else self.latency_ms / 1000.0
 
 
-def actuator_label(a: ActuatorParams) -> str:
+def drivetrain_label(a: DrivetrainParams) -> str:
     """The drivetrain's departures from ideal, e.g. "lag 0.15 s, accel 1 m/s²"."""
     parts = []
     if a.time_constant_s:
@@ -351,19 +351,22 @@ def _schedule(
     measure = list(range(0, duration_ms + 1, pose_ms))
     late = dict.fromkeys(measure, scenario.latency_ms)
     control = list(range(0, duration_ms + 1, period_ms))
-    vehicle = [] if scenario.actuator is None else list(range(0, duration_ms + 1, ACTUATOR_LOOP_MS))
+    vehicle = (
+        [] if scenario.drivetrain is None else list(range(0, duration_ms + 1, ACTUATOR_LOOP_MS))
+    )
     return _Clock(control, measure, vehicle), late
 
 
-def _response(scenario: Scenario) -> Callable[[Twist], Twist] | None:
-    """The vehicle's own loop, one step with the latest command held; None: the command
-    is the motion."""
+def _response(scenario: Scenario) -> Callable[[float, Twist], Twist] | None:
+    """The vehicle's own loop: one step from ``t_s`` with the latest command held, the
+    motion over it; None: the command is the motion."""
     if scenario.autopilot:
         guided = GuidedResponse()
-        return lambda command: guided.step(command, AUTOPILOT_LIMITS, VEHICLE_LOOP_MS / 1000.0)
-    if scenario.actuator is not None:
-        drivetrain = ActuatorResponse(scenario.actuator)
-        return lambda command: drivetrain.step(command, ACTUATOR_LOOP_MS / 1000.0)
+        return lambda _, command: guided.step(command, AUTOPILOT_LIMITS, VEHICLE_LOOP_MS / 1000.0)
+    if scenario.drivetrain is not None:
+        drivetrain = Drivetrain(scenario.drivetrain)
+        dt = ACTUATOR_LOOP_MS / 1000.0
+        return lambda t_s, command: Twist(*drivetrain.step(t_s, command.v, command.omega, dt))
     return None
 
 
@@ -419,7 +422,7 @@ def run_cell(scenario: Scenario, law: Law, seed: int = 0) -> CellResult:  # noqa
             in_flight.append((t_ms + late[t_ms], pose))
         # --- the vehicle's own loop takes the latest command ---------------------------
         if response is not None and t_ms in vehicle_set:
-            applied = response(latest_command)
+            applied = response(t_s, latest_command)
         # --- the driver's control period ------------------------------------------------
         if t_ms in control_set:
             while in_flight and in_flight[0][0] <= t_ms:

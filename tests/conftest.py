@@ -62,7 +62,13 @@ def no_leaked_buses_or_threads(request):
         leaked_threads = [
             t
             for t in threading.enumerate()
-            if t not in threads_before and t.is_alive() and not t.name.startswith(allowed)
+            if t not in threads_before
+            and t.is_alive()
+            and not t.name.startswith(allowed)
+            # a thread Python did not start (foxglove-sdk's Rust runtime logging into Python):
+            # threading lists it as alive for ever once it has called in, and no test can
+            # start or stop one with threading
+            and not isinstance(t, threading._DummyThread)
         ]
         if not leaked_threads or time.monotonic() > deadline:
             break

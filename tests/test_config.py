@@ -21,7 +21,7 @@ def _write(tmp_path: Path, text: str, name: str = "rover.toml") -> Path:
 
 def test_no_file_gives_the_documented_defaults() -> None:
     config = load_config(None)
-    assert config.controller.k3 == 8.0 and config.controller.mode == "full"
+    assert config.controller.k3 == 5.0 and config.controller.mode == "full"
     assert config.trajectory.name == "paper_aperiodic"
     assert config.service.rate_hz == 100.0
     assert config.source == "<defaults>"

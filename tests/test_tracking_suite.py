@@ -56,7 +56,7 @@ def test_the_heading_observer_cancels_the_matched_disturbance() -> None:
         name: suite.run_cell(scenario, suite.ProjectLaw(name, params, scenario, 0.0)).rms_m
         for name, params in (("with", ControllerParams()), ("without", without))
     }
-    # without: the heading loop's own gain K = k3 + η3/φ = 13 leaves θ_e ≈ d/K behind
+    # without: the heading loop's own gain K = k3 + η3/φ = 7.5 leaves θ_e ≈ d/K behind
     assert runs["without"] > 0.015 and runs["with"] < 0.3 * runs["without"]
 
 

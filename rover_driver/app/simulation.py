@@ -15,6 +15,7 @@ from typing import Protocol
 from rover_driver.control import unicycle
 from rover_driver.control.cycle import ControlCycle, ControlRow
 from rover_driver.control.double_loop import ControllerParams
+from rover_driver.control.drivetrain import Drivetrain, DrivetrainParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import Trajectory
 from rover_driver.errors import LinkError
@@ -31,6 +32,8 @@ class SimulationSetup:
     controller: ControllerParams = field(default_factory=ControllerParams)
     vehicle: VehicleParams = field(default_factory=VehicleParams.unlimited)
     initial_pose: Pose2D = Pose2D(0.0, 0.0, 0.0, 0.0)
+    #: the rover's drivetrain (what the controller is not told); the default is ideal
+    drivetrain: DrivetrainParams = field(default_factory=DrivetrainParams)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.duration_s) and self.duration_s > 0.0):
@@ -49,13 +52,17 @@ def simulate_rows(setup: SimulationSetup) -> list[ControlRow]:
     cycle = setup.cycle()
     start = setup.initial_pose
     state = unicycle.PlantState(0.0, start.x, start.y, start.theta)
+    drivetrain = None if setup.drivetrain.ideal else Drivetrain(setup.drivetrain)
     rows = []
     for k in range(steps + 1):
         t = k * dt
         state = unicycle.PlantState(t, state.x, state.y, state.theta)  # no float drift in t
         row = cycle.track(t, unicycle.measure(state), 0.0, t, dt)
         rows.append(row)
-        state = unicycle.step(state, Twist(row.v, row.omega), dt)
+        motion = Twist(row.v, row.omega)
+        if drivetrain is not None:
+            motion = Twist(*drivetrain.step(t, row.v, row.omega, dt))
+        state = unicycle.step(state, motion, dt)
     return rows
 
 

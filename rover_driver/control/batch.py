@@ -34,9 +34,20 @@ from rover_driver.control.double_loop import (
     ThetaDDotSource,
     bounded_heading_gains,
 )
+from rover_driver.control.drivetrain import Drivetrain, DrivetrainParams
 from rover_driver.control.kinematics import VehicleParams, wheel_speeds
-from rover_driver.control.observer import heading_observer_step
-from rover_driver.control.prediction import CommandHistory
+from rover_driver.control.limiter import WHEEL_LIMIT_ROUNDING
+from rover_driver.control.observer import (
+    SPEED_BASELINE_S,
+    STEADY_MPS,
+    STEADY_RADPS,
+    heading_observer_step,
+    speed_change,
+    speed_scale_step,
+    turn_change,
+)
+from rover_driver.control.prediction import HISTORY_S, CommandHistory
+from rover_driver.control.response_monitor import ResponseMonitor, fallback_gain_scale
 from rover_driver.control.trajectories import Trajectory
 from rover_driver.errors import ConfigError
 
@@ -125,7 +136,7 @@ def _step_towards(current: Array, target: Array, max_step: Array) -> Array:
 
 #: ``full``-mode extensions the batch simulator does not have yet (README, "Controller
 #: extensions"): a sweep with one of them on would not be the controller the service runs
-UNBATCHED_EXTENSIONS = ("speed_observer_s", "actuator_delay_s", "response_monitor")
+UNBATCHED_EXTENSIONS = ("actuator_delay_s",)
 
 
 def unbatched_extensions(params: ControllerParams) -> list[str]:
@@ -147,13 +158,16 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
     keep_errors: bool = False,
     score_after_s: float = 0.0,
     pose_latency_s: float = 0.0,
+    drivetrain: DrivetrainParams | None = None,
 ) -> BatchResult:
     """Run N rovers in lock-step as :func:`rover_driver.app.simulation.simulate` runs one.
 
     ``pose_latency_s`` (a whole number of periods, ≤ 1 s): each pose reaches the controller
     that much after it was measured, as the service sees it with ``[service]
     pose_latency_s`` configured to it (no command until the first one arrives).
-    ``score_after_s``: the RMS and max errors count from then on."""
+    ``score_after_s``: the RMS and max errors count from then on. ``drivetrain``: every
+    rover's commands reach its wheels through it (:mod:`rover_driver.control.drivetrain`,
+    what the controller is not told); None: at once."""
     missing = unbatched_extensions(gains.base)
     if missing:
         raise ConfigError(
@@ -194,7 +208,16 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
     half = 0.5 * dt if compensate and base.half_step_lead else 0.0
     observe = full and base.disturbance_observer_radps > 0.0
     d_bound = min(vehicle.max_yaw_rate_radps, base.disturbance_bound_radps)
-    frozen = np.zeros(n, dtype=bool)  # the last command was cut by a limit
+    limited_before = np.zeros(n, dtype=bool)  # the last command was cut by a limit
+    # the mismatch monitor and its fallback (the cycle's)
+    monitor = ResponseMonitor(0.0, n) if full and base.response_monitor else None
+    gain_scale = np.ones(n)
+    heading_gain = k3 + eta3 / gains.boundary_layer_rad
+    # the pose filter: the estimate (x̂, ŷ, θ̂) and its time
+    pose_filter = full and base.pose_filter_s > 0.0
+    filtered: tuple[Array, Array, Array] | None = None
+    filtered_s = 0.0
+    speed_observer = _BatchSpeedObserver(base, n) if full and base.speed_observer_s > 0.0 else None
     d_hat = np.zeros(n)  # the heading observer's d̂, ḋ̂ and θ̂ (HeadingDisturbanceObserver)
     d_rate = np.zeros(n)
     theta_hat = np.zeros(n)
@@ -218,7 +241,7 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
     err = np.zeros(n)
     scored = 0
     # the commands sent, as the cycle keeps them (as far back as the oldest pose needs)
-    history = CommandHistory(history_s=(m + 1.5) * dt, xp=np)
+    history = CommandHistory(history_s=max(HISTORY_S, (m + 1.5) * dt), xp=np)
     poses: deque[tuple[Array, Array, Array]] = deque(maxlen=m + 1)  # measured, in flight
     # one pose-noise stream per distinct seed: rovers with the same seed draw the same noise
     noise_seeds, noise_stream = np.unique(dist.seeds, return_inverse=True)
@@ -226,6 +249,7 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
     pose_noisy = dist.pose_noise_xy_m > 0.0 or dist.pose_noise_theta_rad > 0.0
     measured_prev_s = 0.0
     zeros = np.zeros(n)
+    motor = None if drivetrain is None or drivetrain.ideal else Drivetrain(drivetrain, np)
     for k in range(steps + 1):
         t = k * dt
         ref = trajectory.sample(t)
@@ -254,35 +278,76 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
                 commands.append((zeros, zeros))
             if k == steps:
                 break
+            rest_v, rest_w = (zeros, zeros) if motor is None else motor.step(t, zeros, zeros, dt)
             x, y, theta_plant = _plant_step(
-                x, y, theta_plant, zeros, zeros, t, dt, dist, rngs, noisy
+                x, y, theta_plant, rest_v, rest_w, t, dt, dist, rngs, noisy
             )
             continue
         mx, my, meas = poses[0]
         measured_s = t - pose_latency_s  # the pose's time on the local clock (age L)
         first = j == 0
-        # --- heading observer, pose-age compensation (the cycle's) -----------------
+        # --- the monitor and its fallback, the pose filter, the observers (the cycle's) --
+        if monitor is not None:
+            was = monitor.mismatches
+            monitor.update(meas, measured_s, history)
+            mismatch = monitor.mismatches
+            if observe:  # entering the fallback: the wound-up estimate dropped
+                entering = mismatch & (gain_scale == 1.0)
+                d_hat = np.where(entering, 0.0, d_hat)
+                d_rate = np.where(entering, 0.0, d_rate)
+            fallback = np.minimum(
+                fallback_gain_scale(heading_gain, monitor.measured_time_s(), np), 1.0 - 1e-12
+            )
+            gain_scale = np.where(mismatch, fallback, np.where(was, 1.0, gain_scale))
+        ux, uy, utheta = mx, my, meas  # the pose the controller uses
+        if pose_filter:
+            if filtered is None:
+                filtered = (mx.copy(), my.copy(), meas.copy())
+            else:
+                fx, fy, ftheta = history.propagate(
+                    *filtered,
+                    filtered_s,
+                    measured_s,
+                    d_hat if observe else 0.0,
+                    speed_observer.scale if speed_observer is not None else 1.0,
+                )
+                gap_s = measured_s - filtered_s
+                a = 1.0 - math.exp(-gap_s / base.pose_filter_s)
+                b = 1.0 - math.exp(-gap_s / base.heading_filter_s)
+                filtered = (
+                    fx + a * (mx - fx),
+                    fy + a * (my - fy),
+                    wrap(ftheta + b * wrap(meas - ftheta)),
+                )
+            filtered_s = measured_s
+            ux, uy, utheta = filtered
         bias: Array | float = 0.0
         if observe:
             if first:
-                theta_hat = meas.copy()
+                theta_hat = utheta.copy()
             else:
+                frozen = limited_before | (np.abs(turn_change(history, measured_s)) > STEADY_RADPS)
+                if monitor is not None:
+                    frozen = frozen | monitor.mismatches
                 theta_hat, d_new, rate_new = heading_observer_step(
                     theta_hat,
                     d_hat,
                     d_rate,
                     history.heading_change(measured_prev_s, measured_s),
-                    meas,
+                    utheta,
                     measured_s - measured_prev_s,
                     base.disturbance_observer_radps,
                     np,
                 )
-                # frozen where the last command was cut by a limit (the cycle's anti-windup)
                 d_hat = np.where(frozen, d_hat, np.clip(d_new, -d_bound, d_bound))
                 d_rate = np.where(frozen, 0.0, rate_new)
             bias = d_hat
+        scale: Array | float = 1.0
+        if speed_observer is not None:
+            frozen_v = limited_before | (np.abs(speed_change(history, measured_s)) > STEADY_MPS)
+            scale = speed_observer.update(ux, uy, utheta, measured_s, history, bias, frozen_v)
         measured_prev_s = measured_s
-        px, py, ptheta = mx, my, meas
+        px, py, ptheta = ux, uy, utheta
         trajectory_t = t - pose_latency_s
         cref = ref if m == 0 else trajectory.sample(trajectory_t)
         if compensate:
@@ -293,7 +358,9 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
                     -d_bound,
                     d_bound,
                 )
-            px, py, ptheta = history.propagate(mx, my, meas, measured_s - 0.0, t + half, bias)
+            px, py, ptheta = history.propagate(
+                ux, uy, utheta, measured_s - 0.0, t + half, bias, scale
+            )
             cref = trajectory.sample(trajectory_t + lead)
         # --- controller --------------------------------------------------------------
         x_e = px - cref.x
@@ -342,9 +409,11 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
             x1 = x1_new
         s3 = theta_e
         sat = np.clip(s3 / gains.boundary_layer_rad, -1.0, 1.0)
-        omega = theta_d_dot - k3 * s3 - eta3 * sat
+        k3_now = np.where(gain_scale != 1.0, k3 * gain_scale, k3)  # the fallback's gain
+        eta3_now = np.where(gain_scale != 1.0, eta3 * gain_scale, eta3)
+        omega = theta_d_dot - k3_now * s3 - eta3_now * sat
         if two_accel < math.inf:  # the stopping bound
-            feedback = k3 * s3 + eta3 * sat
+            feedback = k3_now * s3 + eta3_now * sat
             bound = np.sqrt(two_accel * np.abs(s3))
             omega = np.where(
                 feedback * feedback > two_accel * np.abs(s3),
@@ -353,6 +422,8 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
             )
         omega = omega - bias
         theta_prev, theta_d_prev = theta, theta_d
+        if speed_observer is not None:  # v/ĝ is sent (the cycle's)
+            v = np.where(scale == 1.0, v, v / scale)
         # --- limiter -----------------------------------------------------------------
         tv = np.clip(v, -vehicle.max_speed_mps, vehicle.max_speed_mps)
         tw = np.clip(omega, -vehicle.max_yaw_rate_radps, vehicle.max_yaw_rate_radps)
@@ -368,7 +439,8 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
         new_v = _step_towards(last_v, tv, v_step)
         new_w = _step_towards(last_omega, tw, np.full(n, vehicle.max_yaw_accel_radps2 * dt))
         left, right = wheel_speeds(new_v, new_w, r, track)
-        broken = (np.abs(left) > w_max) | (np.abs(right) > w_max)
+        within = w_max * (1.0 + WHEEL_LIMIT_ROUNDING)
+        broken = (np.abs(left) > within) | (np.abs(right) > within)
         if np.any(broken):
             last_left, last_right = wheel_speeds(last_v, last_omega, r, track)
             fraction = np.minimum(
@@ -377,7 +449,7 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
             new_v = np.where(broken, last_v + fraction * (new_v - last_v), new_v)
             new_w = np.where(broken, last_omega + fraction * (new_w - last_omega), new_w)
         limited = (tv != v) | (tw != omega) | (new_v != tv) | (new_w != tw)
-        frozen = limited
+        limited_before = limited
         saturated += np.where(limited, dt, 0.0)
         last_v, last_omega = new_v, new_w
         history.append(t, new_v, new_w)
@@ -386,7 +458,10 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
         np.maximum(max_omega, np.abs(new_w), out=max_omega)
         if k == steps:
             break
-        x, y, theta_plant = _plant_step(x, y, theta_plant, new_v, new_w, t, dt, dist, rngs, noisy)
+        move_v, move_w = new_v, new_w
+        if motor is not None:
+            move_v, move_w = motor.step(t, new_v, new_w, dt)
+        x, y, theta_plant = _plant_step(x, y, theta_plant, move_v, move_w, t, dt, dist, rngs, noisy)
     samples = steps + 1
     scored = max(scored, 1)
     return BatchResult(
@@ -399,6 +474,72 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
         errors=errors,
         commands=commands,
     )
+
+
+class _BatchSpeedObserver:
+    """:class:`~rover_driver.control.observer.SpeedScaleObserver` for N rovers measured at
+    the same times: the poses of the window in a shared ring, each rover's window starting
+    at its own index (a frozen rover starts again at the current pose, as the scalar
+    observer clears its deque); a window that is a baseline long starts, for every rover
+    ready, at the same pose: the newest a baseline old."""
+
+    def __init__(self, base: ControllerParams, n: int) -> None:
+        self.time_constant_s = base.speed_observer_s
+        self.bounds = (0.5, 2.0)  # SpeedScaleObserver's min_scale, max_scale
+        self._ring: deque[tuple[float, Array, Array, Array]] = deque()  # (t, x, y, θ)
+        self._offset = 0  # the index of the ring's first pose
+        self._start = np.zeros(n, dtype=np.intp)  # each rover's window: its first pose
+        self._s_mp = np.zeros(n)
+        self._s_pp = np.zeros(n)
+        self.scale = np.ones(n)
+
+    def update(
+        self,
+        x: Array,
+        y: Array,
+        theta: Array,
+        t_s: float,
+        history: CommandHistory,
+        bias: Array | float,
+        frozen: npt.NDArray[np.bool_],
+    ) -> Array:
+        ring = self._ring
+        ring.append((t_s, x, y, theta))
+        current = self._offset + len(ring) - 1
+        start = np.where(frozen, current, self._start)
+        times = [pose[0] for pose in ring]
+        first_t = np.asarray(times)[start - self._offset]
+        ready = ~frozen & (t_s - first_t >= SPEED_BASELINE_S)
+        # the scalar pops while two poses are left and the next is a baseline old
+        latest = len(ring) - 1  # the newest ring index a baseline before now
+        while latest > 0 and t_s - times[latest] < SPEED_BASELINE_S:
+            latest -= 1
+        # the window of every ready rover starts there (it was at or before it already)
+        index = min(latest + self._offset, current - 1)
+        if ready.any():
+            t0, x0, y0, theta0 = ring[index - self._offset]
+            zeros = np.zeros_like(x)
+            px, py, _ = history.propagate(zeros, zeros, theta0, t0, t_s, bias)
+            forget = math.exp(-(t_s - t0) / self.time_constant_s)
+            s_mp, s_pp, scale = speed_scale_step(
+                self._s_mp,
+                self._s_pp,
+                self.scale,
+                (x - x0, y - y0),
+                (px, py),
+                forget,
+                self.bounds,
+                np,
+            )
+            self._s_mp = np.where(ready, s_mp, self._s_mp)
+            self._s_pp = np.where(ready, s_pp, self._s_pp)
+            self.scale = np.where(ready, scale, self.scale)
+            start = np.where(ready, index + 1, start)
+        self._start = start
+        while self._offset < int(start.min()):  # poses no window needs any more
+            ring.popleft()
+            self._offset += 1
+        return self.scale
 
 
 def _plant_step(
@@ -441,5 +582,6 @@ def _fraction_within(start: Array, end: Array, limit: float) -> Array:
     with np.errstate(divide="ignore", invalid="ignore"):
         bound = np.copysign(limit, end)
         fraction = np.maximum(0.0, (bound - start) / (end - start))
-    result: Array = np.where((np.abs(end) <= limit) | (end == start), 1.0, fraction)
+    within = np.abs(end) <= limit * (1.0 + WHEEL_LIMIT_ROUNDING)
+    result: Array = np.where(within | (end == start), 1.0, fraction)
     return result

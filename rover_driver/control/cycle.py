@@ -33,7 +33,13 @@ from rover_driver.control.double_loop import (
 )
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.limiter import CommandLimiter, LimitedCommand
-from rover_driver.control.observer import HeadingDisturbanceObserver, SpeedScaleObserver
+from rover_driver.control.observer import (
+    HeadingDisturbanceObserver,
+    SpeedScaleObserver,
+    speed_steady,
+    turn_steady,
+)
+from rover_driver.control.pose_filter import PoseFilter
 from rover_driver.control.prediction import CommandHistory
 from rover_driver.control.response_monitor import (
     DivergenceWatch,
@@ -169,6 +175,13 @@ class ControlCycle:
             else None
         )
         self._divergence = DivergenceWatch(controller.divergence_error_m if full else 0.0)
+        self._pose_filter = (
+            PoseFilter(
+                controller.pose_filter_s, controller.heading_filter_s, controller.reset_after_s
+            )
+            if full and controller.pose_filter_s > 0.0
+            else None
+        )
         self._gain_scale = 1.0
         self._saturated = False  # the last command was cut by a limit
 
@@ -187,6 +200,8 @@ class ControlCycle:
             self._monitor.reset()
             self._fall_back(mismatch=False)
         self._divergence.reset()
+        if self._pose_filter is not None:
+            self._pose_filter.reset()
 
     @property
     def mismatch_report(self) -> str | None:
@@ -196,17 +211,18 @@ class ControlCycle:
 
     def _fall_back(self, mismatch: bool) -> None:
         """Enter, adjust or leave the mismatch fallback: the heading gain below the measured
-        response time; the heading observer's estimate, which a lagging rover winds up,
-        dropped and frozen while it lasts."""
+        response time; the heading observer's estimate, which the lagging rover wound up,
+        dropped as it starts (it stays frozen while the mismatch lasts)."""
         monitor, observer = self._monitor, self._observer
         assert monitor is not None
         if not mismatch:
             self._gain_scale = 1.0
             return
-        if observer is not None:
+        if self._gain_scale == 1.0 and observer is not None:  # entering
             observer.estimate_radps = observer.rate_radps2 = 0.0
         self._gain_scale = min(
-            fallback_gain_scale(self._controller.heading_gain, monitor.measured), 1.0 - 1e-12
+            fallback_gain_scale(self._controller.heading_gain, monitor.measured.time_s),
+            1.0 - 1e-12,
         )
 
     def track(
@@ -233,23 +249,36 @@ class ControlCycle:
             was = monitor.mismatch
             if monitor.update(pose.theta, t - age_s, self._history) or was:
                 self._fall_back(monitor.mismatch)
-        bias = 0.0
-        if self._observer is not None:
-            frozen = self._saturated or (monitor is not None and monitor.mismatch)
-            bias = self._observer.update(pose.theta, sent_s, self._history, frozen)
-        scale = 1.0
-        if self._speed_observer is not None:
+        bias = 0.0 if self._observer is None else self._observer.estimate_radps
+        scale = 1.0 if self._speed_observer is None else self._speed_observer.scale
+        used = pose
+        if self._pose_filter is not None:
+            used = Pose2D(
+                pose.t,
+                *self._pose_filter.update(
+                    pose.x, pose.y, pose.theta, sent_s, self._history, bias, scale
+                ),
+            )
+        if self._observer is not None:  # on the filtered heading: less noise in d̂
+            frozen = (
+                self._saturated
+                or not turn_steady(self._history, sent_s)
+                or (monitor is not None and monitor.mismatch)
+            )
+            bias = self._observer.update(used.theta, sent_s, self._history, frozen)
+        if self._speed_observer is not None:  # on the filtered pose: less noise in ĝ
+            frozen = self._saturated or not speed_steady(self._history, sent_s)
             scale = self._speed_observer.update(
-                pose.x, pose.y, pose.theta, sent_s, self._history, bias
+                used.x, used.y, used.theta, sent_s, self._history, bias, frozen
             )
         reference = self.trajectory.sample(trajectory_t)  # at the pose's time: for the errors
-        aimed, used, lead_s = reference, pose, None
+        aimed, lead_s = reference, None
         if self._compensate:
             lead_s = age_s + delay_s + self._half_period_s
             if self._observer is not None:  # d̂ when the command acts
                 bias = self._observer.at(sent_s + lead_s)
             x, y, theta = self._history.propagate(
-                pose.x, pose.y, pose.theta, sent_s, t + self._half_period_s, bias, scale
+                used.x, used.y, used.theta, sent_s, t + self._half_period_s, bias, scale
             )
             used = Pose2D(pose.t, x, y, theta)
             aimed = self.trajectory.sample(trajectory_t + lead_s)

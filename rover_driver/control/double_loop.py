@@ -92,11 +92,11 @@ class ControllerParams:
         choices=tuple(m.value for m in HeadingMode),
         description="paper: arctan heading law as published; full: atan2, any heading",
     )
-    k1: float = param(1.0, unit="1/s", gt=0.0, le=100.0, description="outer loop gain on x_e")
-    k2: float = param(1.0, unit="1/s", gt=0.0, le=100.0, description="outer loop gain on y_e")
-    k3: float = param(8.0, unit="1/s", gt=0.0, le=1000.0, description="inner loop gain on θ_e")
+    k1: float = param(2.0, unit="1/s", gt=0.0, le=100.0, description="outer loop gain on x_e")
+    k2: float = param(2.0, unit="1/s", gt=0.0, le=100.0, description="outer loop gain on y_e")
+    k3: float = param(5.0, unit="1/s", gt=0.0, le=1000.0, description="inner loop gain on θ_e")
     eta3: float = param(
-        0.50, unit="rad/s", ge=0.0, le=100.0, description="inner loop switching gain η3"
+        0.25, unit="rad/s", ge=0.0, le=100.0, description="inner loop switching gain η3"
     )
     boundary_layer_rad: float = param(
         0.10,
@@ -128,7 +128,7 @@ class ControllerParams:
         "at most this / the control period (K·dt ≤ c); 0: off",
     )
     disturbance_observer_radps: float = param(
-        8.0,
+        5.0,
         unit="rad/s",
         ge=0.0,
         le=100.0,
@@ -144,19 +144,36 @@ class ControllerParams:
         "lagging actuator's shortfall adds up to",
     )
     speed_observer_s: float = param(
-        0.0,
+        10.0,
         unit="s",
         ge=0.0,
         le=600.0,
         description="full mode: time constant of the speed-scale observer (the vehicle moves "
         "ĝ·v for a command v; v/ĝ is sent); 0: off",
     )
+    pose_filter_s: float = param(
+        0.3,
+        unit="s",
+        ge=0.0,
+        le=10.0,
+        description="full mode: the pose filter's time constant for x and y (each pose "
+        "predicted from the last estimate with the commands sent, then moved 1 − exp(−Δ/τ) "
+        "of the way to the measurement); 0: no pose filter",
+    )
+    heading_filter_s: float = param(
+        0.05,
+        unit="s",
+        gt=0.0,
+        le=10.0,
+        description="full mode: the pose filter's time constant for θ (short: the turn a "
+        "lagging drivetrain makes departs from the commands first)",
+    )
     response_monitor: bool = param(
-        False,
-        description="full mode, experimental: measure the rover's turn response against the "
-        "configured one (actuator_delay_s, no lag); while they differ, report it and fall "
-        "back (observer frozen, heading gain below the measured response time). Off by "
-        "default: it reads a varying disturbance that the observer cancels as a lag",
+        True,
+        description="full mode: measure the rover's turn response against the configured "
+        "one (actuator_delay_s, no lag): the heading observer learns only once it is "
+        "confirmed; a mismatch is reported and runs the fallback (heading gain below 2 / "
+        "the measured response time)",
     )
     divergence_error_m: float = param(
         2.0,
@@ -211,14 +228,17 @@ class ControllerParams:
             k1=0.30,
             k2=0.30,
             k3=3.0,
+            eta3=0.50,
             theta_d_dot_source=ThetaDDotSource.DIFFERENTIATOR.value,
             heading_gain_bound=0.0,
             stopping_bound=False,
             disturbance_observer_radps=0.0,
+            speed_observer_s=0.0,
             pose_age_compensation=False,
             half_step_lead=False,
             response_monitor=False,
             divergence_error_m=0.0,
+            pose_filter_s=0.0,
         )
         return dataclasses.replace(base, **changes)  # type: ignore[arg-type]
 

@@ -61,6 +61,11 @@ def limit_speed(v: float, omega: float, p: VehicleParams) -> tuple[float, float]
     )
 
 
+#: a wheel speed this share over its limit is on it (rounding): a command held on the wheel
+#: limit is not pulled back by a ratio of rounding errors
+WHEEL_LIMIT_ROUNDING = 1e-12
+
+
 def limit_wheels(v: float, omega: float, p: VehicleParams) -> tuple[float, float]:
     """Stage 2: v and ω scaled together until the faster wheel is within its limit."""
     fastest = (abs(v) + abs(omega * 0.5 * p.track_width_m)) / p.wheel_radius_m
@@ -90,7 +95,10 @@ def limit_acceleration(
         omega = last_omega - omega_step
     r, b, w_max = p.wheel_radius_m, p.track_width_m, p.max_wheel_speed_radps
     left, right = wheel_speeds(v, omega, r, b)
-    if abs(left) <= w_max and abs(right) <= w_max:
+    within = w_max * (1.0 + WHEEL_LIMIT_ROUNDING)
+    if abs(left) <= within and abs(right) <= within:  # (on the limit to rounding: clamped)
+        left = -w_max if left < -w_max else (w_max if left > w_max else left)
+        right = -w_max if right < -w_max else (w_max if right > w_max else right)
         return v, omega, left, right
     # the rate-limited corner of the box broke a wheel limit: pull it back along the line
     # from the last command (which kept every limit) to the furthest point that keeps them all
@@ -108,8 +116,9 @@ def limit_acceleration(
 
 def _fraction_within(start: float, end: float, limit: float) -> float:
     """The largest f in [0, 1] with |start + f·(end − start)| <= limit, given |start| <= limit
-    (to rounding: a start a few ulps over the limit with end == start needs no pulling)."""
-    if abs(end) <= limit or end == start:
+    (to rounding: an end within ``WHEEL_LIMIT_ROUNDING`` of the limit needs no pulling —
+    with start and end both on the limit, f would be a ratio of rounding errors)."""
+    if abs(end) <= limit * (1.0 + WHEEL_LIMIT_ROUNDING) or end == start:
         return 1.0
     return max(0.0, (math.copysign(limit, end) - start) / (end - start))
 

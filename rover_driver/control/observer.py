@@ -73,6 +73,71 @@ def heading_observer_step(
     )
 
 
+#: the heading observer learns only while the turn-rate command has changed by at most
+#: ``STEADY_RADPS`` over the last ``STEADY_WINDOW_S`` (see the module doc)
+STEADY_WINDOW_S = 0.2
+STEADY_RADPS = 0.5
+#: the speed observer likewise: the v command within ``STEADY_MPS`` over ``SPEED_STEADY_S``
+#: (long: an acceleration ramp the config does not know takes seconds to catch up)
+SPEED_STEADY_S = 1.5
+STEADY_MPS = 0.1
+
+
+def turn_change(history: CommandHistory, t_s: float) -> Real:
+    """How much the ω command changed over the ``STEADY_WINDOW_S`` before ``t_s``."""
+    change: Real = history.command_at(t_s)[1] - history.command_at(t_s - STEADY_WINDOW_S)[1]
+    return change
+
+
+def speed_change(history: CommandHistory, t_s: float) -> Real:
+    """How much the v command changed over the ``SPEED_STEADY_S`` before ``t_s``."""
+    change: Real = history.command_at(t_s)[0] - history.command_at(t_s - SPEED_STEADY_S)[0]
+    return change
+
+
+def turn_steady(history: CommandHistory, t_s: float) -> bool:
+    """The ω command is steady: the heading observer may learn."""
+    return bool(abs(turn_change(history, t_s)) <= STEADY_RADPS)
+
+
+def speed_steady(history: CommandHistory, t_s: float) -> bool:
+    """The v command is steady: the speed observer may learn."""
+    return bool(abs(speed_change(history, t_s)) <= STEADY_MPS)
+
+
+#: ĝ within this of 1 is taken as 1, and beyond it moved this much towards 1: pose noise
+#: moves the estimate by a few tenths of a percent, a real scale error is percents
+SCALE_DEADBAND = 0.01
+
+
+def speed_scale_step(
+    s_mp: Real,
+    s_pp: Real,
+    scale: Real,
+    measured: tuple[Real, Real],
+    predicted: tuple[Real, Real],
+    forget: Real,
+    bounds: tuple[float, float],
+    xp: Any = SCALAR,
+) -> tuple[Real, Real, Real]:
+    """One window of the speed observer (the module's least squares, for one rover or
+    many): (S_MP, S_PP, ĝ) after the measured displacement ``measured`` and the one the
+    commands predict, ``predicted``; ĝ soft-thresholded towards 1 by ``SCALE_DEADBAND``
+    (continuous) and held while S_PP says nothing."""
+    (mx, my), (px, py) = measured, predicted
+    s_mp = forget * s_mp + mx * px + my * py
+    s_pp = forget * s_pp + px * px + py * py
+    informed = s_pp > _MIN_DISPLACEMENT_SQ
+    g = s_mp / xp.where(informed, s_pp, 1.0)
+    excess = g - 1.0
+    shrunk = xp.where(
+        abs(excess) <= SCALE_DEADBAND, 1.0, 1.0 + excess - SCALE_DEADBAND * xp.sign(excess)
+    )
+    low, high = bounds
+    bounded = xp.where(shrunk < low, low, xp.where(shrunk > high, high, shrunk))
+    return s_mp, s_pp, xp.where(informed, bounded, scale)
+
+
 def _within(value: float, limit: float) -> float:
     return -limit if value < -limit else (limit if value > limit else value)
 
@@ -169,11 +234,18 @@ class SpeedScaleObserver:
         t_meas_s: float,
         history: CommandHistory,
         omega_bias_radps: float,
+        frozen: bool = False,
     ) -> float:
-        """ĝ after the pose (x, y, θ) measured at local time ``t_meas_s``."""
+        """ĝ after the pose (x, y, θ) measured at local time ``t_meas_s``; ``frozen``: ĝ
+        is held and the window starts again after this pose (the speed command saturates or
+        changes: a ramp the config does not know would read as a scale)."""
         if not (math.isfinite(x + y + theta) and math.isfinite(t_meas_s)):
             return self.scale
         poses = self._poses
+        if frozen:
+            poses.clear()
+            poses.append((t_meas_s, x, y, theta))
+            return self.scale
         if poses and not (0.0 < t_meas_s - poses[-1][0] <= self.reset_after_s):
             if t_meas_s == poses[-1][0]:
                 return self.scale  # the same pose again
@@ -185,11 +257,14 @@ class SpeedScaleObserver:
             poses.popleft()
         t0, x0, y0, theta0 = poses.popleft()  # the next window starts at the next pose
         px, py, _ = history.propagate(0.0, 0.0, theta0, t0, t_meas_s, omega_bias_radps)
-        mx, my = x - x0, y - y0
         forget = math.exp(-(t_meas_s - t0) / self.time_constant_s)
-        self._s_mp = forget * self._s_mp + mx * px + my * py
-        self._s_pp = forget * self._s_pp + px * px + py * py
-        if self._s_pp > _MIN_DISPLACEMENT_SQ:
-            g = self._s_mp / self._s_pp
-            self.scale = min(max(g, self.min_scale), self.max_scale)
-        return self.scale
+        self._s_mp, self._s_pp, self.scale = speed_scale_step(
+            self._s_mp,
+            self._s_pp,
+            self.scale,
+            (x - x0, y - y0),
+            (px, py),
+            forget,
+            (self.min_scale, self.max_scale),
+        )
+        return float(self.scale)

@@ -49,6 +49,14 @@ class CommandHistory:
         while len(commands) > 1 and commands[1][0] < t_s - self._history_s:
             commands.popleft()
 
+    def command_at(self, t_s: float) -> tuple[Any, Any]:
+        """The (v, ω) command in force at ``t_s`` ((0, 0) before the first: at rest)."""
+        commands = self._commands
+        index = len(commands) - 1
+        while index >= 0 and commands[index][0] > t_s:
+            index -= 1
+        return (0.0, 0.0) if index < 0 else commands[index][1:]
+
     def segments(self, from_s: float, to_s: float) -> list[tuple[float, Any, Any]]:
         """(duration_s, v, ω) of each held command over [from_s, to_s), oldest first;
         before the oldest command the rover stood still. Searched from the newest end:

@@ -3,74 +3,86 @@
 The cycle's model of the rover is the unicycle driven by the commands it sent, after
 ``actuator_delay_s`` and with no lag. A real drivetrain lags and ramps (ODrive's
 ``vel_ramp_rate``, ArduPilot's ATC_STR_ACC_MAX, any ESC) and the config may not say so.
-Fed that rover, a controller tuned for the model turns too hard and its heading
-disturbance observer reads the shortfall as a disturbance and adds it to ω — windup, and
-on today's rovers divergence. This monitor measures the rover's turn response instead of
-trusting the config.
+Fed that rover, a controller tuned for the model turns too hard, and its heading
+disturbance observer reads the shortfall as a disturbance and adds it to ω: windup, and
+on the default before this module, divergence (RMS 2.4–17.7 m). This monitor measures the
+rover's turn response instead of trusting the config.
 
-Every ``SAMPLE_S`` (0.1 s: long enough that pose noise differenced over it is small) it
-compares the heading change the rover made, Δθ_m, with the change each candidate response
-model predicts from the commands sent (:class:`~rover_driver.control.prediction.
-CommandHistory`): dead time d, then a first-order lag τ, on a grid (``DELAYS_S`` ×
-``LAGS_S``)::
+Every ``SAMPLE_S`` it compares the heading change the rover made, Δθ_m, with the change
+each candidate response model predicts from the commands sent (:class:`~rover_driver.
+control.prediction.CommandHistory`): dead time d, then a first-order lag τ, on a grid
+(``DELAYS_S`` × ``LAGS_S``, the configured model first)::
 
     Δθ_c = ∫ ω_c dt,   ω_c = lag_τ(ω_sent(t − d))       (exact per held command)
     r_c  = wrap(Δθ_m) − Δθ_c                             (rad)
 
 and keeps, with forgetting λ = exp(−Δ/``WINDOW_S``), the least-squares misfit of each
 candidate after the best heading disturbance that is constant or drifts linearly over the
-window (a slope, a pulling wheel, the slowly varying disturbance the observer cancels:
-they add (c + c'·t)·Δ to every sample and must not count as a lag)::
+window (a slope, a pulling wheel, a slowly varying disturbance: they add (c + c'·t)·Δ to
+every sample and must not count as a lag)::
 
     J_c = S_rr − gᵀ M⁻¹ g,   g = [Σλ r·a, Σλ r·b],  M = [[Σλ a², Σλ a·b], [Σλ a·b, Σλ b²]]
     a = Δ,  b = Δ·(t_mid − t_now)
 
-The best candidate is the rover's measured response. A *mismatch* is a best candidate
-that explains the heading better than the configured model (d = ``actuator_delay_s``,
-τ = 0) by more than ``MISMATCH_RMS_RAD`` per sample (so pose noise, which costs every
-candidate alike, does not count), for ``SUSTAIN_S``. It clears after as long without.
+Pose noise costs every candidate alike, so only differences of misfit per sample count,
+against ``MISMATCH_RMS_RAD``², each sustained ``SUSTAIN_S`` before the verdict changes:
 
-The cycle reports the mismatch ("the rover responds slower than configured: delay ≈ d s,
-lag ≈ τ s") and, while it lasts, runs the robust fallback: the heading disturbance
-observer dropped and frozen (it would read the lag as a disturbance and wind up), the
-heading gain below ``HEADING_RESPONSE_RATIO`` / T (:func:`fallback_gain_scale`), T = d + τ
-the measured response time. Pure: times come in; scalars (one rover) or arrays
-(``xp=numpy``) for the candidates.
+* *mismatch*: the best candidate beats the configured model (its delay, τ = 0); the best
+  is the rover's measured response;
+* *match*: no candidate beats the configured model and it beats the median candidate
+  (there was excitation: the commands changed enough to tell the models apart);
+* in a mismatch, *match* again once the configured model beats the one measured.
+
+Without excitation (a steady command: every candidate predicts the same) the verdict
+stands; it starts *unknown*. While a mismatch lasts the cycle (:mod:`rover_driver.control.
+cycle`) freezes the heading observer (and drops the estimate it wound up), reports it ("the
+rover responds slower than configured: measured delay ≈ d s, lag ≈ τ s") and keeps the
+heading loop's gain below ``HEADING_RESPONSE_RATIO`` / T (:func:`fallback_gain_scale`),
+T = d + τ.
+:class:`DivergenceWatch` turns a tracking error that keeps growing into a failsafe. Pure:
+times come in.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from rover_driver.control.angles import wrap_to_pi
 from rover_driver.control.prediction import CommandHistory
+from rover_driver.control.xp import SCALAR, Real
 
 Array = npt.NDArray[np.float64]
 
 #: the monitor compares heading changes over intervals at least this long (s)
-SAMPLE_S = 0.1
+SAMPLE_S = 0.05
 #: its memory (s): the misfits forget with this time constant
-WINDOW_S = 1.5
-#: a best candidate must beat the configured model by this much RMS per sample (rad)
-MISMATCH_RMS_RAD = 0.004
-#: ... for this long (s) before it is a mismatch; it clears after as long without
+WINDOW_S = 0.6
+#: one model must beat another by this much RMS per sample (rad) to count as evidence
+MISMATCH_RMS_RAD = 0.008
+#: ... for this long (s) before the verdict changes
 SUSTAIN_S = 0.5
 #: the candidate responses: dead times and first-order lags (s)
 DELAYS_S = (0.0, 0.04, 0.08, 0.12)
 LAGS_S = (0.0, 0.05, 0.1, 0.15, 0.2, 0.3, 0.45)
 #: the fallback keeps the heading loop's linear gain below this / T (T the measured
-#: response time, s): a loop that crosses over below the actuator's own bandwidth keeps
-#: about 45° of phase margin against its lag and dead time
-HEADING_RESPONSE_RATIO = 1.0
+#: response time, s): the loop then crosses over near the actuator's own bandwidth instead
+#: of ringing against its lag and dead time (2 measured best over the envelope, 1 and 0.7
+#: reduced the gain more than the lag asked)
+HEADING_RESPONSE_RATIO = 2.0
+
+
+#: the monitor's verdicts: no evidence yet, the configured model confirmed, a mismatch
+UNKNOWN, MATCH, MISMATCH = "unknown", "match", "mismatch"
 
 
 @dataclass(frozen=True, slots=True)
 class Response:
-    """A response model: dead time and first-order lag of the turn rate (s)."""
+    """A response model of the turn rate: dead time, then a first-order lag (s)."""
 
     delay_s: float
     lag_s: float
@@ -82,10 +94,21 @@ class Response:
 
 
 def candidate_grid(configured_delay_s: float) -> tuple[Array, Array]:
-    """(delays, lags) of every candidate, the configured model (its delay, τ = 0) first."""
+    """(delays, lags) of every candidate, the configured model (its delay, no lag) first."""
     delays = [configured_delay_s] + [d for d in DELAYS_S for _ in LAGS_S]
     lags = [0.0] + [lag for _ in DELAYS_S for lag in LAGS_S]
     return np.asarray(delays), np.asarray(lags)
+
+
+def lagged_turns(
+    lagged: Array, omega: Array, duration_s: float, lags: Array
+) -> tuple[Array, Array]:
+    """(∫ response dt, the response at the end) of first-order lags ``lags`` (0: none)
+    from the responses ``lagged`` towards a command ``omega`` held ``duration_s``: exact."""
+    with np.errstate(divide="ignore"):
+        decay = np.exp(-duration_s / lags)  # exp(−∞) = 0 for τ = 0: the command at once
+    change = (lagged - omega) * (1.0 - decay)
+    return omega * duration_s + change * lags, lagged - change
 
 
 def predicted_turns(
@@ -96,69 +119,105 @@ def predicted_turns(
     lags: Array,
     lagged: Array,
 ) -> tuple[Array, Array]:
-    """(Δθ of each candidate over [from_s, to_s), the lag states at to_s): the exact
-    first-order response of each candidate's delayed command, from the lag states
-    ``lagged`` at from_s."""
-    turns = np.zeros_like(lags)
+    """(Δθ of each rover's candidates over [from_s, to_s), the lag states at to_s), shape
+    (rovers, candidates): each candidate's delayed command through its lag, exact per held
+    command (a float, or one per rover), from the lag states ``lagged`` at from_s."""
+    turns = np.zeros_like(lagged)
     state = lagged.copy()
-    with np.errstate(divide="ignore"):
-        inverse = np.where(lags > 0.0, 1.0 / lags, np.inf)
     for delay in np.unique(delays):
         which = delays == delay
-        f, inv, tau = state[which], inverse[which], lags[which]
+        f, tau = state[:, which], lags[which]
         turned = np.zeros_like(f)
         for duration, _, omega in history.segments(from_s - delay, to_s - delay):
-            decay = np.exp(-duration * inv)  # 0 for τ = 0: the command at once
-            turned += omega * duration + (f - omega) * tau * (1.0 - decay)
-            f = omega + (f - omega) * decay
-        turns[which], state[which] = turned, f
+            part, f = lagged_turns(f, np.asarray(omega, dtype=float)[..., None], duration, tau)
+            turned += part
+        turns[:, which], state[:, which] = turned, f
     return turns, state
 
 
-class ResponseMonitor:
-    """The monitor of one rover (see the module doc); :meth:`update` once per pose."""
+_UNKNOWN, _MATCH, _MISMATCH = 0, 1, 2  # the verdicts as the arrays hold them
+_VERDICTS = (UNKNOWN, MATCH, MISMATCH)
 
-    def __init__(self, configured_delay_s: float) -> None:
+
+class ResponseMonitor:
+    """The monitor (see the module doc) of ``rovers`` rovers at once, all measured at the
+    same times (the batch simulator's); :meth:`update` once per pose. The cycle's one rover
+    reads :attr:`mismatch`, :attr:`confirmed` and :attr:`measured`; the batch the arrays
+    ``mismatches``, ``verdicts`` and :meth:`measured_time_s`."""
+
+    def __init__(self, configured_delay_s: float, rovers: int = 1) -> None:
         self._delays, self._lags = candidate_grid(configured_delay_s)
         self.configured = Response(configured_delay_s, 0.0)
+        self.rovers = rovers
         self.reset()
 
     def reset(self) -> None:
-        n = len(self._lags)
-        self._lagged = np.zeros(n)
-        self._s_rr = np.zeros(n)
-        self._s_ra = np.zeros(n)  # Σ r·a, a = Δ: a constant disturbance
-        self._s_rb = np.zeros(n)  # Σ r·b, b = Δ·(t − now): one that drifts linearly
+        shape = (self.rovers, len(self._lags))
+        self._lagged = np.zeros(shape)
+        self._s_rr = np.zeros(shape)
+        self._s_ra = np.zeros(shape)  # Σ r·a, a = Δ: a constant disturbance
+        self._s_rb = np.zeros(shape)  # Σ r·b, b = Δ·(t − now): one that drifts linearly
         self._s_aa = self._s_ab = self._s_bb = 0.0
         self._samples = 0.0  # Σλ: the forgetting sum of samples
-        self._start: tuple[float, float] | None = None  # (t, θ) of the interval's start
-        self._since_s: float | None = None  # when the best began to differ (or agree)
-        self.measured = self.configured
-        self.excess_rms_rad = 0.0
-        self.mismatch = False
+        self._start: tuple[float, Array] | None = None  # (t, θ) of the interval's start
+        self._since_s = np.full(self.rovers, np.nan)  # when a new verdict began (nan: none)
+        self._measured_index = np.zeros(self.rovers, dtype=np.intp)  # 0: the configured
+        self._shown = np.zeros(self.rovers, dtype=np.intp)  # the candidate :attr:`measured`
+        self.excess_rms_rad = np.zeros(self.rovers)
+        self.verdicts = np.full(self.rovers, _UNKNOWN)
+        self.mismatches = np.zeros(self.rovers, dtype=bool)
 
-    def update(self, theta_meas: float, t_meas_s: float, history: CommandHistory) -> bool:
-        """Take the heading ``theta_meas`` measured at local time ``t_meas_s``; True while
-        the rover's response departs from the configured model (:attr:`measured` says
-        how)."""
-        if not (math.isfinite(theta_meas) and math.isfinite(t_meas_s)):
+    @property
+    def mismatch(self) -> bool:
+        return bool(self.mismatches[0])
+
+    @property
+    def confirmed(self) -> bool:
+        """The configured model has been confirmed by the rover's response."""
+        return bool(self.verdicts[0] == _MATCH)
+
+    @property
+    def verdict(self) -> str:
+        return _VERDICTS[int(self.verdicts[0])]
+
+    @property
+    def measured(self) -> Response:
+        """The response measured (the configured one unless the best beats it)."""
+        i = int(self._shown[0])
+        return Response(float(self._delays[i]), float(self._lags[i]))
+
+    def measured_time_s(self) -> Array:
+        """T = d + τ of each rover's measured response."""
+        time_s: Array = self._delays[self._shown] + self._lags[self._shown]
+        return time_s
+
+    def update(self, theta_meas: Any, t_meas_s: float, history: CommandHistory) -> bool:
+        """Take the heading ``theta_meas`` (one per rover) measured at local time
+        ``t_meas_s``; True while the (first) rover's response departs from the configured
+        model (:attr:`measured` says how)."""
+        theta = np.asarray(theta_meas, dtype=float).reshape(self.rovers)
+        if not (np.all(np.isfinite(theta)) and math.isfinite(t_meas_s)):
             return self.mismatch
         start = self._start
         if start is None or not 0.0 <= t_meas_s - start[0] <= WINDOW_S:
-            self._start = (t_meas_s, theta_meas)  # the first pose, or a gap: start again
+            self._start = (t_meas_s, theta)  # the first pose, or a gap: start again
             return self.mismatch
-        gap_s = t_meas_s - start[0]
-        if gap_s < SAMPLE_S:
+        if t_meas_s - start[0] < SAMPLE_S:
             return self.mismatch
         turns, self._lagged = predicted_turns(
             history, start[0], t_meas_s, self._delays, self._lags, self._lagged
         )
-        residual = wrap_to_pi(theta_meas - start[1]) - turns
+        self._start = (t_meas_s, theta)
+        residual = wrap_to_pi(theta - start[1], np)[:, None] - turns
+        self._judge(self._misfit(residual, t_meas_s - start[0]), t_meas_s)
+        return self.mismatch
+
+    def _misfit(self, residual: Array, gap_s: float) -> Array:
+        """Each candidate's misfit per sample after this sample's residuals (module doc)."""
         # the regressors' time origin moves to now (b = a·(t − now) for every past sample)
-        h = gap_s
-        self._s_rb = self._s_rb - h * self._s_ra
-        self._s_bb = self._s_bb - 2.0 * h * self._s_ab + h * h * self._s_aa
-        self._s_ab = self._s_ab - h * self._s_aa
+        self._s_rb = self._s_rb - gap_s * self._s_ra
+        self._s_bb = self._s_bb - 2.0 * gap_s * self._s_ab + gap_s * gap_s * self._s_aa
+        self._s_ab = self._s_ab - gap_s * self._s_aa
         forget = math.exp(-gap_s / WINDOW_S)
         a, b = gap_s, -0.5 * gap_s * gap_s  # this sample: Δ, and Δ·(its middle − now)
         self._s_rr = forget * self._s_rr + residual * residual
@@ -168,10 +227,8 @@ class ResponseMonitor:
         self._s_ab = forget * self._s_ab + a * b
         self._s_bb = forget * self._s_bb + b * b
         self._samples = forget * self._samples + 1.0
-        self._start = (t_meas_s, theta_meas)
-        # the misfit after the best disturbance c + c'·(t − now): S_rr − gᵀM⁻¹g
         det = self._s_aa * self._s_bb - self._s_ab * self._s_ab
-        if det > 1e-18 * self._s_aa * self._s_bb:
+        if det > 1e-18 * self._s_aa * self._s_bb:  # the disturbance c + c'·(t − now)
             fitted = (
                 self._s_bb * self._s_ra * self._s_ra
                 - 2.0 * self._s_ab * self._s_ra * self._s_rb
@@ -179,23 +236,33 @@ class ResponseMonitor:
             ) / det
         else:  # one sample so far: only the constant
             fitted = self._s_ra * self._s_ra / self._s_aa
-        misfit = self._s_rr - fitted
-        best = int(np.argmin(misfit))
-        excess = max(float(misfit[0] - misfit[best]), 0.0) / self._samples
-        self.excess_rms_rad = math.sqrt(excess)
-        differs = self.excess_rms_rad > MISMATCH_RMS_RAD
-        if differs != self.mismatch:
-            if self._since_s is None:
-                self._since_s = t_meas_s
-            elif t_meas_s - self._since_s >= SUSTAIN_S:
-                self.mismatch, self._since_s = differs, None
-        else:
-            self._since_s = None
-        if differs:
-            self.measured = Response(float(self._delays[best]), float(self._lags[best]))
-        elif not self.mismatch:
-            self.measured = self.configured
-        return self.mismatch
+        misfit: Array = (self._s_rr - fitted) / self._samples
+        return misfit
+
+    def _judge(self, misfit: Array, t_meas_s: float) -> None:
+        """The verdicts after the misfits (the module doc's rules), rover by rover."""
+        rows = np.arange(self.rovers)
+        configured = misfit[:, 0]
+        best = np.argmin(misfit, axis=1)
+        excess = np.maximum(configured - misfit[rows, best], 0.0)
+        self.excess_rms_rad = np.sqrt(excess)
+        threshold = MISMATCH_RMS_RAD * MISMATCH_RMS_RAD
+        differs = excess > threshold
+        self._measured_index = np.where(differs, best, self._measured_index)
+        over = misfit[rows, self._measured_index] - configured > threshold
+        excited = np.median(misfit, axis=1) - configured > threshold
+        new = np.where(
+            self.mismatches,
+            np.where(over, _MATCH, _MISMATCH),
+            np.where(differs, _MISMATCH, np.where(excited, _MATCH, self.verdicts)),
+        )
+        same = new == self.verdicts
+        waiting = np.isnan(self._since_s)
+        flip = ~same & ~waiting & (t_meas_s - self._since_s >= SUSTAIN_S)
+        self.verdicts = np.where(flip, new, self.verdicts)
+        self._since_s = np.where(same | flip, np.nan, np.where(waiting, t_meas_s, self._since_s))
+        self.mismatches = self.verdicts == _MISMATCH
+        self._shown = np.where(self.mismatches | differs, self._measured_index, 0)
 
     def report(self) -> str:
         m = self.measured
@@ -206,12 +273,16 @@ class ResponseMonitor:
         )
 
 
-def fallback_gain_scale(heading_gain: float, response: Response) -> float:
+def fallback_gain_scale(heading_gain: Real, response_time_s: Real, xp: Any = SCALAR) -> Real:
     """The factor (≤ 1) on k3 and η3 that keeps the heading loop's linear gain K = k3 + η3/φ
-    below ``HEADING_RESPONSE_RATIO`` / T."""
-    if response.time_s <= 0.0 or heading_gain <= 0.0:
-        return 1.0
-    return min(1.0, HEADING_RESPONSE_RATIO / response.time_s / heading_gain)
+    below ``HEADING_RESPONSE_RATIO`` / T, for one rover (floats) or many (``xp=numpy``)."""
+    if xp is SCALAR:
+        if response_time_s <= 0.0 or heading_gain <= 0.0:
+            return 1.0
+        return min(1.0, HEADING_RESPONSE_RATIO / response_time_s / heading_gain)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.minimum(1.0, HEADING_RESPONSE_RATIO / response_time_s / heading_gain)
+    return np.where((response_time_s > 0.0) & (heading_gain > 0.0), scale, 1.0)
 
 
 #: the divergence watch compares the error with its value this long before (s)

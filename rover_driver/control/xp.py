@@ -30,4 +30,5 @@ SCALAR: Any = SimpleNamespace(
     fmod=math.fmod,
     abs=abs,
     where=_where,
+    sign=lambda x: math.copysign(1.0, x) if x else 0.0,
 )

@@ -101,7 +101,7 @@ def test_the_suites_knobs_reach_the_batch_simulator(tmp_path: Path, capsys) -> N
     """A far start, 60 ms late poses, a heading disturbance and pose noise, scored after
     10 s: the CSV holds what the batch simulator gives for the same scenario."""
     out = tmp_path / "scenario.csv"
-    argv = ["sweep", "--config", str(ROOT / "configs" / "figure-eight.toml"), "--grid", "k3=8:8:1"]
+    argv = ["sweep", "--config", str(ROOT / "configs" / "figure-eight.toml"), "--grid", "k3=5:5:1"]
     argv += ["--duration", "20", "--rate", "50", "--pose-latency", "0.06", "--score-after", "10"]
     argv += ["--start-offset", "2,2.5", "--seeds", "2", "-o", str(out)]
     argv += ["--disturbance", "omega_sine_amplitude_radps=0.4"]

@@ -4,11 +4,13 @@ does not describe."""
 
 import math
 
+import numpy as np
 import pytest
 from benchmarks import envelope
 from benchmarks.tracking_suite import Scenario, default_law, run_cell
 from rover_driver.control.cycle import ControlCycle
 from rover_driver.control.double_loop import ControllerParams
+from rover_driver.control.drivetrain import Drivetrain, DrivetrainParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.observer import HeadingDisturbanceObserver
 from rover_driver.control.prediction import CommandHistory
@@ -20,7 +22,6 @@ from rover_driver.control.response_monitor import (
 )
 from rover_driver.control.trajectories import Circle
 from rover_driver.types import Pose2D, Twist
-from sim_bridge.actuator import ActuatorParams, ActuatorResponse
 
 # one update 0.1 s after the first pose, with ω = 1 rad/s commanded and the rover not
 # turning at all: predicted θ̂⁻ = 0.1, innovation e = −0.1, p = exp(−8·0.1) = 0.449329
@@ -89,18 +90,21 @@ def test_the_divergence_watch_needs_the_error_above_the_bound_and_growing_for_it
     assert not any(off.update(0.1 * k, 10.0 * k) for k in range(31))
 
 
-def test_the_fallback_keeps_the_heading_gain_below_one_over_the_response_time() -> None:
-    # K = 13 1/s (k3 8 + η3/φ 0.5/0.1); T = 0.04 + 0.11 s → K ≤ 1/0.15 = 6.667: × 0.5128
-    assert fallback_gain_scale(13.0, Response(0.04, 0.11)) == pytest.approx(1 / 0.15 / 13.0)
-    assert fallback_gain_scale(13.0, Response(0.0, 0.05)) == 1.0  # 20 1/s > 13: unchanged
-    assert fallback_gain_scale(13.0, Response(0.0, 0.0)) == 1.0
+def test_the_fallback_keeps_the_heading_gain_below_two_over_the_response_time() -> None:
+    # the default K = k3 + η3/φ = 5 + 0.25/0.1 = 7.5 1/s; T = 0.1 + 0.3 s → K ≤ 2/0.4 = 5:
+    # × 2/3; T = 0.2 s → K ≤ 10 > 7.5: unchanged; no response time: unchanged
+    assert fallback_gain_scale(7.5, Response(0.1, 0.3).time_s) == pytest.approx(2.0 / 3.0)
+    assert fallback_gain_scale(7.5, 0.2) == 1.0
+    assert fallback_gain_scale(7.5, 0.0) == 1.0
+    scales = fallback_gain_scale(np.array([7.5, 7.5, 7.5]), np.array([0.4, 0.2, 0.0]), np)
+    assert list(scales) == [pytest.approx(2.0 / 3.0), 1.0, 1.0]
 
 
 def test_the_monitor_measures_the_lag_of_a_rover_that_lags() -> None:
     """A 0.15 s first-order lag under a turn-rate square wave: the monitor finds a lag of
     0.15 s (a grid point) and no dead time, and calls it a mismatch."""
     monitor = ResponseMonitor(configured_delay_s=0.0)
-    drivetrain = ActuatorResponse(ActuatorParams(time_constant_s=0.15))
+    drivetrain = Drivetrain(DrivetrainParams(time_constant_s=0.15))
     history = CommandHistory()
     theta, dt = 0.0, 0.005
     mismatch, held = False, Twist(0.0, 0.0)
@@ -110,7 +114,7 @@ def test_the_monitor_measures_the_lag_of_a_rover_that_lags() -> None:
             held = Twist(0.0, 0.5 if int(t / 0.76) % 2 == 0 else -0.5)
             history.append(t, held.v, held.omega)
             mismatch = monitor.update(theta, t, history)
-        theta += drivetrain.step(held, dt).omega * dt
+        theta += drivetrain.step(t, held.v, held.omega, dt)[1] * dt
     assert mismatch
     assert monitor.measured.lag_s == pytest.approx(0.15)
     assert monitor.measured.delay_s == 0.0
@@ -134,7 +138,7 @@ def test_the_monitor_sees_no_mismatch_on_a_rover_that_matches_its_config() -> No
 def test_the_default_tracks_the_issues_lagging_ramping_rover(trajectory: str) -> None:
     """Wheel rims behind 0.15 s and a 1 m/s² ramp the config does not mention. Before:
     RMS 2.4–17.7 m (the observer wound up); now within 0.2 m and no failsafe."""
-    scenario = Scenario(trajectory, 50.0, actuator=envelope.ISSUE_CASE)
+    scenario = Scenario(trajectory, 50.0, drivetrain=envelope.ISSUE_CASE)
     result = run_cell(scenario, default_law(scenario))
     assert not result.diverged and not result.failsafe
     assert result.rms_m < 0.2

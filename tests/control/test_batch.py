@@ -12,6 +12,7 @@ from rover_driver.control.batch import BatchDisturbance, BatchGains, simulate_ba
 from rover_driver.control.cycle import ControlCycle
 from rover_driver.control.differentiator import DifferentiatorParams
 from rover_driver.control.double_loop import ControllerParams
+from rover_driver.control.drivetrain import DrivetrainParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import (
     Circle,
@@ -126,17 +127,9 @@ def test_vector_wrap_equals_the_scalar_one() -> None:
     assert list(wrap(angles)) == [wrap_to_pi(float(a)) for a in angles]
 
 
-@pytest.mark.parametrize(
-    "extension",
-    [
-        {"speed_observer_s": 10.0},
-        {"actuator_delay_s": 0.07, "pose_age_compensation": True},
-    ],
-    ids=lambda e: next(iter(e)),
-)
-def test_the_batch_refuses_an_extension_it_does_not_have(extension) -> None:
-    gains = BatchGains.uniform(ControllerParams(**extension), 3)
-    with pytest.raises(ConfigError, match=next(iter(extension))):
+def test_the_batch_refuses_the_extension_it_does_not_have() -> None:
+    gains = BatchGains.uniform(ControllerParams(actuator_delay_s=0.07), 3)
+    with pytest.raises(ConfigError, match="actuator_delay_s"):
         simulate_batch(Circle(), 1.0, 50.0, gains, LIMITED)
 
 
@@ -227,3 +220,38 @@ def test_a_sinusoidal_heading_disturbance_is_added_to_the_plant() -> None:
     clean = simulate_batch(Circle(), 20.0, 50.0, gains, LIMITED, score_after_s=10.0)
     # with the paper's gains and no observer the boundary layer leaves θ_e ≈ d/K behind
     assert pushed.rms_error_m[0] > max(4 * clean.rms_error_m[0], 0.01)
+
+
+#: rovers the controller is not told about: the monitor's fallback, the observers' freezes
+LAGGING = [
+    DrivetrainParams(time_constant_s=0.15, accel_mps2=1.0),
+    DrivetrainParams(dead_time_s=0.1, yaw_accel_radps2=2.0),
+    DrivetrainParams(time_constant_s=0.3, speed_gain=0.8, turn_gain=1.2),
+]
+
+
+@pytest.mark.parametrize("drivetrain", LAGGING, ids=["lag-ramp", "dead-yaw-limit", "lag-gains"])
+def test_batch_equals_the_control_cycle_behind_a_drivetrain_it_is_not_told_about(
+    drivetrain,
+) -> None:
+    setup = SimulationSetup(
+        FigureEight(), 12.0, 50.0, ControllerParams(), LIMITED, drivetrain=drivetrain
+    )
+    rows = simulate_rows(setup)
+    scalar = simulate(setup)
+    batch = simulate_batch(
+        FigureEight(),
+        12.0,
+        50.0,
+        BatchGains.uniform(ControllerParams(), 2),
+        LIMITED,
+        keep_errors=True,
+        drivetrain=drivetrain,
+    )
+    for k, row in enumerate(rows):
+        v, omega = batch.commands[k]
+        assert v[0] == pytest.approx(row.v, abs=1e-9) and omega[1] == pytest.approx(
+            row.omega, abs=1e-9
+        ), k
+    np.testing.assert_allclose(np.array(batch.errors)[:, 0], scalar.position_error_m, atol=1e-9)
+    assert any(row.mismatch for row in rows)  # the fallback ran

@@ -34,11 +34,14 @@ def test_the_paper_preset_is_the_papers_gains_and_law() -> None:
 
 def test_the_defaults_are_full_mode_with_its_extensions() -> None:
     p = ControllerParams()
-    assert (p.mode, p.k1, p.k2, p.k3, p.theta_d_dot_source) == ("full", 1.0, 1.0, 8.0, "analytic")
+    assert (p.mode, p.k1, p.k2, p.k3, p.eta3) == ("full", 2.0, 2.0, 5.0, 0.25)
+    assert p.theta_d_dot_source == "analytic"
     assert p.heading_gain_bound == 0.5 and p.stopping_bound
-    assert p.disturbance_observer_radps == 8.0
+    assert (p.disturbance_observer_radps, p.disturbance_bound_radps) == (5.0, 0.5)
+    assert (p.speed_observer_s, p.pose_filter_s, p.heading_filter_s) == (10.0, 0.3, 0.05)
+    assert p.response_monitor and p.divergence_error_m == 2.0
     assert p.pose_age_compensation and p.half_step_lead
-    assert (p.speed_observer_s, p.actuator_delay_s) == (0.0, 0.0)  # vehicle-specific: off
+    assert p.actuator_delay_s == 0.0  # vehicle-specific: off
 
 
 def test_one_step_matches_the_equations_worked_by_hand() -> None:

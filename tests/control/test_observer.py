@@ -75,7 +75,38 @@ def test_the_speed_observer_finds_a_vehicle_that_runs_two_percent_fast() -> None
         t = k / 50.0
         x, y, theta = unicycle.advance(0.0, 0.0, 0.0, 1.02, 0.2, t)
         scale = observer.update(x, y, theta, t, history, 0.0)
-    assert scale == pytest.approx(1.02, abs=1e-9)  # exact: no noise, the same arc
+    # exact (no noise, the same arc), then soft-thresholded 1 % towards 1: 1.02 → 1.01
+    assert scale == pytest.approx(1.01, abs=1e-9)
+
+
+def test_the_speed_observer_ignores_a_scale_within_its_deadband() -> None:
+    # 0.5 % fast is what pose noise makes of a right scale: taken as 1
+    observer = SpeedScaleObserver(time_constant_s=2.0, reset_after_s=0.5)
+    history = CommandHistory()
+    history.append(0.0, 1.0, 0.2)
+    for k in range(251):
+        t = k / 50.0
+        x, y, theta = unicycle.advance(0.0, 0.0, 0.0, 1.005, 0.2, t)
+        scale = observer.update(x, y, theta, t, history, 0.0)
+    assert scale == 1.0
+
+
+def test_a_frozen_speed_observer_holds_its_scale_and_restarts_its_window() -> None:
+    # the rover ramps (an acceleration limit the config does not know): frozen from 2 s on,
+    # the scale learnt before holds whatever the rover does, and nothing is compared until a
+    # whole baseline (0.5 s) has passed since the freeze ended
+    observer = SpeedScaleObserver(time_constant_s=2.0, reset_after_s=0.5)
+    history = CommandHistory()
+    history.append(0.0, 1.0, 0.2)
+    for k in range(101):
+        t = k / 50.0
+        x, y, theta = unicycle.advance(0.0, 0.0, 0.0, 1.05, 0.2, t)
+        learnt = observer.update(x, y, theta, t, history, 0.0)
+    assert learnt == pytest.approx(1.04, abs=1e-9)
+    for k in range(101, 151):  # the rover stops dead: frozen, so it does not count
+        assert observer.update(x, y, theta, k / 50.0, history, 0.0, frozen=True) == learnt
+    for k in range(151, 175):  # less than a baseline after the freeze: still held
+        assert observer.update(x, y, theta, k / 50.0, history, 0.0) == learnt
 
 
 def test_the_speed_observer_is_bounded_and_ignores_a_rover_at_rest() -> None:

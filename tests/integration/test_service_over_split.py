@@ -86,11 +86,13 @@ def test_an_external_pose_keeps_the_rover_on_track_where_odometry_drifts() -> No
     # the side slope fools the wheels' odometry (issue 16's drift figure: the rover ends
     # far from where it believes it is) but not the pose node, which sees the body: the
     # controller corrects the turn and the rover itself ends on the reference
-    _, result, _, _ = _lockstep(SIDE_SLOPE)
+    config, result, _, _ = _lockstep(SIDE_SLOPE)
     assert result.reason is ExitReason.FINISHED
     summary = result.tracking.summary()  # (of the pose frames: the plant's true pose)
     assert summary.final_error_m < 0.01
-    assert summary.rms_error_m == pytest.approx(0.3687, abs=0.005)  # as without the slope
+    # as without the slope (the offline simulation of the same config has none)
+    offline = summarize(simulate(setup_from_config(config, vehicle_limits=True)))
+    assert summary.rms_error_m == pytest.approx(offline.rms_error_m, abs=0.005)
 
 
 def test_the_pose_nodes_localisation_lost_stops_the_run_and_the_axes_hold_zero() -> None:

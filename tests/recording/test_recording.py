@@ -17,6 +17,7 @@ from rover_driver.app.config import load_config
 from rover_driver.app.player import play_can
 from rover_driver.app.stack import build_stack
 from rover_driver.cli import main
+from rover_driver.control.double_loop import ControllerParams
 from rover_driver.links.can import CanLinkParams
 from rover_driver.recording import topics
 from rover_driver.recording.reader import read_log
@@ -96,7 +97,7 @@ def test_the_metadata_holds_the_version_the_config_and_the_start_pose(recorded) 
     run = contents.metadata[topics.METADATA_RUN]
     assert run["version"] and run["source"] == "<defaults>"
     config = json.loads(run["config"])
-    assert config["service"]["rate_hz"] == 50.0 and config["controller"]["k3"] == 8.0
+    assert config["service"]["rate_hz"] == 50.0 and config["controller"]["k3"] == 5.0
     start = contents.metadata[topics.METADATA_START]
     assert (float(start["x"]), float(start["y"]), float(start["theta"])) == (0.0, 0.0, 0.0)
 
@@ -189,6 +190,18 @@ def test_a_killed_recorder_leaves_a_readable_file_missing_at_most_a_second(tmp_p
     assert main(["replay", str(log_path)]) == 0
 
 
+#: the pose filter, the observers and the mismatch monitor compare the poses with the
+#: commands sent, which an open-loop playback never applies to the recorded rover: off in
+#: both runs, so a pose gets the command its own numbers give
+DEFAULT_CONTROLLER = ControllerParams()
+_FROM_ITS_OWN_NUMBERS = (
+    "controller.pose_filter_s=0",
+    "controller.speed_observer_s=0",
+    "controller.disturbance_observer_radps=0",
+    "controller.response_monitor=false",
+)
+
+
 def _drive_fresh_service_from(original, tmp_path: Path, attempt: int):
     channel = f"to-bus-{next(_channels)}"
     config = load_config(
@@ -200,6 +213,7 @@ def _drive_fresh_service_from(original, tmp_path: Path, attempt: int):
             "trajectory.duration_s=2.5",
             "service.pose_timeout_s=0.5",
             f'recording.directory="{tmp_path / f"fresh-{attempt}"}"',
+            *_FROM_ITS_OWN_NUMBERS,
         ],
     )
     errors: list[BaseException] = []
@@ -227,7 +241,9 @@ def test_replaying_the_recorded_can_traffic_drives_a_fresh_service_the_same_way(
     # a fresh bus where a new service (100 Hz, no simulated rover) listens. It starts its
     # trajectory clock on the first pose it sees; a stall of this VM can make that the
     # second pose, so the run is repeated (at most 3 times) until it starts on the first.
-    original_path, _ = _record_run(tmp_path / "original", "trajectory.duration_s=3")
+    original_path, _ = _record_run(
+        tmp_path / "original", "trajectory.duration_s=3", *_FROM_ITS_OWN_NUMBERS
+    )
     original = read_log(original_path, wire=True)
     tracked = [row for row in original.control if row.state == "TRACKING"]
     for attempt in range(3):
@@ -262,8 +278,12 @@ def test_replaying_the_recorded_can_traffic_drives_a_fresh_service_the_same_way(
     # open-loop playback never applied to the recorded rover, so it is left out
     on_time = [(new, old) for new, old in matched if (new.pose_age_s or 0.0) <= 0.02]
     assert len(on_time) > 0.5 * len(matched)  # (measured here: 88–95 %)
+    # nearly: u = ṗd − k·(p − pd) moves with k times the differences in the reference's and
+    # the propagated pose's times (pose ages, the 50 vs 100 Hz half-period lead): within
+    # 0.1 m/s per unit of the outer gain k (0.1 m/s measured at k = 1)
+    tolerance = 0.1 * DEFAULT_CONTROLLER.k1
     for new, old in on_time:
-        assert new.v_desired == pytest.approx(old.v_desired, abs=0.1)
+        assert new.v_desired == pytest.approx(old.v_desired, abs=tolerance)
 
 
 def test_to_bus_from_the_command_line(recorded, capsys) -> None:
