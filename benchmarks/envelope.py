@@ -15,8 +15,9 @@ Verdicts, for t > 10 s (the suite's metrics):
 * *followable* — Kanayama's RMS stays below ``FOLLOWABLE_M`` (0.2 m): the rover can follow
   the reference. There the default must stay below 0.2 m, and is a *win* (≤ Kanayama, or
   within ``TIE_M``), a *close* (≤ 1.5× Kanayama or within 1 mm) or a *loss*;
-* *beyond* — Kanayama does not follow either: the reference is beyond the rover. There the
-  default's run must end in the mismatch failsafe (``row.diverging``), never a runaway.
+* *beyond* — Kanayama does not follow: the reference is beyond the rover, or beyond the
+  classical law. There the default either *tracks* (below 0.2 m) or its run ends in the
+  divergence failsafe (``row.diverging``): never a *runaway*.
 """
 
 from __future__ import annotations
@@ -134,9 +135,12 @@ def cells(chosen: Sequence[Condition]) -> list[Cell]:
 
 
 def verdict(ours: CellResult, baseline: CellResult) -> str:
-    """win / close / loss where the rover can follow; failsafe / runaway beyond it."""
+    """win / close / loss where the rover can follow; tracks / failsafe / runaway beyond it
+    (the default follows where Kanayama cannot; it stops; it does neither)."""
     if not baseline.rms_m < FOLLOWABLE_M:
-        return "failsafe" if ours.failsafe else "runaway"
+        if ours.failsafe:
+            return "failsafe"
+        return "tracks" if ours.rms_m < FOLLOWABLE_M else "runaway"
     if ours.diverged or ours.failsafe or not ours.rms_m < FOLLOWABLE_M:
         return "loss"
     if ours.rms_m <= baseline.rms_m + TIE_M:
@@ -182,7 +186,7 @@ def _mm(result: CellResult) -> str:
 
 def counts(results: Sequence[tuple[CellResult, CellResult]]) -> dict[str, int]:
     verdicts = [verdict(a, b) for a, b in results]
-    return {k: verdicts.count(k) for k in ("win", "close", "loss", "failsafe", "runaway")}
+    return {k: verdicts.count(k) for k in ("win", "close", "loss", "tracks", "failsafe", "runaway")}
 
 
 def rows(results: Sequence[tuple[CellResult, CellResult]]) -> list[Row]:
@@ -202,7 +206,7 @@ def rows(results: Sequence[tuple[CellResult, CellResult]]) -> list[Row]:
     )
     out += [
         Row("envelope", f"beyond the rover: {k}", tally[k], "cells")
-        for k in ("failsafe", "runaway")
+        for k in ("tracks", "failsafe", "runaway")
     ]
     return out
 
@@ -221,6 +225,7 @@ def plot(
         "win": "#2e7d32",
         "close": "#9ccc65",
         "loss": "#c62828",
+        "tracks": "#1565c0",
         "failsafe": "#90a4ae",
         "runaway": "#000000",
     }
@@ -257,7 +262,7 @@ def plot(
         list(colours),
         loc="upper center",
         bbox_to_anchor=(0.5, -0.03),
-        ncol=5,
+        ncol=6,
         fontsize=8,
         frameon=False,
     )

@@ -266,6 +266,9 @@ class RunResult:
     tracking: TrackingStats
     trace: TrackingTrace | None = None
     transitions: list[tuple[float, DriverState, str]] = field(default_factory=list)
+    #: what the mismatch monitor last reported during the run (None: the rover responded
+    #: as configured throughout)
+    mismatch: str | None = None
 
 
 @dataclass(frozen=True)
@@ -283,6 +286,7 @@ class Status:
     rejected: Mapping[str, int] = field(default_factory=dict)  # the link's, by reason
     failsafes: int = 0
     waiting_for: str = ""  # WAITING_FOR_POSE: what for (e.g. the vehicle's arming refusal)
+    mismatch: str = ""  # the mismatch monitor's report while the rover departs from the config
 
     def line(self) -> str:
         t = "-" if self.trajectory_t is None else f"{self.trajectory_t:7.2f}"
@@ -296,6 +300,8 @@ class Status:
         )
         if self.waiting_for:
             line += f"  waiting: {self.waiting_for}"
+        if self.mismatch:
+            line += f"  MISMATCH: {self.mismatch}"
         return line + (f"  RECORDING: {self.recording_problem}" if self.recording_problem else "")
 
     def _rejected_text(self) -> str:
@@ -370,6 +376,7 @@ class Service:
         self._last_failsafe_reason = ""
         self._repeat_failsafe = False
         self._waiting_for = ""  # what the first pose is waiting on (logged once)
+        self._mismatch = False  # the mismatch monitor's last verdict seen
 
     # --- control ------------------------------------------------------------------------
 
@@ -562,6 +569,8 @@ class Service:
             )
         row = self._cycle.track(self._run_t(now), pose, measured_age, trajectory_t, loop_dt_s)
         self._last_trajectory_t = trajectory_t
+        if bool(row.mismatch) != self._mismatch:
+            self._report_mismatch(now, bool(row.mismatch))
         if not row.valid:
             self._failsafe("the controller rejected the pose or reference")
             return row._replace(state=self._state.name)
@@ -572,6 +581,20 @@ class Service:
             log.info("tracking held %g s: the failsafe episode is over", _STABLE_TRACKING_S)
             self._episode_since_s, self._episode_failsafes = None, 0
         return row
+
+    def _report_mismatch(self, now: float, mismatch: bool) -> None:
+        """The mismatch monitor's verdict changed: said once each way (log and events), and
+        kept for the run's summary."""
+        self._mismatch = mismatch
+        report = self._cycle.mismatch_report
+        if mismatch and report is not None:
+            self._result.mismatch = report
+            log.warning("%s; tracking on in the robust fallback", report)
+            self.recorder.event(self._run_t(now), report, "warning")
+        elif not mismatch:
+            text = "the rover responds as configured again: the fallback is over"
+            log.info(text)
+            self.recorder.event(self._run_t(now), text)
 
     def _divergence_reason(self, row: ControlRow) -> str:
         """Why a growing tracking error stopped the run, with what the monitor measured."""
@@ -835,4 +858,5 @@ class Service:
             rejected=health.rejected,
             failsafes=stats.failsafes,
             waiting_for=self._waiting_for if self._state is DriverState.WAITING_FOR_POSE else "",
+            mismatch=self._cycle.mismatch_report or "",
         )

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from rover_driver.control.angles import wrap_to_pi
+from rover_driver.control.drivetrain import lag_step, slew_step
 from rover_driver.control.kinematics import body_twist
 from rover_driver.control.unicycle import PlantState, measure, step
 from rover_driver.params import param
@@ -70,6 +71,19 @@ class PlantParams:
     command_delay_s: float = param(
         0.0, unit="s", ge=0.0, le=5.0, description="time from setpoint received to applied"
     )
+    max_wheel_accel_radps2: float = param(
+        math.inf,
+        unit="rad/s²",
+        gt=0.0,
+        description="the motor controllers' own ramp (ODrive vel_ramp_rate); inf: none",
+    )
+    wheel_gain: float = param(
+        1.0,
+        gt=0.0,
+        le=10.0,
+        description="each wheel turns gain × its setpoint (a wheel radius or encoder scale the "
+        "driver does not know)",
+    )
     pose_noise_xy_m: float = param(
         0.0, unit="m", ge=0.0, le=10.0, description="std of Gaussian noise on measured x and y"
     )
@@ -86,13 +100,10 @@ def wheel_response(
     current: float, command: float, dt: float, time_constant_s: float
 ) -> tuple[float, float]:
     """A first-order wheel driven by a held command over ``dt``: (speed at the end of the
-    step, mean speed over it), both exact; ``time_constant_s = 0`` is an instant wheel."""
-    if time_constant_s <= 0.0:
-        return command, command
-    decay = math.exp(-dt / time_constant_s)
-    end = command + (current - command) * decay
-    mean = command + (current - command) * time_constant_s / dt * (1.0 - decay)
-    return end, mean
+    step, mean speed over it), both exact; ``time_constant_s = 0`` is an instant wheel (the
+    drivetrain model's lag, :func:`rover_driver.control.drivetrain.lag_step`)."""
+    end, mean = lag_step(current, command, dt, time_constant_s)
+    return float(end), float(mean)
 
 
 class SimulatedRover:
@@ -100,7 +111,8 @@ class SimulatedRover:
 
     Not thread-safe on its own; the bus nodes lock around it. Wheel commands are clamped
     to the motors' limit, wait ``command_delay_s`` and are then applied at the start of the
-    first plant step that begins at or after their due time. Over a step the wheels follow
+    first plant step that begins at or after their due time, ramped at most
+    ``max_wheel_accel_radps2`` and scaled by ``wheel_gain``. Over a step the wheels follow
     their first-order response; the unicycle is advanced with their mean speeds plus the
     disturbance (exact for instant wheels, a very close approximation otherwise).
     """
@@ -114,6 +126,7 @@ class SimulatedRover:
         #: body disturbances move the rover, not the wheels)
         self.wheel_angles_rad = (0.0, 0.0)
         self._target = WheelSpeeds(0.0, 0.0)
+        self._ramped = WheelSpeeds(0.0, 0.0)  # the target after the motor controllers' ramp
         self._pending: deque[tuple[float, WheelSpeeds]] = deque()
         self._rng = np.random.default_rng(self.params.seed)
         self.last_disturbance = Twist(0.0, 0.0)
@@ -129,7 +142,7 @@ class SimulatedRover:
     def stop(self) -> None:
         """Zero the wheel targets now (a motor controller's watchdog; no delay)."""
         self._pending.clear()
-        self._target = WheelSpeeds(0.0, 0.0)
+        self._target = self._ramped = WheelSpeeds(0.0, 0.0)
 
     @property
     def wheels_saturated(self) -> bool:
@@ -142,11 +155,16 @@ class SimulatedRover:
         p = self.params
         while self._pending and self._pending[0][0] <= self.state.t + 1e-12:
             self._target = self._pending.popleft()[1]
+        ramp = p.max_wheel_accel_radps2 * dt
+        self._ramped = WheelSpeeds(
+            slew_step(self._ramped.left, self._target.left, ramp),
+            slew_step(self._ramped.right, self._target.right, ramp),
+        )
         left_end, left_mean = wheel_response(
-            self.wheels.left, self._target.left, dt, p.wheel_time_constant_s
+            self.wheels.left, p.wheel_gain * self._ramped.left, dt, p.wheel_time_constant_s
         )
         right_end, right_mean = wheel_response(
-            self.wheels.right, self._target.right, dt, p.wheel_time_constant_s
+            self.wheels.right, p.wheel_gain * self._ramped.right, dt, p.wheel_time_constant_s
         )
         v, omega = body_twist(left_mean, right_mean, p.wheel_radius_m, p.track_width_m)
         self.last_disturbance = self._disturbance(self.state.t)

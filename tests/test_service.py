@@ -754,8 +754,10 @@ def test_a_reconnect_that_completes_after_the_run_ended_leaves_the_link_closed()
 
 
 def test_a_tracking_error_that_keeps_growing_is_a_failsafe_not_a_runaway() -> None:
-    # the rover stays at the origin while Line(speed 1) runs away: the error is t metres;
-    # above divergence_error_m = 2 m and 1.25× what it was 3 s before first at t = 3.0 s
+    # the rover stays at the origin while Line(speed 1) runs away: the error is t metres.
+    # The watch keeps a sample every 0.3 s; the first above divergence_error_m = 2 m is at
+    # 2.1 s, and 3 s after it (5.1 − 2.1 rounds to just under 3: at 5.2 s) the error,
+    # 5.2 m, is more than 1.25 × 2.1 m
     params = ServiceParams(rate_hz=RATE_HZ, pose_timeout_s=0.25, resume_after_failsafe=False)
     service, link, recorder = _service(
         lambda now: Pose2D(now, 0.0, 0.0, 0.0),
@@ -767,7 +769,46 @@ def test_a_tracking_error_that_keeps_growing_is_a_failsafe_not_a_runaway() -> No
     assert result.reason is ExitReason.FAILSAFE_STOP
     failsafe = [e for e in recorder.events if "-> FAILSAFE" in e]
     assert failsafe == [
-        "TRACKING -> FAILSAFE: tracking error 3.00 m and growing: the rover cannot follow the "
+        "TRACKING -> FAILSAFE: tracking error 5.20 m and growing: the rover cannot follow the "
         "reference (slower, or more limited, than [vehicle] and [controller] say)"
     ]
     assert link.sent[-1][1] == Twist(0.0, 0.0)
+
+
+def test_a_rover_that_turns_slower_than_configured_is_reported_once_with_its_lag() -> None:
+    # the vehicle's heading follows the commanded ω through a 0.2 s first-order lag the
+    # config does not mention: the mismatch monitor measures it, the status line and the
+    # run's result say so, the event is logged once
+    from rover_driver.control.drivetrain import Drivetrain, DrivetrainParams  # noqa: PLC0415
+
+    drivetrain = Drivetrain(DrivetrainParams(time_constant_s=0.2))
+    state = {"x": 0.0, "y": 0.0, "theta": 0.0, "t": 0.0}
+    statuses: list[Status] = []
+
+    def pose_at(now: float) -> Pose2D:
+        sent = link.sent[-1][1] if link.sent else Twist(0.0, 0.0)
+        dt = now - state["t"]
+        if dt > 0.0:
+            v, omega = drivetrain.step(state["t"], sent.v, sent.omega, dt)
+            state["x"] += v * math.cos(state["theta"]) * dt
+            state["y"] += v * math.sin(state["theta"]) * dt
+            state["theta"] += omega * dt
+            state["t"] = now
+        return Pose2D(now, state["x"], state["y"], state["theta"])
+
+    params = ServiceParams(rate_hz=50.0, pose_timeout_s=0.25)
+    service, link, recorder = _service(
+        pose_at,
+        duration_s=12.0,
+        params=params,
+        controller=ControllerParams(),
+        trajectory=Circle(center_x_m=0.0, center_y_m=1.0, radius_m=1.0, speed_mps=0.5),
+    )
+    service.on_status = statuses.append
+    result = service.run()
+    assert result.mismatch is not None
+    assert result.mismatch.startswith(
+        "the rover responds slower than configured: measured delay ≈ 0.00 s, lag ≈ 0.20 s"
+    )
+    assert any("MISMATCH: the rover responds slower" in s.line() for s in statuses)
+    assert sum("responds slower than configured" in e for e in recorder.events) == 1

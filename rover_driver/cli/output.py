@@ -130,6 +130,7 @@ def print_run_result(
         "failsafes": stats.failsafes,
         "max_pose_age_s": stats.max_pose_age_s,
         "speed_vs_wall_clock": stats.speed_vs_wall_clock,
+        "mismatch": result.mismatch,
     }
     tracked = result.tracking.samples > 0
     paths = {
@@ -152,6 +153,8 @@ def print_run_result(
         f"max pose age {stats.max_pose_age_s * 1000:.1f} ms, "
         f"{speed:.1f}× wall-clock speed; ended: {result.reason.name}"
     )
+    if result.mismatch is not None:
+        print(f"model mismatch: {result.mismatch}")
     if figure_path is not None:
         print(f"figure written to {figure_path}")
     if log_path is not None:

@@ -18,6 +18,14 @@ that measurement. The cycle keeps every command it returned
 age with them (plus the heading disturbance the observer estimates) and samples the
 reference ``lead_s`` = age (+ half a period with ``half_step_lead``) later, so controller
 and reference meet at the time the command acts.
+
+Order within a period (full mode; the batch simulator does the same): the mismatch
+monitor takes the raw heading (and sets or lifts the fallback's heading gain); the pose
+filter predicts the pose from its last estimate with the commands, the observers' d̂ and
+ĝ, and blends in the measurement; the heading observer and the speed observer update on
+the filtered pose, each frozen by its anti-windup rules (:mod:`~rover_driver.control.
+observer`); the filtered pose is propagated over its age, the controller and the limiter
+run; the divergence watch sees the position error.
 """
 
 from __future__ import annotations

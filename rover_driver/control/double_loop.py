@@ -180,8 +180,8 @@ class ControllerParams:
         unit="m",
         ge=0.0,
         le=1000.0,
-        description="full mode: a position error above this that keeps growing for 3 s "
-        "is a failsafe (the rover cannot follow); 0: off",
+        description="full mode: a position error that was above this 3 s ago and has grown "
+        "by 25 % since is a failsafe (the rover cannot follow); 0: off",
     )
     pose_age_compensation: bool = param(
         True,

@@ -27,8 +27,28 @@ unicycle, with d̂), and keeps the least-squares gain with exponential forgettin
 
     S_MP ← λ·S_MP + M·P,   S_PP ← λ·S_PP + P·P,   ĝ = S_MP / S_PP     λ = exp(−Δ/τ)
 
-bounded to [``min_scale``, ``max_scale``]; ĝ = 1 until the rover has moved. The controller
-sends v/ĝ and propagates with ĝ·v.
+bounded to [``min_scale``, ``max_scale``]; ĝ = 1 until the rover has moved, and within
+``SCALE_DEADBAND`` of 1 it is 1 (beyond, moved that much towards 1: pose noise moves the
+estimate by tenths of a percent). The controller sends v/ĝ and propagates with ĝ·v.
+
+**No windup.** Both observers compare the measured motion with what the *commands* predict,
+so an actuator that does not do what it was told reads as a disturbance or a scale, and
+the controller's correction adds to the command: windup. On a rover whose wheels lag
+0.15 s and ramp at 1 m/s², the unguarded heading observer drove ω to thousands of rad/s
+(RMS 2.4–17.7 m). The guards, each against one way the actuator departs from the model:
+
+* a bound by what the vehicle can physically do: |d̂| ≤ ``max_estimate_radps`` (the cycle
+  passes ``disturbance_bound_radps``, 0.5 rad/s: a slope or a pulling wheel; the yaw-rate
+  limit alone is unbounded on a vehicle without limits);
+* ``frozen`` while the command saturates (a limit cut the last one: what the rover does then
+  says nothing about a disturbance) — d̂ (ĝ) held, ḋ̂ bled to 0, θ̂ still following;
+* frozen while the command changes (:func:`turn_steady`, :func:`speed_steady`): a lag or a
+  ramp makes the rover fall short exactly then, and is over once the command has been
+  steady for longer than the actuator takes — 0.2 s for the turn, 1.5 s for the speed (an
+  unknown 0.3 m/s² ramp takes seconds to catch up);
+* frozen, its estimate dropped, while the mismatch monitor
+  (:mod:`rover_driver.control.response_monitor`) measures a response slower than the
+  configured one (the cycle's rule).
 """
 
 from __future__ import annotations

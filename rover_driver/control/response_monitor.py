@@ -292,8 +292,9 @@ DIVERGENCE_GROWTH = 1.25
 
 
 class DivergenceWatch:
-    """A tracking error that keeps growing: above ``error_m`` and more than
-    ``DIVERGENCE_GROWTH`` × what it was ``DIVERGENCE_WINDOW_S`` before. The cycle reports it
+    """A tracking error that keeps growing: above ``error_m`` ``DIVERGENCE_WINDOW_S`` ago and
+    more than ``DIVERGENCE_GROWTH`` × that now (a rover that starts far behind a moving
+    reference and catches up is not diverging while the gap first opens). The cycle reports it
     (``row.diverging``) and the service makes it a failsafe: a rover that cannot follow
     (whatever the fallback does) stops instead of running away. ``error_m = 0``: off."""
 
@@ -317,7 +318,7 @@ class DivergenceWatch:
             past.pop(0)
         then_s, then_m = past[0]
         self.diverging = (
-            error_m > self.error_m
+            then_m > self.error_m  # above the bound a whole window ago (not a start transient)
             and t_s - then_s >= DIVERGENCE_WINDOW_S
             and error_m > DIVERGENCE_GROWTH * then_m
         )

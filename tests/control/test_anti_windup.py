@@ -145,12 +145,20 @@ def test_the_default_tracks_the_issues_lagging_ramping_rover(trajectory: str) ->
 
 
 def test_the_envelopes_quick_subset_has_no_runaway() -> None:
-    """Where the reference is beyond the rover (Kanayama diverges too) the default ends
-    in the divergence failsafe; nowhere does it run away."""
+    """Where the reference is beyond the rover (Kanayama diverges) the default tracks or
+    ends in the divergence failsafe; nowhere does it run away. (Worked from the full
+    envelope: on these 24 cells the issue's rover and the pure delay are won or close, the
+    worst drivetrain ends in failsafes, and the figure-eight behind a 1 rad/s² yaw limit
+    is a known loss — README, "Rovers the config does not describe".)"""
     cells = envelope.cells(envelope.quick_conditions())
     results = envelope.run_envelope(cells)
     tally = envelope.counts(results)
     assert tally["runaway"] == 0
     assert tally["failsafe"] >= 1  # the worst drivetrain is beyond the rover
-    for cell, (ours, _) in zip(cells, results, strict=True):
-        assert not ours.diverged or ours.failsafe, cell
+    verdicts = {
+        (c.condition.name, c.label): envelope.verdict(*r)
+        for c, r in zip(cells, results, strict=True)
+    }
+    for label in ("aperiodic", "circle", "figure_eight"):
+        assert verdicts[("lag 0.15 s + accel 1", label)] in ("win", "close")
+        assert verdicts[("dead 0.1 s", label)] in ("win", "close")
