@@ -14,6 +14,7 @@ from benchmarks import tracking_suite
 from rover_driver.app.campaign import load_campaign, open_client, plan, run_campaign
 from rover_driver.app.log_report import report
 from rover_driver.cli import main
+from rover_driver.control.drivetrain import DrivetrainParams
 from rover_driver.errors import ConfigError, UsageError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -176,6 +177,14 @@ def test_a_task_that_fails_is_retried_and_reported_not_dropped(tmp_path, client)
             "[grid]\nk3 = [1.0, 2.0, 2]\n[[scenario]]\ndisturbance = { wind = 1.0 }\n",
             "unknown disturbance 'wind'",
         ),
+        (
+            "[grid]\nk3 = [1.0, 2.0, 2]\n[[scenario]]\ndrivetrain = { lag_s = 0.1 }\n",
+            r"\[scenario 1.drivetrain\].*lag_s",
+        ),
+        (
+            "[grid]\nk3 = [1.0, 2.0, 2]\n[[scenario]]\ndrivetrain = { speed_gain = -1.0 }\n",
+            "speed_gain",
+        ),
     ],
 )
 def test_a_bad_campaign_file_is_refused_naming_the_key(tmp_path, text, message) -> None:
@@ -242,3 +251,14 @@ def test_the_controller_table_made_as_a_campaign_equals_the_one_made_in_process(
 def test_bad_campaign_and_report_invocations_are_usage_errors(argv, message, capsys) -> None:
     assert main(argv) == 2
     assert message in capsys.readouterr().err
+
+
+def test_a_campaign_scenario_takes_a_drivetrain_the_controller_is_not_told(tmp_path) -> None:
+    path = tmp_path / "campaign.toml"
+    path.write_text(
+        '[grid]\nk3 = [2.0, 4.0, 2]\n[[scenario]]\nname = "lagging"\n'
+        "drivetrain = { time_constant_s = 0.15, accel_mps2 = 1.0 }\n",
+        encoding="utf-8",
+    )
+    (scenario,) = load_campaign(path).scenarios
+    assert scenario.drivetrain == DrivetrainParams(time_constant_s=0.15, accel_mps2=1.0)

@@ -49,6 +49,7 @@ from rover_driver.app import gain_grid
 from rover_driver.app.config import Config, config_as_dict, load_config
 from rover_driver.app.gain_grid import Row, Scenario
 from rover_driver.control.batch import BatchGains
+from rover_driver.control.drivetrain import DrivetrainParams
 from rover_driver.errors import ConfigError, RoverError, UsageError
 from rover_driver.params import load_toml, param, parse_section
 
@@ -163,7 +164,7 @@ def _grid(table: object, source: str) -> dict[str, np.ndarray]:
 
 def _scenario(table: dict[str, Any], source: str, index: int, config: Config) -> Scenario:
     section = f"scenario {index + 1}"
-    items = {k: v for k, v in table.items() if k != "disturbance"}
+    items = {k: v for k, v in table.items() if k not in ("disturbance", "drivetrain")}
     p = parse_section(ScenarioParams, items, source, section)
     disturbance = table.get("disturbance", {})
     if not isinstance(disturbance, dict):
@@ -173,6 +174,9 @@ def _scenario(table: dict[str, Any], source: str, index: int, config: Config) ->
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{source}: [{section}] disturbance.{key} = {value!r}: a number")
         values[key] = float(value)
+    drivetrain = table.get("drivetrain", {})
+    if not isinstance(drivetrain, dict):
+        raise ConfigError(f"{source}: [{section}] drivetrain must be a table")
     offset = p.start_offset_m, p.start_heading_offset_rad
     scenario = Scenario(
         p.name,
@@ -181,6 +185,7 @@ def _scenario(table: dict[str, Any], source: str, index: int, config: Config) ->
         offset if any(offset) else None,
         p.score_after_s,
         values,
+        parse_section(DrivetrainParams, drivetrain, source, f"{section}.drivetrain"),
     )
     try:
         gain_grid.check_scenario(scenario, config, f"{source}: [{section}]")

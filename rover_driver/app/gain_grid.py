@@ -16,14 +16,17 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from rover_driver.app.config import Config
 from rover_driver.app.trajectory_catalog import build_trajectory, resolve_duration_s
 from rover_driver.control.batch import BatchDisturbance, BatchGains, simulate_batch
+from rover_driver.control.drivetrain import DrivetrainParams
 from rover_driver.control.trajectories import start_off_path
-from rover_driver.errors import UsageError
+from rover_driver.errors import ConfigError, UsageError
+from rover_driver.params import parse_section
 
 #: gain names a grid may use (short aliases too) → BatchGains' field
 GRID_NAMES = {
@@ -69,6 +72,8 @@ class Scenario:
     start_offset: tuple[float, float] | None = None
     score_after_s: float = 0.0
     disturbance: Mapping[str, float] = field(default_factory=dict)
+    #: the rover's drivetrain, which the controller is not told (the envelope's knobs)
+    drivetrain: DrivetrainParams = field(default_factory=DrivetrainParams)
 
     def disturbance_values(self) -> dict[str, float]:
         """Every disturbance's value: the scenario's, else 0 (the sine's frequency 1)."""
@@ -87,6 +92,15 @@ def check_disturbance(key: str, value: float, where: str) -> None:
         raise UsageError(f"{where}: {key} must be a finite number within ±10")
     if ("_std_" in key or key.startswith("pose_noise")) and value < 0.0:
         raise UsageError(f"{where}: {key} is a standard deviation: >= 0")
+
+
+def parse_drivetrain(table: Mapping[str, Any], where: str) -> DrivetrainParams:
+    """A drivetrain from ``KEY = value`` items (DrivetrainParams' fields and ranges):
+    UsageError naming ``where``."""
+    try:
+        return parse_section(DrivetrainParams, table, where, "drivetrain")
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def check_scenario(scenario: Scenario, config: Config, where: str) -> None:
@@ -193,6 +207,7 @@ def evaluate(config: Config, scenario: Scenario, rows: Sequence[Row]) -> list[di
             disturbance=disturbance,
             score_after_s=scenario.score_after_s,
             pose_latency_s=scenario.pose_latency_s,
+            drivetrain=scenario.drivetrain,
         )
         for j, (i, gains_of, seed) in enumerate(chunk):
             results.append(

@@ -20,6 +20,7 @@ from rover_driver.app.config import load_config
 from rover_driver.app.gain_grid import Scenario, combinations, parse_grid
 from rover_driver.app.trajectory_catalog import build_trajectory, resolve_duration_s
 from rover_driver.cli.output import ProgressBar, add_config_argument, config_path
+from rover_driver.control.drivetrain import DrivetrainParams
 from rover_driver.control.trajectories import Trajectory, start_off_path
 from rover_driver.errors import UsageError
 
@@ -43,6 +44,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="v_bias_mps, omega_bias_radps, v_noise_std_mps, omega_noise_std_radps, "
         "omega_sine_amplitude_radps, omega_sine_frequency_radps (a heading disturbance "
         "A·sin(f·t)), pose_noise_xy_m or pose_noise_theta_rad (noise on the measured pose)",
+    )
+    parser.add_argument(
+        "--drivetrain",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="the rover's drivetrain, which the controller is not told: time_constant_s, "
+        "dead_time_s, accel_mps2, yaw_accel_radps2, speed_gain, turn_gain (README, "
+        "robustness envelope)",
     )
     parser.add_argument(
         "--pose-latency",
@@ -84,18 +94,32 @@ def parse_shard(text: str) -> tuple[int, int]:
     return index, count
 
 
-def parse_disturbances(items: list[str]) -> dict[str, float]:
-    """``--disturbance KEY=VALUE`` items → the disturbances given."""
-    values: dict[str, float] = {}
+def parse_numbers(items: list[str], option: str) -> list[tuple[str, float, str]]:
+    """``KEY=VALUE`` items of ``option`` → (key, number, the item as given)."""
+    parsed = []
     for item in items:
         key, _, text = item.partition("=")
         try:
             number = float(text)
         except ValueError:
-            raise UsageError(f"--disturbance {item!r}: {text!r} is not a number") from None
+            raise UsageError(f"{option} {item!r}: {text!r} is not a number") from None
+        parsed.append((key.strip(), number, item))
+    return parsed
+
+
+def parse_disturbances(items: list[str]) -> dict[str, float]:
+    """``--disturbance KEY=VALUE`` items → the disturbances given."""
+    values: dict[str, float] = {}
+    for key, number, item in parse_numbers(items, "--disturbance"):
         gain_grid.check_disturbance(key, number, f"--disturbance {item!r}")
         values[key] = number
     return values
+
+
+def parse_drivetrain(items: list[str]) -> DrivetrainParams:
+    """``--drivetrain KEY=VALUE`` items → the drivetrain (the rest ideal)."""
+    table = {key: number for key, number, _ in parse_numbers(items, "--drivetrain")}
+    return gain_grid.parse_drivetrain(table, "--drivetrain")
 
 
 def parse_offset(text: str | None) -> tuple[float, float] | None:
@@ -143,6 +167,7 @@ def run(args: argparse.Namespace) -> int:
         start_offset=parse_offset(args.start_offset),
         score_after_s=args.score_after,
         disturbance=disturbance_values,
+        drivetrain=parse_drivetrain(args.drivetrain),
     )
     periods = args.pose_latency * config.service.rate_hz
     if not (0.0 <= args.pose_latency <= 1.0 and abs(periods - round(periods)) < 1e-6):

@@ -11,6 +11,7 @@ from rover_driver.app.trajectory_catalog import build_trajectory
 from rover_driver.cli import main
 from rover_driver.cli.sweep import parse_start_offset
 from rover_driver.control.batch import BatchDisturbance, BatchGains, simulate_batch
+from rover_driver.control.drivetrain import DrivetrainParams
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -130,3 +131,40 @@ def test_the_suites_knobs_reach_the_batch_simulator(tmp_path: Path, capsys) -> N
     ref = trajectory.sample(0.0)  # 2 m to the left of the start, heading 2.5 rad off
     assert math.hypot(start[0] - ref.x, start[1] - ref.y) == pytest.approx(2.0)
     assert batch.max_error_m.max() < 0.5  # the far start is not scored
+
+
+def test_the_drivetrain_knobs_reach_the_batch_simulator(tmp_path: Path, capsys) -> None:
+    """A rover behind a 0.15 s lag and a 1 m/s² ramp the config does not mention: the CSV
+    holds what the batch simulator gives behind the same drivetrain, and it differs from
+    the ideal rover's."""
+    out = tmp_path / "lagging.csv"
+    argv = ["sweep", "--config", str(ROOT / "configs" / "figure-eight.toml"), "--grid", "k3=5:5:1"]
+    argv += ["--duration", "12", "--rate", "50", "-o", str(out)]
+    argv += ["--drivetrain", "time_constant_s=0.15", "--drivetrain", "accel_mps2=1.0"]
+    assert main(argv) == 0
+    capsys.readouterr()
+    config = load_config(ROOT / "configs" / "figure-eight.toml", ["service.rate_hz=50"])
+    trajectory = build_trajectory(config.trajectory.params, config.base_dir)
+    pose = config.simulator.start_pose()
+    drivetrain = DrivetrainParams(time_constant_s=0.15, accel_mps2=1.0)
+    runs = {
+        name: simulate_batch(
+            trajectory,
+            12.0,
+            50.0,
+            BatchGains.uniform(config.controller, 1),
+            config.vehicle,
+            start=(pose.x, pose.y, pose.theta),
+            drivetrain=d,
+        ).rms_error_m[0]
+        for name, d in (("lagging", drivetrain), ("ideal", None))
+    }
+    (row,) = _rows(out)
+    assert float(row["rms_error_m"]) == pytest.approx(runs["lagging"], abs=1e-12)
+    assert runs["lagging"] != pytest.approx(runs["ideal"], abs=1e-6)
+
+
+def test_an_unknown_drivetrain_knob_is_a_usage_error_naming_it(capsys) -> None:
+    argv = ["sweep", "--grid", "k3=5:5:1", "--drivetrain", "lag=0.1"]
+    assert main(argv) == 2
+    assert "lag" in capsys.readouterr().err
