@@ -125,8 +125,10 @@ def speed_steady(history: CommandHistory, t_s: float) -> bool:
     return bool(abs(speed_change(history, t_s)) <= STEADY_MPS)
 
 
-#: ĝ within this of 1 is taken as 1, and beyond it moved this much towards 1: pose noise
-#: moves the estimate by a few tenths of a percent, a real scale error is percents
+#: ĝ within this of 1 is taken as 1, beyond twice it is the estimate itself, and in
+#: between it ramps from one to the other (continuous, and unbiased where it matters): pose
+#: noise moves the estimate by a few tenths of a percent, a real scale error is percents
+#: (ArduPilot Rover's speed loop settles 2 % high)
 SCALE_DEADBAND = 0.01
 
 
@@ -142,17 +144,16 @@ def speed_scale_step(
 ) -> tuple[Real, Real, Real]:
     """One window of the speed observer (the module's least squares, for one rover or
     many): (S_MP, S_PP, ĝ) after the measured displacement ``measured`` and the one the
-    commands predict, ``predicted``; ĝ soft-thresholded towards 1 by ``SCALE_DEADBAND``
-    (continuous) and held while S_PP says nothing."""
+    commands predict, ``predicted``; ĝ taken as 1 within ``SCALE_DEADBAND`` of it, as
+    estimated beyond twice that, ramped in between; held while S_PP says nothing."""
     (mx, my), (px, py) = measured, predicted
     s_mp = forget * s_mp + mx * px + my * py
     s_pp = forget * s_pp + px * px + py * py
     informed = s_pp > _MIN_DISPLACEMENT_SQ
     g = s_mp / xp.where(informed, s_pp, 1.0)
     excess = g - 1.0
-    shrunk = xp.where(
-        abs(excess) <= SCALE_DEADBAND, 1.0, 1.0 + excess - SCALE_DEADBAND * xp.sign(excess)
-    )
+    ramp = (abs(excess) - SCALE_DEADBAND) / SCALE_DEADBAND
+    shrunk = 1.0 + excess * xp.where(ramp < 0.0, 0.0, xp.where(ramp > 1.0, 1.0, ramp))
     low, high = bounds
     bounded = xp.where(shrunk < low, low, xp.where(shrunk > high, high, shrunk))
     return s_mp, s_pp, xp.where(informed, bounded, scale)

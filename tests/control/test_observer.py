@@ -75,8 +75,21 @@ def test_the_speed_observer_finds_a_vehicle_that_runs_two_percent_fast() -> None
         t = k / 50.0
         x, y, theta = unicycle.advance(0.0, 0.0, 0.0, 1.02, 0.2, t)
         scale = observer.update(x, y, theta, t, history, 0.0)
-    # exact (no noise, the same arc), then soft-thresholded 1 % towards 1: 1.02 → 1.01
-    assert scale == pytest.approx(1.01, abs=1e-9)
+    # exact (no noise, the same arc): 2 % is twice the deadband, so it is taken as it is
+    assert scale == pytest.approx(1.02, abs=1e-9)
+
+
+def test_the_speed_observer_ramps_a_scale_between_one_and_two_deadbands() -> None:
+    # 1.5 % fast: halfway from the deadband (1 %, taken as 1) to twice it (taken as is),
+    # so half of the excess: 1 + 0.015 · 0.5 = 1.0075
+    observer = SpeedScaleObserver(time_constant_s=2.0, reset_after_s=0.5)
+    history = CommandHistory()
+    history.append(0.0, 1.0, 0.2)
+    for k in range(251):
+        t = k / 50.0
+        x, y, theta = unicycle.advance(0.0, 0.0, 0.0, 1.015, 0.2, t)
+        scale = observer.update(x, y, theta, t, history, 0.0)
+    assert scale == pytest.approx(1.0075, abs=1e-9)
 
 
 def test_the_speed_observer_ignores_a_scale_within_its_deadband() -> None:
@@ -102,7 +115,7 @@ def test_a_frozen_speed_observer_holds_its_scale_and_restarts_its_window() -> No
         t = k / 50.0
         x, y, theta = unicycle.advance(0.0, 0.0, 0.0, 1.05, 0.2, t)
         learnt = observer.update(x, y, theta, t, history, 0.0)
-    assert learnt == pytest.approx(1.04, abs=1e-9)
+    assert learnt == pytest.approx(1.05, abs=1e-9)
     for k in range(101, 151):  # the rover stops dead: frozen, so it does not count
         assert observer.update(x, y, theta, k / 50.0, history, 0.0, frozen=True) == learnt
     for k in range(151, 175):  # less than a baseline after the freeze: still held

@@ -1,8 +1,10 @@
 """The default controller on simulated rovers whose drivetrain lags and ramps more than the
 config says, through the real links in lock-step: the project's CAN rover and the ODrive
-axes with their wheels behind a 0.15 s lag and a 1 m/s² rim ramp (issue 24's rover).
+axes with their wheels behind a 0.15 s lag and a 1 m/s² rim ramp (issue 24's rover), and
+the simulated ArduPilot with a turn loop slower than the configured (recorded) one.
 Before issue 24 the default's heading observer read the shortfall as a disturbance and
-diverged (the issue measured RMS 2.4–17.7 m on this rover)."""
+diverged (the issue measured RMS 2.4–17.7 m on this rover; 0.76 m on the slow autopilot's
+circle)."""
 
 import itertools
 import math
@@ -11,9 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rover_driver.app.config import load_config
+from rover_driver.app.simulation import SimulationSetup, simulate_over_link
 from rover_driver.app.stack import build_stack
+from rover_driver.control.trajectories import Circle
+from rover_driver.links.mavlink import MavlinkLinkParams
+from rover_driver.links.mavlink_link import MavlinkLink
 from rover_driver.service import ExitReason, NullRecorder
 from rover_driver.tracking import TrackingTrace
+from sim_bridge.process import mavlink_sim
 
 ROOT = Path(__file__).resolve().parents[2]
 #: wheel rims behind 0.15 s, ramped at 10 rad/s² (1 m/s² at the 0.1 m wheel radius)
@@ -58,3 +65,36 @@ def test_the_default_tracks_a_rover_whose_wheels_lag_and_ramp(
     assert result.trace is not None
     assert _rms_after(result.trace) < FOLLOWS_M
     assert all(math.isfinite(w) and abs(w) < 50.0 for w in result.trace.omega)
+
+
+#: ArduPilot's turn-rate loop slower and later than the recorded one the config describes
+#: (ωn 37 rad/s, ζ 0.2, 40 ms): ωn 10 rad/s, ζ 0.7, 80 ms; its 120 °/s² ramp stays
+SLOW_TURN_LOOP = (
+    "simulator.mavlink.response.turn_natural_frequency_radps=10",
+    "simulator.mavlink.response.turn_damping=0.7",
+    "simulator.mavlink.response.turn_delay_s=0.08",
+)
+
+
+def test_the_default_tracks_an_autopilot_whose_turn_loop_is_slower_than_configured(
+    tmp_path: Path,
+) -> None:
+    # the service's configs/sim-mavlink.toml controller and limits, the suite's circle
+    # (3 m radius at 1 m/s), lock-step over MAVLink on 127.0.0.1 (the issue-24 main: 0.76 m)
+    config = load_config(ROOT / "configs" / "sim-mavlink.toml")
+    circle = Circle(center_x_m=0.0, center_y_m=3.0, radius_m=3.0, speed_mps=1.0)
+    setup = SimulationSetup(circle, 30.0, 50.0, config.controller, config.vehicle)
+    sim_args = ["--lockstep", "0.02", "--set", "simulator.plant.max_wheel_speed_radps=300"]
+    for knob in SLOW_TURN_LOOP:
+        sim_args += ["--set", knob]
+    with mavlink_sim(tmp_path / "sim.log", *sim_args) as sim:
+        params = MavlinkLinkParams(
+            connect=f"udpin:127.0.0.1:{sim.port}", set_guided=True, arm=True, connect_timeout_s=10
+        )
+        with MavlinkLink(params) as link:
+            trace = simulate_over_link(setup, link, None, timeout_s=5.0)
+    assert len(trace.t) == 1501
+    assert _rms_after(trace) < 0.02  # measured 2.6 mm
+    assert all(
+        math.isfinite(w) and abs(w) <= config.vehicle.max_yaw_rate_radps for w in trace.omega
+    )
