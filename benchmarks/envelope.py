@@ -94,11 +94,13 @@ def conditions() -> list[Condition]:
 
 
 def quick_conditions() -> list[Condition]:
-    """The test suite's subset: the issue's case, a pure delay, a yaw limit, the worst."""
+    """The test suite's subset: the issue's case, a pure delay, a yaw limit, a lag with a
+    dead time and both ramps (the cascade fallback's case), the worst."""
     names = {
         "lag 0.15 s + accel 1",
         "dead 0.1 s",
         "yaw accel 1 rad/s²",
+        "lag 0.1 + dead 0.05 + accel 1 + yaw 3",
         "lag 0.3 + dead 0.1 + accel 0.3 + yaw 1",
     }
     return [c for c in conditions() if c.name in names]

@@ -33,6 +33,7 @@ from rover_driver.control.double_loop import (
     HeadingMode,
     ThetaDDotSource,
     bounded_heading_gains,
+    cascade_position_scale,
 )
 from rover_driver.control.drivetrain import Drivetrain, DrivetrainParams
 from rover_driver.control.kinematics import VehicleParams, wheel_speeds
@@ -365,8 +366,13 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
         # --- controller --------------------------------------------------------------
         x_e = px - cref.x
         y_e = py - cref.y
-        u1 = cref.vx - gains.k1 * x_e
-        u2 = cref.vy - gains.k2 * y_e
+        k1, k2 = gains.k1, gains.k2
+        if monitor is not None:  # the fallback slows both loops of the cascade
+            fallen = gain_scale != 1.0
+            cascade = cascade_position_scale(gain_scale * heading_gain, np.maximum(k1, k2), np)
+            k1, k2 = np.where(fallen, k1 * cascade, k1), np.where(fallen, k2 * cascade, k2)
+        u1 = cref.vx - k1 * x_e
+        u2 = cref.vy - k2 * y_e
         theta = ptheta if first else theta_prev + wrap(ptheta - theta_prev)
         hold = np.zeros(n, dtype=bool)
         if mode is HeadingMode.PAPER:
@@ -390,8 +396,8 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
             v = np.where(hold, u1 * np.cos(theta) + u2 * np.sin(theta), v)
         if analytic:
             norm_sq = u1 * u1 + u2 * u2
-            u1_dot = cref.ax - gains.k1 * (v * np.cos(theta) - cref.vx)
-            u2_dot = cref.ay - gains.k2 * (v * np.sin(theta) - cref.vy)
+            u1_dot = cref.ax - k1 * (v * np.cos(theta) - cref.vx)
+            u2_dot = cref.ay - k2 * (v * np.sin(theta) - cref.vy)
             with np.errstate(divide="ignore", invalid="ignore"):
                 theta_d_dot = np.where(
                     (norm_sq <= 1e-18) | hold, 0.0, (u1 * u2_dot - u2 * u1_dot) / norm_sq

@@ -219,8 +219,9 @@ class ControlCycle:
 
     def _fall_back(self, mismatch: bool) -> None:
         """Enter, adjust or leave the mismatch fallback: the heading gain below the measured
-        response time; the heading observer's estimate, which the lagging rover wound up,
-        dropped as it starts (it stays frozen while the mismatch lasts)."""
+        response time (and the controller keeps the position gains below it); the heading
+        observer's estimate, which the lagging rover wound up, dropped as it starts (it
+        stays frozen while the mismatch lasts)."""
         monitor, observer = self._monitor, self._observer
         assert monitor is not None
         if not mismatch:

@@ -312,6 +312,23 @@ def bounded_heading_gains(
     return xp.where(over, k3 * (most / gain), k3), xp.where(over, eta3 * (most / gain), eta3)
 
 
+#: in the mismatch fallback the position loop's gains k1, k2 stay at most the (reduced)
+#: heading gain K / this: a cascade's inner loop must be several times faster than its
+#: outer one. With only the heading loop slowed to the rover, k1 = k2 = 2 swung θd faster
+#: than a rover behind a 0.1 s lag, 50 ms dead time and a 3 rad/s² yaw ramp could turn,
+#: and the figure-eight ran away; with it, 5 mm (Kanayama 8.5). 3 measured best over the
+#: envelope (1 / (heading gain scale), i.e. the ratio of the defaults, 3.75, lost the
+#: aperiodic behind a 0.3 s lag)
+CASCADE_RATIO = 3.0
+
+
+def cascade_position_scale(heading_gain: Real, position_gain: Real, xp: Any = SCALAR) -> Real:
+    """The factor (≤ 1) on k1 and k2 that keeps the larger of them, ``position_gain``, at
+    most ``heading_gain`` / ``CASCADE_RATIO`` (floats, or arrays with ``xp=numpy``)."""
+    ratio = heading_gain / (CASCADE_RATIO * position_gain)
+    return xp.where(ratio < 1.0, ratio, 1.0)
+
+
 class DoubleLoopController:
     """Stateful wrapper of the pure laws: keeps θ_d continuous and owns the differentiator."""
 
@@ -366,7 +383,8 @@ class DoubleLoopController:
         """One control period: measured pose and reference at the same time, ``dt`` (s)
         since the previous step; ``omega_bias_radps`` is an estimated heading disturbance
         (θ̇ = ω + d), subtracted from ω; ``heading_gain_scale`` (≤ 1) scales k3 and η3 (the
-        mismatch fallback).
+        mismatch fallback), and with it k1 and k2 to at most the heading gain /
+        ``CASCADE_RATIO`` (:func:`cascade_position_scale`).
 
         Runs every period, so it is written for speed (one finiteness check on a sum, the
         gains cached, the common cases of the angle wraps inline) with the same arithmetic
@@ -378,8 +396,12 @@ class DoubleLoopController:
             return self._invalid()
         x_e = px - rx
         y_e = py - ry
-        u1 = rvx - self._k1 * x_e
-        u2 = rvy - self._k2 * y_e
+        k1, k2 = self._k1, self._k2
+        if heading_gain_scale != 1.0:  # the fallback slows both loops of the cascade
+            cascade = cascade_position_scale(heading_gain_scale * self.heading_gain, max(k1, k2))
+            k1, k2 = k1 * cascade, k2 * cascade
+        u1 = rvx - k1 * x_e
+        u2 = rvy - k2 * y_e
         speed = _hypot(u1, u2)
         if not _isfinite(speed):  # u1 or u2 overflowed
             return self._invalid()
@@ -416,7 +438,9 @@ class DoubleLoopController:
                 v = speed
 
         if self._analytic:
-            theta_d_dot = 0.0 if hold else self._analytic_theta_d_dot(u1, u2, v, theta, reference)
+            theta_d_dot = (
+                0.0 if hold else self._analytic_theta_d_dot(u1, u2, v, theta, reference, k1, k2)
+            )
         else:
             if not (dt <= self._reset_after_s):  # a long gap, or a non-finite dt
                 if _isfinite(dt):
@@ -446,15 +470,22 @@ class DoubleLoopController:
         )
 
     def _analytic_theta_d_dot(
-        self, u1: float, u2: float, v: float, theta: float, reference: Reference
+        self,
+        u1: float,
+        u2: float,
+        v: float,
+        theta: float,
+        reference: Reference,
+        k1: float,
+        k2: float,
     ) -> float:
         """d/dt atan2(u2, u1) = (u1·u̇2 − u2·u̇1)/(u1² + u2²), with u̇1 = ẍ_d − k1·(v cos θ − ẋ_d)
         and u̇2 = ÿ_d − k2·(v sin θ − ẏ_d) from the model (eq. 4, 5)."""
         norm_sq = u1 * u1 + u2 * u2
         if norm_sq <= _MIN_SPEED_FOR_HEADING_MPS**2:
             return 0.0
-        u1_dot = reference.ax - self.params.k1 * (v * math.cos(theta) - reference.vx)
-        u2_dot = reference.ay - self.params.k2 * (v * math.sin(theta) - reference.vy)
+        u1_dot = reference.ax - k1 * (v * math.cos(theta) - reference.vx)
+        u2_dot = reference.ay - k2 * (v * math.sin(theta) - reference.vy)
         return (u1 * u2_dot - u2 * u1_dot) / norm_sq
 
     def _invalid(self) -> ControlOutput:

@@ -38,7 +38,8 @@ stands; it starts *unknown*. While a mismatch lasts the cycle (:mod:`rover_drive
 cycle`) freezes the heading observer (and drops the estimate it wound up), reports it ("the
 rover responds slower than configured: measured delay ≈ d s, lag ≈ τ s") and keeps the
 heading loop's gain below ``HEADING_RESPONSE_RATIO`` / T (:func:`fallback_gain_scale`),
-T = d + τ.
+T = d + τ, and with it the position loop's (:func:`~rover_driver.control.double_loop.
+cascade_position_scale`).
 :class:`DivergenceWatch` turns a tracking error that keeps growing into a failsafe. Pure:
 times come in.
 """

@@ -9,7 +9,11 @@ import pytest
 from benchmarks import envelope
 from benchmarks.tracking_suite import Scenario, default_law, run_cell
 from rover_driver.control.cycle import ControlCycle
-from rover_driver.control.double_loop import ControllerParams
+from rover_driver.control.double_loop import (
+    ControllerParams,
+    DoubleLoopController,
+    cascade_position_scale,
+)
 from rover_driver.control.drivetrain import Drivetrain, DrivetrainParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.observer import HeadingDisturbanceObserver
@@ -21,7 +25,7 @@ from rover_driver.control.response_monitor import (
     fallback_gain_scale,
 )
 from rover_driver.control.trajectories import Circle
-from rover_driver.types import Pose2D, Twist
+from rover_driver.types import Pose2D, Reference, Twist
 
 # one update 0.1 s after the first pose, with ω = 1 rad/s commanded and the rover not
 # turning at all: predicted θ̂⁻ = 0.1, innovation e = −0.1, p = exp(−8·0.1) = 0.449329
@@ -100,6 +104,26 @@ def test_the_fallback_keeps_the_heading_gain_below_two_over_the_response_time() 
     assert list(scales) == [pytest.approx(2.0 / 3.0), 1.0, 1.0]
 
 
+def test_the_fallback_keeps_the_position_gains_a_third_of_the_heading_gain() -> None:
+    # k1 = k2 = 2: a heading gain of 3 allows 3/3 = 1 (× 0.5), 7.5 allows 2.5 > 2 (× 1),
+    # 1.2 allows 0.4 (× 0.2)
+    assert cascade_position_scale(3.0, 2.0) == pytest.approx(0.5)
+    assert cascade_position_scale(7.5, 2.0) == 1.0
+    scales = cascade_position_scale(np.array([3.0, 7.5, 1.2]), np.array([2.0, 2.0, 2.0]), np)
+    assert list(scales) == [pytest.approx(0.5), 1.0, pytest.approx(0.2)]
+
+
+def test_the_fallback_slows_the_position_loop_with_the_heading_loop() -> None:
+    # pose (1, 2), reference (0.5, 1) moving at (1, 0.5): x_e = 0.5, y_e = 1. K = 7.5:
+    #   no fallback:            u1 = 1 − 2·0.5 = 0,    u2 = 0.5 − 2·1 = −1.5
+    #   heading gain × 0.4 → K = 3, k1 = k2 = 3/3 = 1:  u1 = 0.5, u2 = −0.5
+    #   heading gain × 0.9 → K = 6.75 allows 2.25 > 2: unchanged
+    pose, ref = Pose2D(0.0, 1.0, 2.0, 0.5), Reference(0.0, 0.5, 1.0, 1.0, 0.5, 0.0, 0.0)
+    for scale, (u1, u2) in ((1.0, (0.0, -1.5)), (0.4, (0.5, -0.5)), (0.9, (0.0, -1.5))):
+        out = DoubleLoopController(ControllerParams()).step(pose, ref, 0.02, 0.0, scale)
+        assert (out.u1, out.u2) == pytest.approx((u1, u2)), scale
+
+
 def test_the_monitor_measures_the_lag_of_a_rover_that_lags() -> None:
     """A 0.15 s first-order lag under a turn-rate square wave: the monitor finds a lag of
     0.15 s (a grid point) and no dead time, and calls it a mismatch."""
@@ -147,7 +171,7 @@ def test_the_default_tracks_the_issues_lagging_ramping_rover(trajectory: str) ->
 def test_the_envelopes_quick_subset_has_no_runaway() -> None:
     """Where the reference is beyond the rover (Kanayama diverges) the default tracks or
     ends in the divergence failsafe; nowhere does it run away. (Worked from the full
-    envelope: on these 24 cells the issue's rover and the pure delay are won or close, the
+    envelope: on these 30 cells the issue's rover and the pure delay are won or close, the
     worst drivetrain ends in failsafes, and the figure-eight behind a 1 rad/s² yaw limit
     is a known loss — README, "Rovers the config does not describe".)"""
     cells = envelope.cells(envelope.quick_conditions())
@@ -162,3 +186,7 @@ def test_the_envelopes_quick_subset_has_no_runaway() -> None:
     for label in ("aperiodic", "circle", "figure_eight"):
         assert verdicts[("lag 0.15 s + accel 1", label)] in ("win", "close")
         assert verdicts[("dead 0.1 s", label)] in ("win", "close")
+    # the figure-eight ran away here while the fallback slowed only the heading loop
+    combined = "lag 0.1 + dead 0.05 + accel 1 + yaw 3"
+    for label in ("figure_eight", "figure_eight, disturbed"):
+        assert verdicts[(combined, label)] in ("win", "close")
