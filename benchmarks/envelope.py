@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import importlib
 import time
 from collections.abc import Sequence
@@ -304,6 +305,14 @@ if __name__ == "__main__":
     main()
 
 
+@functools.cache
+def quick_envelope() -> tuple[tuple[Cell, ...], tuple[tuple[CellResult, CellResult], ...]]:
+    """The quick subset's cells and results, computed once a process (deterministic: the
+    benchmark and the test suite's check of it share one run)."""
+    chosen = tuple(cells(quick_conditions()))
+    return chosen, tuple(run_envelope(chosen))
+
+
 def run() -> list[Row]:
     """The quick variant, for ``python -m benchmarks``."""
-    return rows(run_envelope(cells(quick_conditions())))
+    return rows(quick_envelope()[1])

@@ -174,8 +174,7 @@ def test_the_envelopes_quick_subset_has_no_runaway() -> None:
     envelope: on these 30 cells the issue's rover and the pure delay are won or close, the
     worst drivetrain ends in failsafes, and the figure-eight behind a 1 rad/s² yaw limit
     is a known loss — README, "Rovers the config does not describe".)"""
-    cells = envelope.cells(envelope.quick_conditions())
-    results = envelope.run_envelope(cells)
+    cells, results = envelope.quick_envelope()
     tally = envelope.counts(results)
     assert tally["runaway"] == 0
     assert tally["failsafe"] >= 1  # the worst drivetrain is beyond the rover
