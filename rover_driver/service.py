@@ -40,8 +40,9 @@ exit 4 as soon as the rover is stopped (zero command held ``finish_hold_s``).
 
 The obedience monitor (``link.disobedience()``: out of GUIDED, disarmed, a vehicle-reported
 fault or e-stop, impersonation) commands zero at once, without a ramp, and ends the run
-(exit 4) — or, with ``resume_when_obeyed``, is a failsafe that resumes once the vehicle
-obeys again. ``max_run_s`` bounds a run in every state (exit 4).
+(exit 4), in TRACKING and in FAILSAFE alike (the operator's word sticks) — or, with
+``resume_when_obeyed``, is a failsafe that resumes once the vehicle obeys again.
+``max_run_s`` bounds a run in every state (exit 4).
 
 A link that stays unhealthy in failsafe is reopened on its own thread (opening waits for
 the vehicle): the loop keeps its rate and keeps sending zero meanwhile; identical warnings
@@ -528,7 +529,7 @@ class Service:
         if self._state is DriverState.WAITING_FOR_POSE:
             self._await_first_pose(now, good, link_problem or disobedience)
         elif self._state is DriverState.FAILSAFE:
-            self._consider_resuming(now, good)
+            self._in_failsafe(now, good, disobedience)
         if self._state is DriverState.TRACKING:
             if disobedience:
                 self._vehicle_disobeys(disobedience)
@@ -639,6 +640,15 @@ class Service:
                 DriverState.FINISHED,
                 f"no pose within {self.params.pose_wait_timeout_s:g} s{why}",
             )
+
+    def _in_failsafe(self, now: float, good: PoseSample | None, disobedience: str) -> None:
+        """A period in FAILSAFE: a vehicle that stops obeying now ends the run as it does
+        while tracking (the operator's HOLD is not forgotten because the driver was already
+        stopped); otherwise resume when a good pose allows (none while it disobeys)."""
+        if disobedience and not self.params.resume_when_obeyed:
+            self._vehicle_disobeys(disobedience)
+        else:
+            self._consider_resuming(now, good)
 
     def _consider_resuming(self, now: float, sample: PoseSample | None) -> None:
         if not self.params.resume_after_failsafe:

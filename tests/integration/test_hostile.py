@@ -304,3 +304,29 @@ def test_forged_measurement_times_walking_ahead_cannot_shift_later_poses(run_att
     assert outcome.result.reason is ExitReason.FINISHED
     assert outcome.rejected.get("clock_skew", 0) == 2 and outcome.result.tracking.samples >= 590
     assert outcome.result.stats.failsafes == 0
+
+
+def test_forged_setpoints_during_a_failsafe_end_the_run_instead_of_being_forgotten(
+    run_attack,
+) -> None:
+    """The rover's poses stop at 2 s for 2 s (failsafe from 2.2 s); somebody sends wheel
+    setpoints on the driver's ids at 2.5–2.8 s. Before: the obedience check only held the
+    resume back, so the driver resumed at 4 s and finished (exit 0)."""
+
+    def forge(attacker: Attacker, hooks: LockStepCanHooks, now_s: float) -> None:
+        del hooks, now_s
+        attacker.send(FrameKind.WHEEL_SETPOINT, {"Left": 12.0, "Right": -12.0})
+
+    outcome = run_attack(
+        forge,
+        2.5,
+        2.8,
+        "simulator.can.faults.pose_dropout_start_s=2.0",
+        "simulator.can.faults.pose_dropout_s=2.0",
+    )
+    failsafe_s, why = outcome.first(DriverState.FAILSAFE)
+    assert 2.0 < failsafe_s < 2.5 and why.startswith("pose "), why
+    finished_s, why = outcome.first(DriverState.FINISHED)
+    assert finished_s == pytest.approx(2.5) and "impersonation" in why, why
+    assert outcome.result.reason is ExitReason.FAILSAFE_STOP
+    outcome.assert_every_driver_setpoint_was_safe()

@@ -69,12 +69,13 @@ def drive() -> Iterator[Callable[..., Run]]:
         script: Callable[[MavlinkSimVehicle, int], None],
         *overrides: str,
         duration_s: float = 5.0,
+        **vehicle_params: object,
     ) -> Run:
         port = free_udp_port()
         vehicle = MavlinkSimVehicle(
             SimulatedRover(PlantParams(), Pose2D(0.0, 0.0, 0.0, 0.0)),
             f"udpout:127.0.0.1:{port}",
-            MavlinkVehicleParams(boot_time_s=0.0),
+            MavlinkVehicleParams(boot_time_s=0.0, **vehicle_params),  # type: ignore[arg-type]
         )
         vehicle.open()
         runner = RealTimeRunner(vehicle, step_s=0.002)
@@ -155,6 +156,34 @@ def test_a_disarm_mid_run_ends_the_run(drive) -> None:
     assert run.transition(DriverState.FINISHED)[1].startswith(
         "vehicle not obeying: vehicle disarmed"
     )
+
+
+def _nothing(vehicle: MavlinkSimVehicle, port: int) -> None:
+    pass
+
+
+#: the vehicle's poses stop at 2 s for 2 s (a failsafe); the operator switches to HOLD at
+#: 2.6 s, inside it, and back to GUIDED at 3.2 s, before the poses return (simulation time)
+HOLD_DURING_A_FAILSAFE = {
+    "pose_dropout_start_s": 2.0,
+    "pose_dropout_s": 2.0,
+    "operator_mode_at_s": 2.6,
+    "operator_guided_at_s": 3.2,
+}
+
+
+def test_an_operator_hold_during_a_failsafe_ends_the_run_though_guided_comes_back(drive) -> None:
+    """Before: the obedience check only blocked the resume, so GUIDED again before the
+    poses returned let the driver take the vehicle back and drive on (exit 0)."""
+    run = drive(_nothing, duration_s=6.0, **HOLD_DURING_A_FAILSAFE)
+    assert run.result.reason is ExitReason.FAILSAFE_STOP
+    _, why = run.transition(DriverState.FAILSAFE)
+    assert why.startswith("pose ")  # the dropout
+    finished_s, why = run.transition(DriverState.FINISHED)
+    assert why == "vehicle not obeying: vehicle in HOLD, not GUIDED (resume_when_obeyed = false)"
+    states = [row.state for row in run.rows]
+    assert "TRACKING" not in states[states.index("FAILSAFE") :]  # never taken back
+    assert not _moving(run.sent, finished_s)
 
 
 def test_with_resume_when_obeyed_guided_again_resumes_where_the_trajectory_paused(drive) -> None:
