@@ -5,7 +5,9 @@ listens for ``--duration`` seconds and
 prints the vehicle's state, the stream rates it granted, how many poses arrived (and at
 what rate), the last pose, and every rejected frame or message by reason. It never sends a
 setpoint; it changes the vehicle's mode or arms it only when asked (``--guided``,
-``--arm``: ``[link.mavlink] set_guided`` / ``arm``). Exit 0 when poses arrived, 1 otherwise.
+``--arm``: ``[link.mavlink] set_guided`` / ``arm``), and then leaves it as
+``[link.mavlink] on_finish`` says when it ends, as a run does. Exit 0 when poses arrived,
+1 otherwise.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from rover_driver.app.config import check_link, load_config, vehicle_problem
 from rover_driver.app.links import configured_link, link_setup
 from rover_driver.cli.output import add_config_argument, config_path
 from rover_driver.errors import LinkError, UsageError
+from rover_driver.links.mavlink import MavlinkLinkParams
 
 HELP = "connect to the configured vehicle, listen, and report poses, state and rejections"
 
@@ -51,16 +54,23 @@ def run(args: argparse.Namespace) -> int:
     link = configured_link(config, link_setup(config))
     print(f"link {link.kind}: {link.describe()}")
     with link:
-        if args.guided or args.arm:  # the vehicle may still be booting: wait as run does
-            link.wait_until_ready(config.service.ready_timeout_s)
-        for line in link.report():
-            print(line)
-        start = time.monotonic()
-        poses_before = link.health().poses_received
-        time.sleep(args.duration)
-        health = link.health()
-        elapsed = time.monotonic() - start
-        sample = link.latest_pose()
+        try:
+            if args.guided or args.arm:  # the vehicle may still be booting: wait as run does
+                link.wait_until_ready(config.service.ready_timeout_s)
+            for line in link.report():
+                print(line)
+            start = time.monotonic()
+            poses_before = link.health().poses_received
+            time.sleep(args.duration)
+            health = link.health()
+            elapsed = time.monotonic() - start
+            sample = link.latest_pose()
+        finally:
+            if args.guided or args.arm:  # what it changed, undone as a run's end would
+                link.finish()
+                params = config.link.params
+                assert isinstance(params, MavlinkLinkParams)  # checked above
+                print(f"vehicle left as on_finish = {params.on_finish} says")
     print(f"vehicle state: {health.vehicle_state}")
     print(f"frames/messages received: {health.frames_received}, sent: {health.frames_sent}")
     print(f"rejected: {dict(health.rejected) or 'none'}")

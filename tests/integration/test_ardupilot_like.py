@@ -200,3 +200,25 @@ def test_a_ground_station_lists_parameters_and_sees_position_without_asking(
     assert seen["set_mode_ack"] == [11, 0] and seen["mode_after_set_mode"] == "HOLD"
     # 4 Hz from the 50 Hz loop: 240 / 260 ms apart (the default was 1 Hz)
     assert 240 <= seen["attitude_interval_ms_after_request_data_stream"] <= 260
+
+
+@pytest.mark.parametrize(
+    ("policy", "mode", "armed"),
+    [("disarm", "HOLD", False), ("hold", "HOLD", True), ("keep", "GUIDED", True)],
+)
+def test_link_check_with_guided_and_arm_leaves_the_vehicle_as_on_finish_says(
+    vehicle_on_udp, capsys, policy, mode, armed
+) -> None:
+    """Before: ``link-check --guided --arm`` left the vehicle GUIDED and armed whatever
+    ``on_finish`` said."""
+    vehicle, port = vehicle_on_udp(boot_time_s=0.0)
+    argv = ["link-check", "--guided", "--arm", "--duration", "0.3"]
+    for key in (
+        "link.kind=mavlink",
+        f'link.mavlink.connect="udpin:127.0.0.1:{port}"',
+        f'link.mavlink.on_finish="{policy}"',
+    ):
+        argv += ["--set", key]
+    assert main(argv) == 0
+    assert (vehicle.mode, vehicle.armed) == (ROVER_MODES[mode], armed)
+    assert f"vehicle left as on_finish = {policy} says" in capsys.readouterr().out
