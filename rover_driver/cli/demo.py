@@ -4,7 +4,8 @@ The service drives the simulated rover on an in-process virtual CAN bus through 
 link, in lock-step (``--realtime``: at wall-clock speed), for 20 s at 100 Hz with the
 paper's gains; prints the tracking summary and the loop figures and writes the four-panel
 figure and the run's MCAP log to ``logs/``. The config is ``configs/sim-can.toml`` built
-in, so the demo works from any directory.
+in, so the demo works from any directory. SIGINT (Ctrl-C), SIGTERM and SIGHUP stop it as
+they stop ``run``: zero setpoints, the log closed, the summary of the part it drove.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from rover_driver.cli.output import (
     live_view_from_args,
     print_run_result,
 )
+from rover_driver.cli.signals import stop_requests
 from rover_driver.service import ExitReason
 
 HELP = "the whole stack on the paper's trajectory: simulated rover on virtual CAN, summary, figure"
@@ -71,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
         live = live_view_from_args(args)
         with build_stack(config, on_status=progress, keep_trace=True, live=live) as stack:
             stack.service.status_interval_s = 1.0 if args.realtime else 0.25
-            result = stack.service.run()
+            with stop_requests(stack.service.request_stop):  # Ctrl-C stops it as it does run
+                result = stack.service.run()
         if isinstance(progress, ProgressBar) and result.reason is ExitReason.FINISHED:
             duration = stack.duration_s  # the last status came a little before the end
             progress.fraction(1.0, f"t {duration:5.1f}/{duration:g} s")

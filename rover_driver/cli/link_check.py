@@ -6,19 +6,22 @@ prints the vehicle's state, the stream rates it granted, how many poses arrived 
 what rate), the last pose, and every rejected frame or message by reason. It never sends a
 setpoint; it changes the vehicle's mode or arms it only when asked (``--guided``,
 ``--arm``: ``[link.mavlink] set_guided`` / ``arm``), and then leaves it as
-``[link.mavlink] on_finish`` says when it ends, as a run does. Exit 0 when poses arrived,
-1 otherwise.
+``[link.mavlink] on_finish`` says when it ends, as a run does. SIGINT (Ctrl-C), SIGTERM
+and SIGHUP end the listening early with the same report. Exit 0 when poses arrived, 1
+otherwise.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import threading
 import time
 
 from rover_driver.app.config import check_link, load_config, vehicle_problem
 from rover_driver.app.links import configured_link, link_setup
 from rover_driver.cli.output import add_config_argument, config_path
+from rover_driver.cli.signals import stop_requests
 from rover_driver.errors import LinkError, UsageError
 from rover_driver.links.mavlink import MavlinkLinkParams
 
@@ -61,7 +64,9 @@ def run(args: argparse.Namespace) -> int:
                 print(line)
             start = time.monotonic()
             poses_before = link.health().poses_received
-            time.sleep(args.duration)
+            stopped = threading.Event()
+            with stop_requests(stopped.set):  # Ctrl-C: report what came so far
+                stopped.wait(args.duration)
             health = link.health()
             elapsed = time.monotonic() - start
             sample = link.latest_pose()

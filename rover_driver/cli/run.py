@@ -6,16 +6,13 @@ error; 3 the link could not be opened or no pose arrived; 4 stopped in failsafe 
 allowed to resume, the vehicle stopped obeying, or the run-time limit.
 
 SIGHUP (the SSH session that started the service dropped) is a stop request like SIGINT
-and SIGTERM: the rover brakes and gets zero setpoints before the service exits.
+and SIGTERM: the rover brakes and gets zero setpoints before the service exits
+(:mod:`rover_driver.cli.signals`).
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import signal
-import sys
-from types import FrameType
 
 from rover_driver.app.config import vehicle_problem
 from rover_driver.app.stack import build_stack
@@ -28,10 +25,9 @@ from rover_driver.cli.output import (
     live_view_from_args,
     print_run_result,
 )
+from rover_driver.cli.signals import stop_requests
 from rover_driver.errors import LinkError
 
-#: the signals that stop a run cleanly (brake, zero setpoints, exit 0)
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 HELP = "run the service: connect to the vehicle, track the trajectory, stop safely"
 
 
@@ -55,22 +51,11 @@ def run(args: argparse.Namespace) -> int:
         raise LinkError(problem)
     on_status = None if args.quiet else StatusPrinter()
     live = live_view_from_args(args)
-    with build_stack(config, on_status=on_status, live=live) as stack:
-        service = stack.service
-
-        def stop(signum: int, frame: FrameType | None) -> None:
-            del frame
-            service.request_stop()
-            # stderr may be a closed pipe (a dropped terminal): saying so must not raise
-            with contextlib.suppress(OSError, ValueError):
-                print(f"{signal.Signals(signum).name}: stopping", file=sys.stderr, flush=True)
-
-        previous = {s: signal.signal(s, stop) for s in STOP_SIGNALS}
-        try:
-            result = service.run()
-        finally:
-            for sig, handler in previous.items():
-                signal.signal(sig, handler)
+    with (
+        build_stack(config, on_status=on_status, live=live) as stack,
+        stop_requests(stack.service.request_stop),
+    ):
+        result = stack.service.run()
     heading = (
         f"rover-driver run: {config.source}, trajectory {config.trajectory.name} "
         f"({stack.duration_s:g} s), link {config.link.name}, {config.service.rate_hz:g} Hz"

@@ -9,6 +9,7 @@ that the last setpoint the vehicle saw is zero.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -184,3 +185,71 @@ def test_an_exception_inside_the_loop_sends_zero_and_exits_1(tmp_path, vehicle) 
     log = read_log(next((tmp_path / "logs").glob("*.mcap")))
     events = [(level, text) for _, level, text in log.logs]
     assert log.closed_cleanly and ("error", "emergency stop: ZeroDivisionError: injected") in events
+
+
+def test_ctrl_c_stops_the_demo_as_it_stops_run(tmp_path) -> None:
+    """Before: ``demo`` had no handler: Ctrl-C was a KeyboardInterrupt wherever it landed
+    (exit 130, "interrupted", no summary; once in 18 tries inside the recorder's queue,
+    where it left the lock held and the emergency stop hung on it)."""
+    driver = _driver(
+        "-m",
+        "rover_driver",
+        "demo",
+        "--realtime",
+        "--output-dir",
+        str(tmp_path),
+        "--json",
+        stdout=subprocess.PIPE,
+    )
+    try:
+        deadline = time.monotonic() + TIMEOUT_S
+        while not list(tmp_path.glob("*.mcap")):  # the run has started and records
+            assert time.monotonic() < deadline, "the demo never started"
+            time.sleep(0.05)
+        time.sleep(1.0)  # driving
+        driver.send_signal(signal.SIGINT)
+        out, err = driver.communicate(timeout=TIMEOUT_S)
+    finally:
+        driver.kill()
+    assert driver.returncode == 0, err
+    assert "SIGINT: stopping" in err and "interrupted" not in err
+    summary = json.loads(out)  # the summary of the part it drove, and its figure
+    assert summary["exit_reason"] == "finished" and summary["figure_path"]
+    log = read_log(next(tmp_path.glob("*.mcap")))
+    assert log.control[-1].state == "FINISHED"
+    assert (log.control[-1].v, log.control[-1].omega) == (0.0, 0.0)
+    assert 0.5 < log.control[-1].t < 15.0  # stopped early, not at the end of its 20 s
+
+
+def test_ctrl_c_ends_link_check_with_its_report_and_the_vehicle_left_as_on_finish_says(
+    vehicle,
+) -> None:
+    """Before: a KeyboardInterrupt in its sleep: exit 130, no report."""
+    driver = _driver(
+        "-m",
+        "rover_driver",
+        "link-check",
+        "--guided",
+        "--arm",
+        "--duration",
+        "30",
+        "--set",
+        "link.kind=mavlink",
+        "--set",
+        f'link.mavlink.connect="udpin:127.0.0.1:{vehicle.port}"',
+        stdout=subprocess.PIPE,
+    )
+    try:
+        deadline = time.monotonic() + TIMEOUT_S
+        while not vehicle.sim.armed:  # it switched and armed: listening now
+            assert time.monotonic() < deadline, "link-check never armed the vehicle"
+            time.sleep(0.05)
+        time.sleep(0.5)
+        driver.send_signal(signal.SIGINT)
+        out, err = driver.communicate(timeout=TIMEOUT_S)
+    finally:
+        driver.kill()
+    assert driver.returncode == 0, err
+    assert "SIGINT: stopping" in err and "interrupted" not in err
+    assert "poses: " in out and "last pose: " in out
+    assert "vehicle left as on_finish = disarm says" in out and not vehicle.sim.armed
