@@ -26,9 +26,11 @@ The driver's link (:mod:`rover_driver.links.mavlink_link`), the simulated vehicl
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import hmac
 import logging
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -155,10 +157,38 @@ class VerifyFirstMAVLink(mavlink.MAVLink):  # type: ignore[misc]  # pymavlink is
         return bool(super().check_signature(msgbuf, srcSystem, srcComponent))
 
 
+def refuse_a_held_udp_port(connect: str) -> None:
+    """LinkError when ``connect`` listens on UDP (``udpin:`` / ``udp:``) at a port another
+    socket holds. pymavlink binds with SO_REUSEADDR, so a second driver on the same port
+    (a systemd service and a manual run) would bind without an error and take half of the
+    vehicle's datagrams; a probe bound without it fails where the port is taken."""
+    scheme, _, address = connect.partition(":")
+    if scheme not in ("udpin", "udp"):
+        return
+    host, _, port_text = address.rpartition(":")
+    try:
+        port = int(port_text)
+    except ValueError:
+        return  # pymavlink reports the malformed address itself
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.bind((host or "0.0.0.0", port))  # udpin without a host: every address
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise LinkError(
+                f"cannot open MAVLink connection {connect!r}: UDP port {port} is already in "
+                "use by another process (another rover-driver, or its service?); two "
+                "drivers on one port would each get half of the vehicle's messages"
+            ) from exc
+    finally:
+        probe.close()
+
+
 class MavlinkConnection:
     """A MAVLink 2 connection (any pymavlink connection string); errors are LinkError."""
 
     def __init__(self, connect: str, baud: int, system_id: int, component_id: int) -> None:
+        refuse_a_held_udp_port(connect)
         try:
             conn = mavutil.mavlink_connection(
                 connect,

@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+from pymavlink import mavutil
 from rover_driver.cli import main
 from sim_bridge.process import free_udp_port, mavlink_sim
 
@@ -49,3 +50,19 @@ def test_link_check_on_a_bus_nothing_else_can_reach_says_so_at_once(capsys) -> N
     assert main(argv) == 3
     err = capsys.readouterr().err
     assert "only reaches buses of this same process" in err and "python-can-remote" in err
+
+
+def test_a_udpin_port_another_process_holds_is_refused_naming_the_port(capsys) -> None:
+    """Before: pymavlink binds with SO_REUSEADDR, so a second driver on the port of a running
+    one bound without an error and took half of the vehicle's datagrams."""
+    port = free_udp_port()
+    other = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}")  # the other driver
+    try:
+        argv = ["link-check", "--duration", "0.2", "--set", "link.kind=mavlink"]
+        argv += ["--set", f'link.mavlink.connect="udpin:127.0.0.1:{port}"']
+        assert main(argv) == 3
+    finally:
+        other.close()
+    err = capsys.readouterr().err
+    assert f"UDP port {port} is already in use by another process" in err
+    assert "Traceback" not in err
