@@ -160,16 +160,46 @@ def test_after_a_rebase_the_next_pose_is_judged_from_the_newest_pose_of_the_trac
     assert gate.check(_still(0.6, 50.0), 0.7) == "time_backwards"
 
 
-def test_a_drift_faster_than_the_drift_bound_ends_in_clock_skew_and_a_rebase() -> None:
+def test_a_clock_drifting_fast_is_followed_by_the_windowed_minimum() -> None:
     gate = _gate()
-    # poses at 100 Hz (local clock 5 % fast: far beyond any real clock): the latency grows
-    # 0.5 ms a pose while the offset may follow at 1 ms/s, 10.5 µs a pose; the skew passes
-    # 0.25 s at pose 511, and the rejected poses, consistent among themselves, re-base the
-    # gate once they span 0.5 s (48 poses of 10.5 ms)
+    # poses at 100 Hz, the local clock 5 % fast (far beyond any real clock): the offset
+    # grows 0.5 ms a pose; the learned one, the smallest of the last 2 s, trails it by the
+    # 190 poses (1.995 s) the window holds: 0.095 s, within the 0.25 s bound
     verdicts = [gate.check(_still(0.01 * k), 0.01 * k * 1.05) for k in range(600)]
-    assert verdicts[:511] == [None] * 511
-    assert verdicts[511:559] == ["clock_skew"] * 48
-    assert verdicts[559] == REBASED and verdicts[560:] == [None] * 40
+    assert verdicts == [None] * 600
+    assert gate.delay_s == pytest.approx(0.095, abs=1e-9)
+
+
+def test_a_chain_of_poses_each_just_under_the_bound_ahead_cannot_add_up() -> None:
+    """Before: the learned offset followed each forged pose down at once, so poses each
+    0.24 s further ahead than the last were all accepted: 50 put the clock 12 s ahead."""
+    gate = _gate()
+    assert gate.check(_still(0.0), 0.0) is None
+    ahead = []
+    for k in range(1, 51):  # 50 Hz, each stamped 0.24 s further ahead of our clock
+        local = 0.02 * k
+        if gate.check(_still(local + 0.24 * k), local) is None:
+            ahead.append(gate.offset_s)
+    # the first is within the bound (and accepted); the learned offset may not drop below
+    # 0.25 s under where it was (less 1 ms/s), so every later one is clock_skew
+    assert ahead == [pytest.approx(-0.24)]
+
+
+def test_one_forged_stamp_ages_the_poses_after_it_for_the_window_not_for_minutes() -> None:
+    """Before: one pose stamped 0.24 s ahead set the learned offset, which came back only
+    at the drift rate: every genuine pose looked 0.24 s old for four minutes."""
+    gate = _gate()
+    assert gate.check(_still(0.0), 0.0) is None
+    assert gate.check(_still(0.26), 0.02) is None  # stamped 0.24 s ahead: within the bound
+    delays = {}
+    for k in range(2, 200):  # the genuine stream, on time, at 50 Hz, for 4 s
+        verdict = gate.check(_still(0.02 * k), 0.02 * k)
+        assert verdict == ("time_backwards" if k < 13 else None), k  # 13: 0.26 s, not before
+        delays[k] = gate.delay_s
+    # 0.24 s old while the forged pose is in the 2 s window, on time after it
+    assert delays[20] == pytest.approx(0.24, abs=1e-9)
+    assert delays[101] == pytest.approx(0.24, abs=1e-9)  # local 2.02 s: its last instant
+    assert all(delays[k] == pytest.approx(0.0, abs=1e-9) for k in range(102, 200))
 
 
 def test_after_a_silence_the_skew_allowance_has_grown_by_the_drift_bound() -> None:
@@ -189,9 +219,8 @@ def test_a_late_delivery_is_measured_against_the_fastest_one_seen() -> None:
         assert gate.check(_still(0.1 * k), 1000.0 + 0.1 * k + lat) is None
         delays.append(gate.delay_s)
     # the first pose sets the offset (0); the second is 8 ms faster (0); then 2 ms is the
-    # fastest: 58, 28, 3 and 43 ms late, less the 1 ms/s the learned offset may creep up
-    # (0.158 ms over the 0.158 s to the third pose, then 0.070, 0.075 and 0.140 ms more)
-    assert delays == pytest.approx([0.0, 0.0, 0.057842, 0.027772, 0.002697, 0.042557], abs=1e-9)
+    # fastest of the window: 58, 28, 3 and 43 ms late
+    assert delays == pytest.approx([0.0, 0.0, 0.058, 0.028, 0.003, 0.043], abs=1e-9)
 
 
 def test_a_forged_timestamp_can_age_a_pose_by_at_most_the_skew_bound() -> None:
@@ -199,10 +228,10 @@ def test_a_forged_timestamp_can_age_a_pose_by_at_most_the_skew_bound() -> None:
     assert gate.check(_still(1.0), 1.0) is None
     # claims to have been measured 0.2 s before it arrived: within the 0.25 s bound, aged
     assert gate.check(_still(1.01), 1.21) is None
-    assert gate.delay_s == pytest.approx(0.2 - 0.21e-3)  # (less 0.21 s of 1 ms/s creep)
+    assert gate.delay_s == pytest.approx(0.2)
     # 0.3 s: rejected, and the accepted delay stays what it was
     assert gate.check(_still(1.02), 1.32) == "clock_skew"
-    assert gate.delay_s == pytest.approx(0.2 - 0.21e-3)
+    assert gate.delay_s == pytest.approx(0.2)
 
 
 def test_no_pose_yet_has_no_delay() -> None:
