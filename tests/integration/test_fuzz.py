@@ -7,6 +7,8 @@ import math
 import random
 import socket
 import threading
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import can
@@ -15,7 +17,7 @@ from rover_driver.app.stack import LockStepCanHooks, build_stack
 from rover_driver.links.can_codec import frame_checksum
 from rover_driver.links.mavlink_adapter import MavlinkConnection
 from rover_driver.service import ExitReason
-from rover_driver.types import Twist, WheelSpeeds
+from rover_driver.types import DriverState, Twist, WheelSpeeds
 from sim_bridge.process import mavlink_sim
 
 _channels = itertools.count()
@@ -122,13 +124,15 @@ def test_a_megabyte_of_garbage_at_the_mavlink_port_while_the_loop_runs(tmp_path)
             ROOT / "configs" / "sim-mavlink.toml",
             [
                 f'link.mavlink.connect="{sim.connect}"',
-                "trajectory.duration_s=6",
+                "trajectory.duration_s=30",  # the bound: the fuzzer ends the run sooner
                 "service.pose_timeout_s=1.0",
                 "recording.enabled=false",
             ],
         )
         done = threading.Event()
         stats = {"bytes": 0}
+        stop_run: list[Callable[[], None]] = []
+        tracked: list[Callable[[], bool]] = []
 
         def fuzz() -> None:
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -150,8 +154,17 @@ def test_a_megabyte_of_garbage_at_the_mavlink_port_while_the_loop_runs(tmp_path)
                 sock.close()
                 spoof.close()
                 stranger.close()
+                # the run lasts as long as the megabyte takes (on a loaded machine the
+                # fuzzer is slower: a fixed 6 s run once saw only 945 kB), and has tracked
+                deadline = time.monotonic() + 20.0
+                while not tracked[0]() and time.monotonic() < deadline and not done.is_set():
+                    done.wait(0.05)
+                done.wait(0.5)
+                stop_run[0]()
 
         with build_stack(config) as stack:
+            stop_run.append(stack.service.request_stop)
+            tracked.append(lambda: stack.service.state is DriverState.TRACKING)
             setpoints = _spy_on_setpoints(stack.service.link)
             stack.service.link.open()
             fuzzer = threading.Thread(target=fuzz)
@@ -162,6 +175,7 @@ def test_a_megabyte_of_garbage_at_the_mavlink_port_while_the_loop_runs(tmp_path)
             health = stack.service.link.health()
     assert stats["bytes"] >= 1_000_000, "the fuzzer could not send 1 MB within the run"
     assert result.reason is ExitReason.FINISHED
+    assert any(state is DriverState.TRACKING for _, state, _ in result.transitions)
     assert health.rejected.get("non_finite", 0) > 100
     assert health.rejected.get("foreign_sender", 0) > 100
     assert health.rejected.get("bad_data", 0) + health.rejected.get("unknown_message", 0) > 100
