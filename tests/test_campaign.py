@@ -185,6 +185,15 @@ def test_a_task_that_fails_is_retried_and_reported_not_dropped(tmp_path, client)
             "[grid]\nk3 = [1.0, 2.0, 2]\n[[scenario]]\ndrivetrain = { speed_gain = -1.0 }\n",
             "speed_gain",
         ),
+        (  # before: it passed and died of MemoryError building 10¹² combinations
+            "[grid]\nk1 = [0.1, 3.0, 10000]\nk2 = [0.1, 3.0, 10000]\nk3 = [1.0, 9.0, 10000]\n",
+            r"10000 k1 × 10000 k2 × 10000 k3 × 1 \(scenarios × seeds\) = "
+            r"1,000,000,000,000 runs, more than 1,000,000: fewer values, or raise max_runs",
+        ),
+        (
+            "max_runs = 10\nseeds = 3\n[grid]\nk3 = [1.0, 2.0, 4]\n",
+            "= 12 runs, more than 10",
+        ),
     ],
 )
 def test_a_bad_campaign_file_is_refused_naming_the_key(tmp_path, text, message) -> None:

@@ -70,6 +70,13 @@ class CampaignParams:
         0.0, unit="s", ge=0.0, le=1e5, description="0: the config's [trajectory] duration_s"
     )
     retries: int = param(2, ge=0, le=20, description="times a failed task is run again")
+    max_runs: int = param(
+        gain_grid.MAX_RUNS,
+        ge=1,
+        le=1_000_000_000,
+        description="refuse a campaign of more runs (grid points × scenarios × seeds) than "
+        "this, before anything is allocated",
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -139,6 +146,16 @@ def load_campaign(path: Path | str) -> Campaign:
     names = [s.name for s in scenarios]
     if len(set(names)) != len(names):
         raise ConfigError(f"{source}: [[scenario]] names must differ: {names}")
+    try:
+        gain_grid.refuse_too_many_runs(
+            grid,
+            len(scenarios) * params.seeds,
+            params.max_runs,
+            f"{source}: [grid]",
+            "fewer values, or raise max_runs",
+        )
+    except UsageError as exc:
+        raise ConfigError(str(exc)) from None
     return Campaign(
         config, grid, scenarios, params.seeds, params.task_rovers, params.retries, source
     )

@@ -156,6 +156,27 @@ def grid_axis(
     return grid_field, np.linspace(start, stop, count)
 
 
+#: the most runs (grid points × scenarios × seeds) a sweep or campaign takes by default: a
+#: run's row is about a kilobyte, so this is about a gigabyte of results
+MAX_RUNS = 1_000_000
+
+
+def refuse_too_many_runs(
+    grid: Mapping[str, np.ndarray], per_point: int, limit: int, where: str, fix: str
+) -> int:
+    """The number of runs (grid points × ``per_point``), or a UsageError before anything is
+    allocated when it is more than ``limit`` (3 gains × 10,000 values died of MemoryError)."""
+    points = math.prod(len(values) for values in grid.values())
+    runs = points * per_point
+    if runs > limit:
+        sizes = " × ".join(f"{len(v)} {name}" for name, v in grid.items())
+        raise UsageError(
+            f"{where}: {sizes} × {per_point} (scenarios × seeds) = {runs:,} runs, more than "
+            f"{limit:,}: {fix}"
+        )
+    return runs
+
+
 def combinations(
     grid: Mapping[str, np.ndarray], shard: tuple[int, int] = (0, 1)
 ) -> list[tuple[int, dict[str, float]]]:

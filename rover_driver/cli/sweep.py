@@ -175,6 +175,9 @@ def run(args: argparse.Namespace) -> int:
             f"--pose-latency {args.pose_latency}: a whole number of periods "
             f"(1/{config.service.rate_hz:g} s) from 0 to 1 s"
         )
+    gain_grid.refuse_too_many_runs(  # a shard runs 1/n of the grid
+        grid, args.seeds, gain_grid.MAX_RUNS * shard[1], "--grid", "fewer values, or --shard"
+    )
     trajectory = build_trajectory(config.trajectory.params, config.base_dir)
     duration_s = resolve_duration_s(config.trajectory.duration_s, trajectory)
     points = combinations(grid, shard)

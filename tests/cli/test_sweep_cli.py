@@ -91,6 +91,10 @@ def test_shards_cover_the_grid_exactly_once(tmp_path: Path, capsys) -> None:
         (["--grid", "k3=1:2:3", "--start-offset", "1,5"], "within ±1000 m and ±π rad"),
         (["--grid", "k3=1:2:3", "--score-after", "-1"], "must be >= 0"),
         (["--grid", "k3=1:2:3", "--disturbance", "pose_noise_xy_m=-1"], "standard deviation"),
+        (
+            ["--grid", "k1=1:2:10000", "--grid", "k2=1:2:10000", "--grid", "k3=1:2:10000"],
+            "= 1,000,000,000,000 runs, more than 1,000,000: fewer values, or --shard",
+        ),
     ],
 )
 def test_bad_sweep_arguments_are_clear_errors(argv, message, capsys) -> None:
