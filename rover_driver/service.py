@@ -195,13 +195,27 @@ class ServiceParams:
     )
 
 
+def far_start(trajectory: Trajectory, pose: Pose2D, max_distance_m: float) -> str:
+    """Why tracking must not start: the rover farther than ``max_distance_m`` (0: no limit)
+    from where the trajectory starts (it would drive there at full speed), or ""."""
+    start = trajectory.sample(0.0)
+    distance_m = math.hypot(pose.x - start.x, pose.y - start.y)
+    if max_distance_m <= 0.0 or not distance_m > max_distance_m:
+        return ""
+    return (
+        f"the rover is {distance_m:.1f} m from the trajectory's start ({start.x:.2f}, "
+        f"{start.y:.2f}), more than [trajectory] max_start_distance_m = {max_distance_m:g}: "
+        'drive it closer, set [trajectory] anchor = "start_pose", or raise the limit'
+    )
+
+
 class ExitReason(IntEnum):
     """How a run ended; the values are ``rover-driver run``'s exit codes."""
 
     FINISHED = 0  # the trajectory is done (or a stop was requested)
     LINK_FAILED = 3  # the link could not be opened, or no pose ever came
     FAILSAFE_STOP = 4  # a failsafe stop that ended the run: not allowed to resume, or the
-    # vehicle did not come back within resume_timeout_s
+    # vehicle did not come back within resume_timeout_s (or a start too far to drive to)
 
 
 class Recorder(Protocol):
@@ -328,6 +342,7 @@ class Service:
         params: ServiceParams,
         clock: Clock,
         anchor: str = "absolute",
+        max_start_distance_m: float = 0.0,
         hooks: PeriodHooks | None = None,
         recorder: Recorder | None = None,
         on_status: Callable[[Status], None] | None = None,
@@ -345,6 +360,7 @@ class Service:
         self.params = params
         self.clock = clock
         self.anchor = anchor
+        self.max_start_distance_m = max_start_distance_m
         self.hooks = hooks
         self.recorder = recorder or NullRecorder()
         self.on_status = on_status
@@ -734,6 +750,10 @@ class Service:
         active = self.trajectory
         if self.anchor == "start_pose":
             active = Anchored(self.trajectory, pose.x, pose.y, pose.theta)
+        elif far := far_start(active, pose, self.max_start_distance_m):
+            self._result.reason = ExitReason.FAILSAFE_STOP
+            self._enter(DriverState.FINISHED, far)
+            return
         self._t0_local = sample.measured_s
         self._last_trajectory_t = None
         self._cycle.restart(active)

@@ -103,6 +103,14 @@ class TrajectorySectionParams:
         description="every reference point must lie within this distance of the origin "
         "(of the start pose with anchor = start_pose)",
     )
+    max_start_distance_m: float = param(
+        5.0,
+        unit="m",
+        ge=0.0,
+        le=1e6,
+        description="anchor = absolute: a rover farther than this from the reference's start "
+        "when tracking begins ends the run at once (exit 4) instead of racing to it; 0: off",
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -177,6 +185,7 @@ class TrajectoryConfig:
     params: object = field(default_factory=PaperAperiodic)
     anchor: str = "absolute"
     workspace_m: float = 2000.0
+    max_start_distance_m: float = 5.0
 
 
 @dataclass(frozen=True)
@@ -337,6 +346,7 @@ def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Confi
             trajectory_params,
             trajectory.anchor,
             trajectory.workspace_m,
+            trajectory.max_start_distance_m,
         ),
         link=LinkConfig(link.kind, link_params, link, pose_link, pose_params),  # type: ignore[arg-type]
         source=source,

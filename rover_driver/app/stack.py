@@ -187,6 +187,7 @@ def build_stack(
         params=config.service,
         clock=clock,
         anchor=config.trajectory.anchor,
+        max_start_distance_m=config.trajectory.max_start_distance_m,
         hooks=hooks,
         recorder=recorder,
         on_status=on_status,

@@ -81,6 +81,42 @@ def test_an_anchored_run_starts_where_the_rover_stands() -> None:
     assert result.tracking.summary().max_error_m < 0.15
 
 
+def test_a_start_far_from_the_reference_is_refused_with_the_distance_and_the_fix() -> None:
+    """Before: a rover 40 m from where the trajectory starts drove the 40 m at full speed."""
+    config = _config("trajectory.name=line", "simulator.initial_x_m=40.0")
+    recorder = Recorded()
+    with build_stack(config, recorder=recorder) as stack:
+        result = stack.service.run()
+    assert result.reason is ExitReason.FAILSAFE_STOP
+    _, state, why = result.transitions[-1]
+    assert state is DriverState.FINISHED
+    assert why == (
+        "the rover is 40.0 m from the trajectory's start (0.00, 0.00), more than [trajectory] "
+        'max_start_distance_m = 5: drive it closer, set [trajectory] anchor = "start_pose", '
+        "or raise the limit"
+    )
+    assert not any(row.tracked for row in recorder.rows)  # never tracked
+    assert all(row.v == 0.0 and row.omega == 0.0 for row in recorder.rows)
+
+
+def test_a_start_within_the_limit_tracks_and_the_limit_can_be_lifted() -> None:
+    for extra in (
+        ["simulator.initial_x_m=-4.0"],
+        ["simulator.initial_x_m=40.0", "trajectory.max_start_distance_m=0"],
+    ):
+        config = _config("trajectory.name=line", "trajectory.duration_s=2", *extra)
+        with build_stack(config, recorder=NullRecorder()) as stack:
+            assert stack.service.run().reason is ExitReason.FINISHED, extra
+
+
+class Recorded(NullRecorder):
+    def __init__(self) -> None:
+        self.rows = []
+
+    def record(self, period) -> None:
+        self.rows.append(period)
+
+
 class FirstReference(NullRecorder):
     def __init__(self) -> None:
         self.first = None
