@@ -564,6 +564,7 @@ class LinkBase:
                     self._rebased += 1
             elif reason is not None:
                 self._reject(reason)
+                self._pose_rejected(reason, now)
                 return None
             delay_s = self.pose_gate.delay_s
         sample = PoseSample(pose, now, delay_s)
@@ -572,6 +573,9 @@ class LinkBase:
             self._poses_received += 1
             self._pose_arrived.notify_all()
         return sample
+
+    def _pose_rejected(self, reason: str, now: float) -> None:
+        """A backend's look at each pose the gate rejected (``reason``, at local ``now``)."""
 
     def _reject(self, reason: str) -> None:
         with self._lock:

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import logging
 import math
-from collections import deque
 
 from rover_driver.errors import ConfigError
 from rover_driver.links.base import Command, LinkSetup
@@ -35,6 +34,8 @@ from rover_driver.links.can_codec import (
     RoverCanCodec,
     VehicleState,
 )
+from rover_driver.links.contest import WINDOW_S as CONTEST_WINDOW_S
+from rover_driver.links.contest import ContestWatch
 from rover_driver.types import DriverState, Pose2D, WheelSpeeds
 
 log = logging.getLogger(__name__)
@@ -68,8 +69,6 @@ class _TimeUnwrapper:
 
 #: the vehicle's reports that mean it is not obeying (status flags, then states)
 _DISOBEYING_FLAGS = ("EmergencyStop", "MotorFault", "LocalisationLost")
-#: the window over which contested pose counters are counted
-_CONTEST_WINDOW_S = 1.0
 #: the feedback tolerance's part proportional to the setpoint
 _FEEDBACK_TOLERANCE_FRACTION = 0.3
 
@@ -103,8 +102,8 @@ class CanLink(CanBusLink):
         self._contradicted_since_s: float | None = None
         self._contradiction = ""
         self._impersonated_s = -math.inf
-        #: local times of the latest contested pose counters, as many as the limit
-        self._contested_s: deque[float] = deque(maxlen=self.params.contested_counters_per_s)
+        #: repeated or stale counters on the pose ids: another node sends on them
+        self._contest = ContestWatch(self.params.contested_counters_per_s)
         self._vehicle_flags: tuple[int, tuple[str, ...]] | None = None  # (state, flags)
         self._own_ids = frozenset(self.codec.frame_ids().values())
 
@@ -133,17 +132,13 @@ class CanLink(CanBusLink):
     def _condition(self, now: float) -> str:
         with self._lock:
             status_s = self._vehicle_state_s
-            contested = self._contested_s
-            # the limit's worth of contested counters, the oldest of them within the window
-            flooded = len(contested) == contested.maxlen and now - contested[0] <= (
-                _CONTEST_WINDOW_S
-            )
+            flooded = self._contest.contested(now)
         if status_s is not None and now - status_s > self.params.status_timeout_s:
             return f"vehicle status lost ({now - status_s:.1f} s old)"
         if flooded:
             return (
-                f"pose counters contested: {contested.maxlen} repeated or stale in the last "
-                f"{_CONTEST_WINDOW_S:g} s (another node sends on the pose ids?)"
+                f"pose counters contested: {self._contest.limit} repeated or stale in the "
+                f"last {CONTEST_WINDOW_S:g} s (another node sends on the pose ids?)"
             )
         return ""
 
@@ -202,7 +197,7 @@ class CanLink(CanBusLink):
             self._reject(rejection.value)
             if decoded.kind in (FrameKind.POSE_POSITION, FrameKind.POSE_HEADING):
                 with self._lock:
-                    self._contested_s.append(now)
+                    self._contest.note(now)
             return
         if self._failure:
             self._set_failure("")  # a valid frame: the bus works again

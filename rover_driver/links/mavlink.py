@@ -112,6 +112,13 @@ class MavlinkLinkParams:
     heartbeat_timeout_s: float = param(
         3.0, unit="s", gt=0.0, le=60.0, description="vehicle heartbeat older than this: unhealthy"
     )
+    contested_poses_per_s: int = param(
+        10,
+        ge=1,
+        le=10_000,
+        description="poses going back in time per second that make the link unhealthy (a "
+        "second sender on the vehicle's ids: sign the link)",
+    )
     command_timeout_s: float = param(
         1.0, unit="s", gt=0.0, le=30.0, description="wait this long for each COMMAND_ACK"
     )

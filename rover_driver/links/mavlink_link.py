@@ -61,6 +61,8 @@ from typing import Any, ClassVar
 from rover_driver.control.angles import wrap_to_pi
 from rover_driver.errors import LinkError
 from rover_driver.links.base import Command, LinkBase, LinkSetup
+from rover_driver.links.contest import WINDOW_S as CONTEST_WINDOW_S
+from rover_driver.links.contest import ContestWatch
 from rover_driver.links.mavlink import MavlinkLinkParams
 from rover_driver.links.mavlink_adapter import (
     ROVER_MODES,
@@ -138,6 +140,8 @@ class MavlinkLink(LinkBase):
         self._events = threading.Condition()
         self._acks: dict[int, int] = {}
         self._heartbeat: tuple[float, int, bool] | None = None  # (received_s, mode, armed)
+        #: poses going back in time: a second sender on the vehicle's ids
+        self._contest = ContestWatch(self.params.contested_poses_per_s)
         self._driver_state = DriverState.IDLE
         self._position: tuple[float, float, float] | None = None  # (t, x, y)
         self._attitude: tuple[float, float, float] | None = None  # (t, yaw, yaw rate)
@@ -235,12 +239,24 @@ class MavlinkLink(LinkBase):
     def _condition(self, now: float) -> str:
         with self._events:
             heartbeat = self._heartbeat
+            contested = self._contest.contested(now)
         if heartbeat is None:
             return "no vehicle heartbeat yet"
         age = now - heartbeat[0]
         if age > self.params.heartbeat_timeout_s:
             return f"vehicle heartbeat lost ({age:.1f} s old)"
+        if contested:
+            return (
+                f"pose stream contested: {self._contest.limit} poses went back in time in the "
+                f"last {CONTEST_WINDOW_S:g} s (a second sender on the vehicle's ids? sign the "
+                "link: [link.mavlink] signing_key_file and require_signing)"
+            )
         return ""
+
+    def _pose_rejected(self, reason: str, now: float) -> None:
+        if reason == "time_backwards":
+            with self._events:
+                self._contest.note(now)
 
     def _disobedience(self, now: float) -> str:
         """ArduPilot Rover follows SET_POSITION_TARGET_LOCAL_NED only in GUIDED and armed:

@@ -231,3 +231,31 @@ def test_a_pose_stamped_four_and_a_half_seconds_ahead_cannot_finish_the_run_earl
     assert tracked[-1].t - tracked[0].t >= 4.9
     assert run.rejected.get("clock_skew", 0) >= 1
     assert all(math.isfinite(row.v) and abs(row.v) <= 1.0 for row in run.rows)
+
+
+def test_a_second_sender_stamping_poses_a_little_ahead_is_a_contested_stream(drive) -> None:
+    """Before: the forger's poses (the vehicle's ids, 0.1 s ahead: inside the skew bound)
+    were accepted and every genuine one became time_backwards (228 in 6 s): the driver
+    followed the forger, drifting away from the truth, with no failsafe."""
+
+    def forge(vehicle: MavlinkSimVehicle, port: int) -> None:
+        forger = MavlinkConnection(f"udpout:127.0.0.1:{port}", 115200, 1, 1)  # "the vehicle"
+        try:
+            started = vehicle.rover.state.t
+            for _ in range(100):  # 2 s at 50 Hz, drifting sideways at 0.5 m/s
+                state = vehicle.rover.state
+                t_ms = round((state.t + 0.1) * 1000.0)
+                drift = 0.5 * (state.t - started)
+                forger.mav.local_position_ned_send(t_ms, state.x, state.y + drift, 0, 0, 0, 0)
+                forger.mav.attitude_send(t_ms, 0.0, 0.0, state.theta, 0.0, 0.0, 0.0)
+                time.sleep(0.02)
+        finally:
+            forger.close()
+
+    run = drive(forge, duration_s=6.0)
+    failsafe_s, why = run.transition(DriverState.FAILSAFE)
+    assert why.startswith("link unhealthy: pose stream contested: 10 poses went back in time")
+    assert failsafe_s - run.acted_at[0] < 1.0  # within a second of the forger's start
+    assert run.rejected.get("time_backwards", 0) >= 10
+    # it resumed once the forger stopped, and finished
+    assert run.result.reason is ExitReason.FINISHED
