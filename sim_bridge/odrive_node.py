@@ -70,6 +70,8 @@ class SimAxis:
     fed_s: float = 0.0  # the watchdog's last feed (simulation time)
     #: a reply to Set_Axis_State CLOSED_LOOP_CONTROL that tests may force (an error to set)
     refuse_closed_loop: int = 0
+    #: added to Pos_Estimate (turns): an encoder jump (an axis reboot, an index search)
+    position_offset_turns: float = 0.0
 
 
 class OdriveSimNode(BusNode):
@@ -181,13 +183,22 @@ class OdriveSimNode(BusNode):
                 )
             ]
         for axis, position, velocity in readings:
-            signals = {"Pos_Estimate": position, "Vel_Estimate": velocity}
+            signals = {
+                "Pos_Estimate": position + axis.position_offset_turns,
+                "Vel_Estimate": velocity,
+            }
             self._transmit(self.codec.encode(axis.node_id, Command.GET_ENCODER_ESTIMATES, signals))
 
     def wait_for_setpoints(self, count: int, timeout_s: float) -> bool:
         """Block until ``count`` velocity setpoints (one per axis each) have arrived."""
         with self._lock:
             return self._lock.wait_for(lambda: self.setpoints_received >= count, timeout_s)
+
+    def jump_encoder(self, node_id: int, turns: float) -> None:
+        """The axis's position estimate jumps by ``turns`` and stays (tests: what an axis
+        reboot or an index search does to the encoder count)."""
+        with self._lock:
+            self.axes[node_id].position_offset_turns += turns
 
     def set_error(self, node_id: int, error: int) -> None:
         """An axis fault (tests): the error is set and the axis goes IDLE."""

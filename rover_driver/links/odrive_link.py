@@ -59,6 +59,14 @@ log = logging.getLogger(__name__)
 _STOPPED_TURNS_PER_S = 0.05
 
 
+#: an encoder estimate may move this much (motor turns) more than its velocity explains:
+#: quantisation and the estimator's own filtering
+JUMP_SLACK_TURNS = 0.25
+#: ... and for this much longer than the local time between two estimates (s): CAN frames
+#: that queue and arrive together
+JUMP_TIME_SLACK_S = 0.1
+
+
 class _Step:
     """Start-up steps of one axis."""
 
@@ -81,6 +89,7 @@ class _Axis:
     position_turns: float | None = None
     velocity_turns_per_s: float = 0.0
     fresh_estimate: bool = False  # an encoder estimate since the last odometry update
+    estimate_s: float | None = None  # local time of the last encoder estimate
     step: str = _Step.CLEAR_ERRORS
     step_sent_s: float | None = None  # when the current step's request went out
     ready_once: bool = False
@@ -122,6 +131,9 @@ class OdriveLink(CanBusLink):
         self._polled = setup.receive == "poll"  # (no receive thread: finish() drains the bus)
         #: (local time, what) of the last command to our axes that we did not send
         self._impersonated: tuple[float, str] | None = None
+        #: an encoder position jump its velocity cannot explain: the odometry is lost for
+        #: the rest of the run (sticky, also across a reopen)
+        self._discontinuity = ""
 
     # --- LinkBase ---------------------------------------------------------------------
 
@@ -181,6 +193,9 @@ class OdriveLink(CanBusLink):
                 lost.append(f"{axis.label()}: heartbeat lost ({age_s:.1f} s old)")
         if self.role == "pose":  # an axis in error may not report its encoder truly
             lost += self._axis_errors()
+        with self._lock:
+            if self._discontinuity:
+                lost.append(self._discontinuity)
         return "; ".join(lost)
 
     def _axis_errors(self) -> list[str]:
@@ -367,9 +382,18 @@ class OdriveLink(CanBusLink):
 
     def _take_estimate(self, axis: _Axis, message: OdriveMessage) -> None:
         now = self._clock()
+        position, velocity = message.signals["Pos_Estimate"], message.signals["Vel_Estimate"]
         with self._lock:
-            axis.position_turns = message.signals["Pos_Estimate"]
-            axis.velocity_turns_per_s = message.signals["Vel_Estimate"]
+            poses = self.role != "wheels"  # (its poses are not used then)
+            if (
+                poses
+                and not self._discontinuity
+                and (jump := self._jump(axis, now, position, velocity))
+            ):
+                self._discontinuity = jump
+                log.error("%s", jump)
+            axis.position_turns, axis.velocity_turns_per_s = position, velocity
+            axis.estimate_s = now
             axis.fresh_estimate = True
             left, right = self._left, self._right
             if not (left.fresh_estimate and right.fresh_estimate):
@@ -383,6 +407,23 @@ class OdriveLink(CanBusLink):
         pose = odometry.update(now - self.params.odometry_latency_s, left_rad, right_rad)
         if pose is not None:
             self._deliver_pose(pose)
+
+    def _jump(self, axis: _Axis, now: float, position: float, velocity: float) -> str:
+        """Why this estimate is an odometry discontinuity (the position moved further than
+        the axis's reported velocity explains since the last one), or ""; lock held."""
+        last, last_s = axis.position_turns, axis.estimate_s
+        if last is None or last_s is None:
+            return ""
+        speed = max(abs(velocity), abs(axis.velocity_turns_per_s))
+        explained = speed * (max(now - last_s, 0.0) + JUMP_TIME_SLACK_S) + JUMP_SLACK_TURNS
+        moved = abs(position - last)
+        if moved <= explained:
+            return ""
+        return (
+            f"{axis.label()}: encoder position jumped {position - last:+.3f} turns in "
+            f"{now - last_s:.3f} s at {speed:.2f} turns/s (an axis reboot or index search?): "
+            "the odometry is lost"
+        )
 
     # --- units ------------------------------------------------------------------------
 

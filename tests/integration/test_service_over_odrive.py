@@ -48,3 +48,38 @@ def test_odometry_drifts_by_the_turn_the_wheels_do_not_see() -> None:
     assert result.reason is ExitReason.FINISHED
     assert wrap_to_pi(truth.theta - odometry.theta) == pytest.approx(0.02 * truth.t, abs=0.005)
     assert math.hypot(odometry.x - truth.x, odometry.y - truth.y) > 0.5
+
+
+class _JumpAt:
+    """Lock-step hooks that make the left axis's encoder jump 30 turns at ``at_s``."""
+
+    def __init__(self, inner, at_s: float) -> None:
+        self.inner, self.at_s, self.jumped_s = inner, at_s, None
+
+    def before_period(self, now_s: float) -> None:
+        if self.jumped_s is None and now_s >= self.at_s:
+            self.jumped_s = now_s
+            self.inner.node.jump_encoder(self.inner.node.left.node_id, 30.0)
+        self.inner.before_period(now_s)
+
+    def after_period(self, now_s: float, dt_s: float) -> None:
+        self.inner.after_period(now_s, dt_s)
+
+
+def test_an_encoder_jump_is_an_odometry_discontinuity_and_a_failsafe_with_the_reason() -> None:
+    """Before: at most 3 poses were rejected (teleport), then the gate re-based on the
+    jumped odometry and the driver tracked on it, metres off, exit 0."""
+    channel = f'link.odrive.channel="odrive-service-{next(_channels)}"'
+    config = load_config(
+        CONFIG, ['service.clock="lockstep"', channel, "service.resume_timeout_s=2"]
+    )
+    with build_stack(config, recorder=NullRecorder()) as stack:
+        hooks = stack.service.hooks = _JumpAt(stack.service.hooks, 5.0)
+        result = stack.service.run()
+    failsafe_s, why = next((t, w) for t, s, w in result.transitions if s.name == "FAILSAFE")
+    assert 0.0 <= failsafe_s - hooks.jumped_s <= 0.02  # the period of the jump, or the next
+    assert "ODrive left (node 0): encoder position jumped +30.0" in why, why  # (+ its motion)
+    assert "the odometry is lost" in why
+    # it never tracks again: the discontinuity holds until the failsafe gives up (exit 4)
+    assert [s.name for _, s, _ in result.transitions].count("TRACKING") == 1
+    assert result.reason is ExitReason.FAILSAFE_STOP
