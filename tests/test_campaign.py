@@ -6,6 +6,7 @@ retried and reported."""
 import csv
 import json
 import os
+import random
 import textwrap
 from pathlib import Path
 
@@ -230,6 +231,32 @@ def test_report_summarises_a_directory_of_logs_on_the_workers(tmp_path, client, 
     assert [r["rms_error_m"] for r in runs] == pytest.approx([r["rms_error_m"] for r in results])
     assert [r["failsafes"] for r in runs] == [r["failsafes"] for r in results] == [0, 1]
     assert all(r["link"] == "can" and r["pose_rate_hz"] > 50 for r in runs)
+
+
+def test_report_gives_every_bit_flipped_log_a_row_and_writes_the_csv(
+    tmp_path, client, capsys
+) -> None:
+    """Before: one bit-flipped log ended `report` with exit 1, Dask tracebacks and no CSV
+    (zstandard's ZstdError and OverflowError escaped the reader)."""
+    logs = tmp_path / "logs"
+    argv = ["run", "--config", str(ROOT / "configs" / "sim-can.toml"), "--quiet"]
+    argv += ["--set", 'service.clock="lockstep"', "--set", "trajectory.duration_s=2"]
+    main([*argv, "--set", f'recording.directory="{logs}"'])
+    capsys.readouterr()
+    original = next(logs.glob("*.mcap"))
+    data = original.read_bytes()
+    rng = random.Random(7)
+    for k in range(40):  # one bit flipped anywhere, 40 times
+        flipped = bytearray(data)
+        position = rng.randrange(len(flipped))
+        flipped[position] ^= 1 << rng.randrange(8)
+        (logs / f"flipped-{k:02d}.mcap").write_bytes(bytes(flipped))
+    out = tmp_path / "report.csv"
+    assert main(["report", str(logs), "-o", str(out), "--workers", "1"]) == 0
+    rows = list(csv.DictReader(out.open(encoding="utf-8")))
+    assert len(rows) == 41  # every file a row
+    assert sum(1 for r in rows if r["error"]) >= 5  # the flips that broke something say so
+    assert "Traceback" not in capsys.readouterr().err
 
 
 def test_every_shipped_campaign_file_loads() -> None:

@@ -62,6 +62,8 @@ def summarise(path: str) -> dict[str, Any]:
     except RecordingError as exc:
         row["error"] = str(exc)
         return row
+    if contents.problem:  # read up to a corrupt or missing part: what it holds is reported
+        row["error"] = f"read up to a bad record: {contents.problem}"
     failsafes, ended = outcome(contents)
     health = contents.last_health
     duration_s = contents.duration_s

@@ -7,6 +7,7 @@ complete chunk). ``closed_cleanly`` says whether the footer was reached.
 
 from __future__ import annotations
 
+import itertools
 import json
 import struct
 from collections import Counter
@@ -80,27 +81,51 @@ def read_log(
         raise RecordingError(f"{path}: cannot open the log: {exc}") from exc
     with stream:
         size = max(path.stat().st_size, 1)
-        try:
-            for count, record in enumerate(StreamReader(stream, skip_magic=False).records):
-                if progress is not None and count % 5000 == 0:
-                    progress(min(stream.tell() / size, 1.0))
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Channel):
-                    channels[record.id] = record
-                    schema = schemas.get(record.schema_id)
-                    contents.schemas[record.topic] = schema.name if schema else ""
-                elif isinstance(record, Message):
-                    _take_message(contents, channels[record.channel_id], record, wire)
-                elif isinstance(record, Metadata):
-                    contents.metadata[record.name] = dict(record.metadata)
-                elif isinstance(record, Footer):
-                    contents.closed_cleanly = True
-        except (McapError, struct.error, KeyError, ValueError, EOFError) as exc:
-            contents.problem = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        records = iter(StreamReader(stream, skip_magic=False).records)
+        for count in itertools.count():
+            try:
+                record = next(records)
+            except StopIteration:
+                break
+            except Exception as exc:  # the decoders on corrupt bytes: mcap's,
+                # zstandard's and lz4's own errors, OverflowError, ...: the file's problem
+                contents.problem = _problem(exc)
+                break
+            if progress is not None and count % 5000 == 0:
+                progress(min(stream.tell() / size, 1.0))
+            try:
+                _take_record(contents, record, channels, schemas, wire)
+            except (McapError, struct.error, KeyError, ValueError, EOFError, TypeError) as exc:
+                contents.problem = _problem(exc)  # a record that decoded into nonsense
+                break
     if not contents.counts and not contents.metadata:
         raise RecordingError(f"{path}: not a readable MCAP log ({contents.problem or 'empty'})")
     return contents
+
+
+def _problem(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+
+
+def _take_record(
+    contents: LogContents,
+    record: object,
+    channels: dict[int, Channel],
+    schemas: dict[int, Schema],
+    wire: bool,
+) -> None:
+    if isinstance(record, Schema):
+        schemas[record.id] = record
+    elif isinstance(record, Channel):
+        channels[record.id] = record
+        schema = schemas.get(record.schema_id)
+        contents.schemas[record.topic] = schema.name if schema else ""
+    elif isinstance(record, Message):
+        _take_message(contents, channels[record.channel_id], record, wire)
+    elif isinstance(record, Metadata):
+        contents.metadata[record.name] = dict(record.metadata)
+    elif isinstance(record, Footer):
+        contents.closed_cleanly = True
 
 
 def _take_message(contents: LogContents, channel: Channel, message: Message, wire: bool) -> None:
@@ -117,7 +142,10 @@ def _take_message(contents: LogContents, channel: Channel, message: Message, wir
         contents.last_health_ns = ns
     elif topic == topics.LOG:
         entry = Log()
-        entry.ParseFromString(message.data)
+        try:
+            entry.ParseFromString(message.data)
+        except Exception:  # protobuf's DecodeError: a corrupt entry, skipped
+            return
         contents.logs.append((ns, _LEVELS.get(entry.level, "info"), entry.message))
     elif wire and topic.endswith(("/rx", "/tx")):
         contents.wire.append((ns, topic, json.loads(message.data)))
