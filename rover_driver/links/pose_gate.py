@@ -28,7 +28,7 @@ pose clears the track, so a forger interleaving with the genuine vehicle never b
 one or two forged poses can never re-base, and a genuine re-base costs ``rebase_min_s``.
 
 The same offset maps an accepted pose's own timestamp to the local clock: it arrived
-:attr:`PoseGate.delay_s` later than the fastest delivery seen (a queue, a burst, a late
+:attr:`PoseGate.delay_s` later than the fastest delivery of the window (a queue, a burst, a late
 radio slot). That is the part of the pose's age the link's clocks reveal; the fastest
 delivery's own latency is invisible to one-way timestamps (``[service] pose_latency_s``).
 The delay is at most ``max_clock_skew_s`` (plus the drift allowance) by the ``clock_skew``
