@@ -34,7 +34,6 @@ from rover_driver.links.can_codec import (
     RoverCanCodec,
     VehicleState,
 )
-from rover_driver.links.contest import WINDOW_S as CONTEST_WINDOW_S
 from rover_driver.links.contest import ContestWatch
 from rover_driver.types import DriverState, Pose2D, WheelSpeeds
 
@@ -137,8 +136,8 @@ class CanLink(CanBusLink):
             return f"vehicle status lost ({now - status_s:.1f} s old)"
         if flooded:
             return (
-                f"pose counters contested: {self._contest.limit} repeated or stale in the "
-                f"last {CONTEST_WINDOW_S:g} s (another node sends on the pose ids?)"
+                f"pose counters contested: {self._contest.counted('repeated or stale')} "
+                "(another node sends on the pose ids?)"
             )
         return ""
 

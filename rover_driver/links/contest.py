@@ -34,3 +34,7 @@ class ContestWatch:
     def contested(self, now_s: float) -> bool:
         times = self._times
         return len(times) == times.maxlen and now_s - times[0] <= WINDOW_S
+
+    def counted(self, what: str) -> str:
+        """How a contest is said: "10 ``what`` in the last 1 s"."""
+        return f"{self.limit} {what} in the last {WINDOW_S:g} s"

@@ -61,7 +61,6 @@ from typing import Any, ClassVar
 from rover_driver.control.angles import wrap_to_pi
 from rover_driver.errors import LinkError
 from rover_driver.links.base import Command, LinkBase, LinkSetup
-from rover_driver.links.contest import WINDOW_S as CONTEST_WINDOW_S
 from rover_driver.links.contest import ContestWatch
 from rover_driver.links.mavlink import MavlinkLinkParams
 from rover_driver.links.mavlink_adapter import (
@@ -247,9 +246,9 @@ class MavlinkLink(LinkBase):
             return f"vehicle heartbeat lost ({age:.1f} s old)"
         if contested:
             return (
-                f"pose stream contested: {self._contest.limit} poses went back in time in the "
-                f"last {CONTEST_WINDOW_S:g} s (a second sender on the vehicle's ids? sign the "
-                "link: [link.mavlink] signing_key_file and require_signing)"
+                f"pose stream contested: {self._contest.counted('poses went back in time')} "
+                "(a second sender on the vehicle's ids? sign the link: [link.mavlink] "
+                "signing_key_file and require_signing)"
             )
         return ""
 

@@ -132,8 +132,10 @@ class OdriveLink(CanBusLink):
         #: (local time, what) of the last command to our axes that we did not send
         self._impersonated: tuple[float, str] | None = None
         #: an encoder position jump its velocity cannot explain: the odometry is lost for
-        #: the rest of the run (sticky, also across a reopen)
+        #: the rest of the run (sticky, also across a reopen); watched while the odometry
+        #: is this link's pose (a wheels-only link's poses are not used)
         self._discontinuity = ""
+        self._watch_jumps = self.role != "wheels"
 
     # --- LinkBase ---------------------------------------------------------------------
 
@@ -384,9 +386,8 @@ class OdriveLink(CanBusLink):
         now = self._clock()
         position, velocity = message.signals["Pos_Estimate"], message.signals["Vel_Estimate"]
         with self._lock:
-            poses = self.role != "wheels"  # (its poses are not used then)
             if (
-                poses
+                self._watch_jumps
                 and not self._discontinuity
                 and (jump := self._jump(axis, now, position, velocity))
             ):

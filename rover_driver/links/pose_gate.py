@@ -127,14 +127,13 @@ class PoseGate:
             self._start(pose, local_s, observed)
             return None
         reason = self._implausible(last, pose, local_s, observed)
-        if reason is None and observed < self._floor_at(last, local_s):
+        floor = self._floor_at(last, local_s)
+        if reason is None and observed < floor:
             reason = "clock_skew"  # it would pull the learned offset below its floor
         if reason is None:
-            offset = max(self._window.add(local_s, observed), self._floor_at(last, local_s))
+            offset = max(self._window.add(local_s, observed), floor)
             self._last, self._track = _Anchor(pose, local_s, offset), []
-            self._floor_s = max(
-                self._floor_at(last, local_s), offset - self.params.max_clock_skew_s
-            )
+            self._floor_s = max(floor, offset - self.params.max_clock_skew_s)
             return None
         if self._extend_track(pose, local_s, observed):
             newest = self._track[-1]

@@ -16,7 +16,7 @@ import subprocess
 import sys
 import textwrap
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -40,10 +40,15 @@ class Vehicle:
     setpoints: list[tuple[float, float]]  # (vx, yaw rate) of every setpoint received
 
     def wait_until_driving(self) -> None:
-        deadline = time.monotonic() + TIMEOUT_S
-        while not any(vx > 0.1 for vx, _ in self.setpoints):
-            assert time.monotonic() < deadline, "the driver never started driving"
-            time.sleep(0.02)
+        _wait_until(lambda: any(vx > 0.1 for vx, _ in self.setpoints), "started driving")
+
+
+def _wait_until(condition: Callable[[], bool], what: str, poll_s: float = 0.02) -> None:
+    """Poll ``condition`` until it holds, at most ``TIMEOUT_S``."""
+    deadline = time.monotonic() + TIMEOUT_S
+    while not condition():
+        assert time.monotonic() < deadline, f"never {what}"
+        time.sleep(poll_s)
 
 
 @pytest.fixture
@@ -202,10 +207,8 @@ def test_ctrl_c_stops_the_demo_as_it_stops_run(tmp_path) -> None:
         stdout=subprocess.PIPE,
     )
     try:
-        deadline = time.monotonic() + TIMEOUT_S
-        while not list(tmp_path.glob("*.mcap")):  # the run has started and records
-            assert time.monotonic() < deadline, "the demo never started"
-            time.sleep(0.05)
+        # the run has started and records
+        _wait_until(lambda: bool(list(tmp_path.glob("*.mcap"))), "started the demo", 0.05)
         time.sleep(1.0)  # driving
         driver.send_signal(signal.SIGINT)
         out, err = driver.communicate(timeout=TIMEOUT_S)
@@ -240,10 +243,8 @@ def test_ctrl_c_ends_link_check_with_its_report_and_the_vehicle_left_as_on_finis
         stdout=subprocess.PIPE,
     )
     try:
-        deadline = time.monotonic() + TIMEOUT_S
-        while not vehicle.sim.armed:  # it switched and armed: listening now
-            assert time.monotonic() < deadline, "link-check never armed the vehicle"
-            time.sleep(0.05)
+        # it switched and armed: listening now
+        _wait_until(lambda: vehicle.sim.armed, "armed the vehicle", 0.05)
         time.sleep(0.5)
         driver.send_signal(signal.SIGINT)
         out, err = driver.communicate(timeout=TIMEOUT_S)

@@ -79,29 +79,29 @@ def test_the_speed_observer_finds_a_vehicle_that_runs_two_percent_fast() -> None
     assert scale == pytest.approx(1.02, abs=1e-9)
 
 
-def test_the_speed_observer_ramps_a_scale_between_one_and_two_deadbands() -> None:
-    # 1.5 % fast: halfway from the deadband (1 %, taken as 1) to twice it (taken as is),
-    # so half of the excess: 1 + 0.015 · 0.5 = 1.0075
+def _scale_after_five_seconds_on_an_arc(true_scale: float) -> float:
+    """The speed observer's ĝ after 5 s of a 1 m/s command on a 5 m arc that the vehicle
+    drives ``true_scale`` times as fast (no noise)."""
     observer = SpeedScaleObserver(time_constant_s=2.0, reset_after_s=0.5)
     history = CommandHistory()
     history.append(0.0, 1.0, 0.2)
+    scale = 1.0
     for k in range(251):
         t = k / 50.0
-        x, y, theta = unicycle.advance(0.0, 0.0, 0.0, 1.015, 0.2, t)
+        x, y, theta = unicycle.advance(0.0, 0.0, 0.0, true_scale, 0.2, t)
         scale = observer.update(x, y, theta, t, history, 0.0)
-    assert scale == pytest.approx(1.0075, abs=1e-9)
+    return scale
+
+
+def test_the_speed_observer_ramps_a_scale_between_one_and_two_deadbands() -> None:
+    # 1.5 % fast: halfway from the deadband (1 %, taken as 1) to twice it (taken as is),
+    # so half of the excess: 1 + 0.015 · 0.5 = 1.0075
+    assert _scale_after_five_seconds_on_an_arc(1.015) == pytest.approx(1.0075, abs=1e-9)
 
 
 def test_the_speed_observer_ignores_a_scale_within_its_deadband() -> None:
     # 0.5 % fast is what pose noise makes of a right scale: taken as 1
-    observer = SpeedScaleObserver(time_constant_s=2.0, reset_after_s=0.5)
-    history = CommandHistory()
-    history.append(0.0, 1.0, 0.2)
-    for k in range(251):
-        t = k / 50.0
-        x, y, theta = unicycle.advance(0.0, 0.0, 0.0, 1.005, 0.2, t)
-        scale = observer.update(x, y, theta, t, history, 0.0)
-    assert scale == 1.0
+    assert _scale_after_five_seconds_on_an_arc(1.005) == 1.0
 
 
 def test_a_frozen_speed_observer_holds_its_scale_and_restarts_its_window() -> None:

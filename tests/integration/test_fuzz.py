@@ -8,7 +8,6 @@ import random
 import socket
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import can
@@ -16,7 +15,7 @@ from rover_driver.app.config import load_config
 from rover_driver.app.stack import LockStepCanHooks, build_stack
 from rover_driver.links.can_codec import frame_checksum
 from rover_driver.links.mavlink_adapter import MavlinkConnection
-from rover_driver.service import ExitReason
+from rover_driver.service import ExitReason, Service
 from rover_driver.types import DriverState, Twist, WheelSpeeds
 from sim_bridge.process import mavlink_sim
 
@@ -131,10 +130,8 @@ def test_a_megabyte_of_garbage_at_the_mavlink_port_while_the_loop_runs(tmp_path)
         )
         done = threading.Event()
         stats = {"bytes": 0}
-        stop_run: list[Callable[[], None]] = []
-        tracked: list[Callable[[], bool]] = []
 
-        def fuzz() -> None:
+        def fuzz(service: Service) -> None:
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             spoof = MavlinkConnection(
                 f"udpout:127.0.0.1:{sim.port}", 115200, 1, 1
@@ -157,17 +154,17 @@ def test_a_megabyte_of_garbage_at_the_mavlink_port_while_the_loop_runs(tmp_path)
                 # the run lasts as long as the megabyte takes (on a loaded machine the
                 # fuzzer is slower: a fixed 6 s run once saw only 945 kB), and has tracked
                 deadline = time.monotonic() + 20.0
-                while not tracked[0]() and time.monotonic() < deadline and not done.is_set():
-                    done.wait(0.05)
+                tracking = DriverState.TRACKING
+                while service.state is not tracking and time.monotonic() < deadline:
+                    if done.wait(0.05):
+                        break
                 done.wait(0.5)
-                stop_run[0]()
+                service.request_stop()
 
         with build_stack(config) as stack:
-            stop_run.append(stack.service.request_stop)
-            tracked.append(lambda: stack.service.state is DriverState.TRACKING)
             setpoints = _spy_on_setpoints(stack.service.link)
             stack.service.link.open()
-            fuzzer = threading.Thread(target=fuzz)
+            fuzzer = threading.Thread(target=fuzz, args=(stack.service,))
             fuzzer.start()
             result = stack.service.run()
             done.set()
