@@ -39,3 +39,8 @@ class LinkError(RoverError):
 
 class RecordingError(RoverError):
     """An MCAP log cannot be written or read."""
+
+
+class RecordTooLargeError(RecordingError):
+    """A record or chunk of a log is larger than the reader's bound (``--max-record-mib``):
+    refused before it is read into memory."""

@@ -11,36 +11,60 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from mcap.reader import make_reader
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message, Schema
 
 from rover_driver.app.pacing import play_timed
-from rover_driver.errors import RecordingError
+from rover_driver.errors import RecordingError, RecordTooLargeError
+from rover_driver.recording.bounded import records
+from rover_driver.recording.params import DEFAULT_MAX_RECORD_BYTES
+
+#: one message to play: (log time ns, (topic, (schema name, encoding, data), encoding, data))
+Item = tuple[int, tuple[str, tuple[str, str, bytes], str, bytes]]
+
+
+def load_messages(path: Path, max_record_bytes: int = DEFAULT_MAX_RECORD_BYTES) -> list[Item]:
+    """Every message of the log in log-time order, read as the other tools read it
+    (:mod:`~rover_driver.recording.bounded`: no record or chunk beyond the bound)."""
+    items: list[Item] = []
+    schemas: dict[int, tuple[str, str, bytes]] = {0: ("", "", b"")}
+    channels: dict[int, Channel] = {}
+    try:
+        with path.open("rb") as f:
+            for record in records(f, max_record_bytes):
+                if isinstance(record, Schema):
+                    schemas[record.id] = (record.name, record.encoding, record.data)
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                elif isinstance(record, Message):
+                    channel = channels[record.channel_id]
+                    described = schemas[channel.schema_id]
+                    items.append(
+                        (
+                            record.log_time,
+                            (channel.topic, described, channel.message_encoding, record.data),
+                        )
+                    )
+    except RecordTooLargeError as exc:
+        raise RecordTooLargeError(f"{path}: {exc}") from exc
+    except (OSError, ValueError, KeyError, McapError) as exc:
+        raise RecordingError(f"{path}: cannot read the log: {exc}") from exc
+    items.sort(key=lambda item: item[0])  # stable: equal log times keep the file's order
+    if not items:
+        raise RecordingError(f"{path}: no messages to play")
+    return items
 
 
 def play_live(
-    path: Path,
+    items: list[Item],
     live: Any,
     *,
     speed: float = 1.0,
     should_stop: Callable[[], bool] = lambda: False,
     progress: Callable[[float], None] | None = None,
 ) -> int:
-    """Send the log's messages to ``live`` (a LiveView); how many were sent."""
-    items: list[tuple[int, tuple[str, tuple[str, str, bytes], str, bytes]]] = []
-    try:
-        with path.open("rb") as f:
-            for schema, channel, message in make_reader(f).iter_messages(log_time_order=True):
-                described = (schema.name, schema.encoding, schema.data) if schema else ("", "", b"")
-                items.append(
-                    (
-                        message.log_time,
-                        (channel.topic, described, channel.message_encoding, message.data),
-                    )
-                )
-    except (OSError, ValueError) as exc:
-        raise RecordingError(f"{path}: cannot read the log: {exc}") from exc
-    if not items:
-        raise RecordingError(f"{path}: no messages to play")
+    """Send the messages (:func:`load_messages`) to ``live`` (a LiveView) at their spacing;
+    how many were sent."""
 
     def send(item: tuple[str, tuple[str, str, bytes], str, bytes], log_ns: int) -> None:
         topic, schema, encoding, data = item

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from rover_driver.errors import RecordingError
+from rover_driver.recording.params import DEFAULT_MAX_RECORD_BYTES
 from rover_driver.tracking import summarize
 
 if TYPE_CHECKING:  # the reader loads mcap: only when a log is read
@@ -51,14 +52,15 @@ def outcome(contents: LogContents) -> tuple[list[str], str]:
     return failsafes, endings[-1] if endings else "no end recorded (the run was killed?)"
 
 
-def summarise(path: str) -> dict[str, Any]:
-    """One log's row (never raises for a bad log: its ``error`` column says why)."""
+def summarise(path: str, max_record_bytes: int = DEFAULT_MAX_RECORD_BYTES) -> dict[str, Any]:
+    """One log's row (never raises for a bad log: its ``error`` column says why, also for
+    a record or chunk larger than ``max_record_bytes``)."""
     from rover_driver.recording.reader import read_log  # noqa: PLC0415 - loads mcap
 
     row: dict[str, Any] = dict.fromkeys(COLUMNS, "")
     row["log"] = path
     try:
-        contents = read_log(Path(path))
+        contents = read_log(Path(path), max_record_bytes=max_record_bytes)
     except RecordingError as exc:
         row["error"] = str(exc)
         return row
@@ -93,9 +95,13 @@ def summarise(path: str) -> dict[str, Any]:
     return row
 
 
-def report(paths: Sequence[str], client: Any) -> list[dict[str, Any]]:
+def report(
+    paths: Sequence[str], client: Any, max_record_bytes: int = DEFAULT_MAX_RECORD_BYTES
+) -> list[dict[str, Any]]:
     """Every log's row, read in parallel on ``client``'s workers, in the paths' order."""
-    futures = client.map(summarise, list(paths), retries=1, pure=False)
+    futures = client.map(
+        summarise, list(paths), max_record_bytes=max_record_bytes, retries=1, pure=False
+    )
     rows: list[dict[str, Any]] = client.gather(futures)
     return rows
 

@@ -9,7 +9,9 @@ HELP = "write a log's CAN frames to a .asc, .blf, .log, .csv or .trc file (pytho
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("log", type=Path, help="an MCAP log of a run")
+    from rover_driver.cli.logs import add_log_arguments  # noqa: PLC0415 - loads the log tools
+
+    add_log_arguments(parser)
     parser.add_argument(
         "--can",
         type=Path,
@@ -23,7 +25,7 @@ def run(args: argparse.Namespace) -> int:
     from rover_driver.app.export import export_can  # noqa: PLC0415 - loads python-can
     from rover_driver.cli.logs import read_with_progress  # noqa: PLC0415
 
-    contents = read_with_progress(args.log, wire=True)
+    contents = read_with_progress(args, wire=True)
     count = export_can(contents, args.can)
     print(f"{count} CAN frames from {args.log} written to {args.can}")
     return 0

@@ -24,18 +24,50 @@ from rover_driver.errors import RecordingError, UsageError
 from rover_driver.links.can import CanLinkParams
 from rover_driver.params import apply_overrides, parse_section
 from rover_driver.recording import topics
+from rover_driver.recording.params import DEFAULT_MAX_RECORD_BYTES
 from rover_driver.tracking import format_summary, summarize
 
 if TYPE_CHECKING:
     from rover_driver.recording.reader import LogContents
 
 
-def read_with_progress(path: Path, *, wire: bool = False) -> LogContents:
-    """Read a log with a progress bar on a terminal (long logs take seconds)."""
+def add_log_arguments(parser: argparse.ArgumentParser, many: bool = False) -> None:
+    """The log (or, ``many``, the logs) a tool reads, and the reader's bound on a record."""
+    if many:
+        parser.add_argument("logs", nargs="+", help="directories (searched for *.mcap) or globs")
+    else:
+        parser.add_argument("log", type=Path, help="an MCAP log of a run")
+    parser.add_argument(
+        "--max-record-mib",
+        type=float,
+        default=DEFAULT_MAX_RECORD_BYTES / 2**20,
+        metavar="MIB",
+        help="refuse a log with a record or (inflated) chunk larger than this",
+    )
+
+
+def max_record_bytes(args: argparse.Namespace) -> int:
+    """``--max-record-mib`` in bytes (a usage error unless a positive number)."""
+    mib = args.max_record_mib
+    if not (math.isfinite(mib) and 0.0 < mib <= 1024.0 * 1024.0):
+        raise UsageError(f"--max-record-mib {mib:g}: must be > 0 (MiB)")
+    return int(mib * 2**20)
+
+
+def read_with_progress(args: argparse.Namespace, *, wire: bool = False) -> LogContents:
+    """Read ``args.log`` with a progress bar on a terminal (long logs take seconds), within
+    ``--max-record-mib``."""
     from rover_driver.recording.reader import read_log  # noqa: PLC0415 - loads mcap
 
+    path: Path = args.log
+    bound = max_record_bytes(args)
     bar = ProgressBar()
-    contents = read_log(path, wire=wire, progress=lambda f: bar.fraction(f, f"reading {path.name}"))
+    contents = read_log(
+        path,
+        wire=wire,
+        progress=lambda f: bar.fraction(f, f"reading {path.name}"),
+        max_record_bytes=bound,
+    )
     bar.finish()
     return contents
 
@@ -53,12 +85,12 @@ INFO_HELP = "what a log holds: duration, topics and counts, tracking summary, fa
 
 
 def add_info_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("log", type=Path, help="an MCAP log of a run")
+    add_log_arguments(parser)
     parser.add_argument("--json", action="store_true", help="print it as one JSON object")
 
 
 def run_info(args: argparse.Namespace) -> int:
-    contents = read_with_progress(args.log)
+    contents = read_with_progress(args)
     failsafes, ended = outcome(contents)
     try:
         summary = summarize(contents.tracking_trace())
@@ -104,7 +136,7 @@ PLOT_HELP = "the paper's four panels (path, heading, errors, v and ω) from a lo
 
 
 def add_plot_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("log", type=Path, help="an MCAP log of a run")
+    add_log_arguments(parser)
     parser.add_argument("-o", "--output", type=Path, required=True, help="PNG file to write")
 
 
@@ -120,7 +152,7 @@ def run_title(contents: LogContents) -> str:
 
 
 def run_plot(args: argparse.Namespace) -> int:
-    contents = read_with_progress(args.log)
+    contents = read_with_progress(args)
     north_east = contents.config().get("link", {}).get("kind") == "mavlink"
     plot_tracking(
         contents.tracking_trace(), args.output, title=run_title(contents), north_east=north_east
@@ -137,7 +169,7 @@ REPLAY_SECTIONS = ("controller.", "vehicle.")
 
 
 def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("log", type=Path, help="an MCAP log of a run")
+    add_log_arguments(parser)
     parser.add_argument(
         "--config", type=Path, help="take [controller] and [vehicle] from this file instead"
     )
@@ -188,15 +220,16 @@ def run_to_bus(args: argparse.Namespace, contents: LogContents) -> int:
 
 
 def run_live(args: argparse.Namespace) -> int:
-    from rover_driver.app.live_replay import play_live  # noqa: PLC0415 - foxglove-sdk
+    from rover_driver.app.live_replay import load_messages, play_live  # noqa: PLC0415
 
     if not (math.isfinite(args.speed) and args.speed > 0.0):
         raise UsageError(f"--speed must be > 0, got {args.speed}")
+    items = load_messages(args.log, max_record_bytes(args))  # a bad log: refused before serving
     live = live_view_from_args(args)
     try:
         bar = ProgressBar()
         progress = None if not bar.enabled else (lambda f: bar.fraction(f, "playing"))
-        sent = play_live(args.log, live, speed=args.speed, progress=progress)
+        sent = play_live(items, live, speed=args.speed, progress=progress)
         bar.finish()
     finally:
         live.close()
@@ -209,7 +242,7 @@ def run_replay(args: argparse.Namespace) -> int:
         if args.to_bus:
             raise UsageError("--live and --to-bus: one at a time")
         return run_live(args)
-    contents = read_with_progress(args.log, wire=args.to_bus)
+    contents = read_with_progress(args, wire=args.to_bus)
     if args.to_bus:
         return run_to_bus(args, contents)
     if not contents.control:

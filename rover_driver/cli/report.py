@@ -16,13 +16,14 @@ from typing import Any
 
 from rover_driver.app.campaign import open_client
 from rover_driver.app.log_report import COLUMNS, finite, report
+from rover_driver.cli.logs import add_log_arguments, max_record_bytes
 from rover_driver.errors import UsageError
 
 HELP = "summarise many run logs (a directory or globs) in parallel: table, CSV, plot"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("logs", nargs="+", help="directories (searched for *.mcap) or globs")
+    add_log_arguments(parser, many=True)
     parser.add_argument("-o", "--output", type=Path, help="write the table as CSV")
     parser.add_argument("--plot", type=Path, metavar="PNG", help="draw RMS error and failsafes")
     parser.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler")
@@ -55,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--workers is for the embedded cluster; not with --scheduler")
     paths = find_logs(args.logs)
     with open_client(args.scheduler, args.workers) as client:
-        rows = report(paths, client)
+        rows = report(paths, client, max_record_bytes(args))
     shown = ("log", "duration_s", "link", "rms_error_m", "failsafes", "rejected", "pose_rate_hz")
     print("  ".join(shown))
     for row in rows:

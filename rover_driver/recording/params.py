@@ -10,6 +10,10 @@ from rover_driver.params import param
 COMPRESSIONS = ("zstd", "lz4", "none")
 #: the MCAP writers (rover_driver.recording.sinks)
 WRITERS = ("mcap", "foxglove-sdk")
+#: the log tools refuse a record or inflated chunk larger than this (bytes; their
+#: ``--max-record-mib``, :mod:`rover_driver.recording.bounded`): 64 MiB, 64× the chunks the
+#: recorder writes and far below a companion computer's memory
+DEFAULT_MAX_RECORD_BYTES = 64 * 2**20
 
 
 @dataclass(frozen=True, slots=True)

@@ -2,7 +2,9 @@
 
 The whole file is read once, front to back, with mcap's stream reader (the non-seeking
 path: it needs no summary section, so a file cut off by SIGKILL reads up to its last
-complete chunk). ``closed_cleanly`` says whether the footer was reached.
+complete chunk), no record or chunk larger than a bound (:mod:`.bounded`: a decompression
+bomb is refused before it is inflated). ``closed_cleanly`` says whether the footer was
+reached.
 """
 
 from __future__ import annotations
@@ -19,11 +21,12 @@ from typing import Any
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from mcap.exceptions import McapError
 from mcap.records import Channel, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
 
 from rover_driver.control.cycle import ControlRow
-from rover_driver.errors import RecordingError
+from rover_driver.errors import RecordingError, RecordTooLargeError
 from rover_driver.recording import topics
+from rover_driver.recording.bounded import records
+from rover_driver.recording.params import DEFAULT_MAX_RECORD_BYTES
 from rover_driver.recording.schema import from_json
 from rover_driver.tracking import TrackingTrace
 
@@ -68,10 +71,15 @@ class LogContents:
 
 
 def read_log(
-    path: Path, *, wire: bool = False, progress: Callable[[float], None] | None = None
+    path: Path,
+    *,
+    wire: bool = False,
+    progress: Callable[[float], None] | None = None,
+    max_record_bytes: int = DEFAULT_MAX_RECORD_BYTES,
 ) -> LogContents:
     """Everything the tools need from a log; ``wire`` also collects the raw traffic;
-    ``progress`` is told the fraction of the file read now and then."""
+    ``progress`` is told the fraction of the file read now and then. A record or chunk
+    larger than ``max_record_bytes`` is refused (:mod:`.bounded`): RecordTooLargeError."""
     contents = LogContents(path)
     channels: dict[int, Channel] = {}
     schemas: dict[int, Schema] = {}
@@ -81,12 +89,14 @@ def read_log(
         raise RecordingError(f"{path}: cannot open the log: {exc}") from exc
     with stream:
         size = max(path.stat().st_size, 1)
-        records = iter(StreamReader(stream, skip_magic=False).records)
+        stored = records(stream, max_record_bytes)
         for count in itertools.count():
             try:
-                record = next(records)
+                record = next(stored)
             except StopIteration:
                 break
+            except RecordTooLargeError as exc:  # refused, not a corrupt file read in part
+                raise RecordTooLargeError(f"{path}: {exc}") from exc
             except Exception as exc:  # the decoders on corrupt bytes: mcap's,
                 # zstandard's and lz4's own errors, OverflowError, ...: the file's problem
                 contents.problem = _problem(exc)

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 from rover_driver.app.config import load_config
-from rover_driver.app.live_replay import play_live
+from rover_driver.app.live_replay import load_messages, play_live
 from rover_driver.app.stack import build_stack
 from rover_driver.cli import main
 from rover_driver.cli.layout import shipped_layout
@@ -166,7 +166,7 @@ def test_replay_live_plays_a_recorded_run_into_the_live_view(recorded_run: Path)
     client.start()
     try:
         assert ready.wait(5)
-        sent = play_live(recorded_run, live, speed=2.0)  # 3 s of run in 1.5 s
+        sent = play_live(load_messages(recorded_run), live, speed=2.0)  # 3 s of run in 1.5 s
     finally:
         stop.set()
         client.join(5)
