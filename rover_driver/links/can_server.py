@@ -13,6 +13,17 @@ client sends reach every other client and not itself, as on a real bus.
 --serve-remote``, the tests); ``python -m can_remote -i socketcan -c can0 -H 127.0.0.1``
 serves a real bus the same way. The server has no authentication: anybody who reaches its
 port drives the rover, so it listens on loopback unless told otherwise.
+
+Two hardenings over the library's server, in subclasses (the protocol stays the library's):
+
+* a WebSocket frame that claims more than :data:`MAX_FRAME_BYTES` is refused before it is
+  read (close code 1009, "message too big", and the client is disconnected): the library
+  allocates whatever length a frame header claims, so a client could grow the server's
+  memory without bound. A CAN FD frame as JSON is under 1 KB.
+* whatever ends a client's connection — a close, a reset, a frame refused — is logged as
+  one line (``CAN client 127.0.0.1:40412 left: ...``), the client is always removed from
+  the server's list, and no traceback reaches the output (the library's handler let an
+  ``OSError`` from its own close escape into socketserver's traceback printer).
 """
 
 from __future__ import annotations
@@ -20,12 +31,14 @@ from __future__ import annotations
 import contextlib
 import ipaddress
 import logging
+import sys
 import threading
 import time
 from types import TracebackType
-from typing import Self
+from typing import Any, Self
 
-from can_remote.server import RemoteServer
+from can_remote.server import ClientRequestHandler, RemoteServer, RemoteServerProtocol
+from can_remote.websocket import WebSocket, WebsocketClosed
 
 from rover_driver.errors import LinkError, UsageError
 
@@ -35,6 +48,101 @@ log = logging.getLogger(__name__)
 DEFAULT_PORT = 54701
 #: the python-can interface name of a served bus's clients
 REMOTE_INTERFACE = "remote"
+#: the largest WebSocket frame a client may send (bytes); larger: refused, disconnected
+MAX_FRAME_BYTES = 64 * 1024
+#: WebSocket close code 1009: "message too big" (RFC 6455, 7.4.1)
+MESSAGE_TOO_BIG = 1009
+
+
+class _BoundedWebSocket(WebSocket):  # type: ignore[misc]  # the library is not annotated
+    """The library's server-side WebSocket, refusing a frame longer than the bound before
+    allocating it (``_read_exactly`` is where the library reads a frame's payload)."""
+
+    def _read_exactly(self, n: int) -> Any:
+        if n > MAX_FRAME_BYTES:
+            log.warning(
+                "CAN client %s sent a frame of %d bytes (more than %d): disconnected",
+                _peer(_address_of(self.socket)),
+                n,
+                MAX_FRAME_BYTES,
+            )
+            with contextlib.suppress(OSError):
+                self.close(MESSAGE_TOO_BIG, "frame too large")
+            raise WebsocketClosed(
+                MESSAGE_TOO_BIG, f"a frame of {n} bytes, more than {MAX_FRAME_BYTES}"
+            )
+        return super()._read_exactly(n)
+
+
+class _ClientHandler(ClientRequestHandler):  # type: ignore[misc]
+    """The library's handler (the same handshake and protocol) on a bounded WebSocket; the
+    client leaves the server's list however its connection ends."""
+
+    def start_websocket(self) -> None:
+        self.send_response(101)
+        self.send_header("Upgrade", "WebSocket")
+        self.send_header("Connection", "Upgrade")
+        self.send_header(
+            "Sec-WebSocket-Accept", _accept_key(self.headers["Sec-WebSocket-Key"] or "")
+        )
+        offered = self.headers.get("Sec-WebSocket-Protocol", "can.json.v1")
+        protocols = [p.strip() for p in offered.split(",")]
+        chosen = "can.binary+json.v1" if "can.binary+json.v1" in protocols else "can.json.v1"
+        self.send_header("Sec-WebSocket-Protocol", chosen)
+        self.end_headers()
+        log.info("CAN client %s joined", _peer(self.client_address))
+        websocket = _BoundedWebSocket(None, chosen, sock=self.request)
+        protocol = RemoteServerProtocol(self.server.config, websocket)
+        self.server.clients.append(protocol)
+        try:
+            protocol.run()
+        finally:  # an error here reaches the server's handle_error: one line there
+            self.server.clients.remove(protocol)
+            self.close_connection = True  # no HTTP request after the WebSocket: bytes left
+            # of a refused frame would read as one
+        log.info("CAN client %s left", _peer(self.client_address))
+
+
+class _Server(RemoteServer):  # type: ignore[misc]
+    """The library's server with :class:`_ClientHandler`; a connection that ends in an error
+    is one line in the log, not a traceback."""
+
+    def __init__(self, host: str, port: int, **config: Any) -> None:
+        super().__init__(host, port, **config)
+        self.RequestHandlerClass = _ClientHandler
+
+    def handle_error(self, request: Any, client_address: Any) -> None:
+        exc = sys.exc_info()[1]
+        log.info("CAN client %s left: %s", _peer(client_address), _reason(exc))
+
+
+def _accept_key(key: str) -> str:
+    from can_remote.websocket import get_accept_key  # noqa: PLC0415 - the library's own
+
+    accepted: str = get_accept_key(key)
+    return accepted
+
+
+def _address_of(sock: Any) -> Any:
+    try:
+        return sock.getpeername()
+    except OSError:
+        return "(gone)"
+
+
+def _peer(address: Any) -> str:
+    try:
+        host, port = address[0], address[1]
+    except (TypeError, IndexError):
+        return str(address)
+    return f"{host}:{port}"
+
+
+def _reason(exc: BaseException | None) -> str:
+    if exc is None:
+        return "no reason given"
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
 
 
 def parse_address(text: str) -> tuple[str, int]:
@@ -66,7 +174,7 @@ class CanServer:
     def __init__(self, interface: str, channel: str, host: str = "127.0.0.1", port: int = 0):
         self.interface, self.channel = interface, channel
         self._host, self._port = host, port
-        self._server: RemoteServer | None = None
+        self._server: _Server | None = None
         self._thread: threading.Thread | None = None
 
     @property
@@ -77,6 +185,11 @@ class CanServer:
         host = self._host if ":" not in self._host else f"[{self._host}]"
         return f"ws://{host}:{self._server.server_port}/"
 
+    @property
+    def client_count(self) -> int:
+        """How many clients are connected now."""
+        return 0 if self._server is None else len(self._server.clients)
+
     def open(self) -> None:
         if not is_loopback(self._host):
             log.warning(
@@ -85,9 +198,7 @@ class CanServer:
                 self._host,
             )
         try:
-            server = RemoteServer(
-                self._host, self._port, interface=self.interface, channel=self.channel
-            )
+            server = _Server(self._host, self._port, interface=self.interface, channel=self.channel)
         except OSError as exc:
             raise LinkError(
                 f"cannot serve the CAN bus on {self._host}:{self._port}: {exc}"
