@@ -199,6 +199,8 @@ def build_stack(
             runner.start()
         yield Stack(service, clock, duration_s, node, runner, log_path)
     finally:
+        if live is not None:  # its clients take the close while the rest closes
+            live.start_close()
         if runner is not None:
             runner.stop()
         if node is not None:

@@ -11,6 +11,12 @@ once.
 
 It binds 127.0.0.1 by default; any other address exposes the vehicle's data to the network
 and needs ``allow_remote``.
+
+Closing is bounded (:meth:`LiveView.close`, ``CLOSE_TIMEOUT_S``): foxglove-sdk's
+``stop()`` waits for every client to take its close frame, for ever — 200 clients that
+subscribed and never read held a finished run's exit for minutes. The stop runs on a
+thread of its own; what has not finished after the timeout is left to the process's exit
+(the server's tasks are native threads that end with it), with one warning line.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from __future__ import annotations
 import ipaddress
 import logging
 import threading
+import time
 from typing import Any
 
 import foxglove
@@ -33,6 +40,8 @@ log = logging.getLogger(__name__)
 DEFAULT_ADDRESS = "127.0.0.1:8765"
 #: per-client backlog of the server: at 100 Hz about 4 topics a period, ~2.5 s
 BACKLOG_MESSAGES = 1024
+#: how long closing waits for the clients to take the server's close (s)
+CLOSE_TIMEOUT_S = 1.0
 #: topics whose last message a new subscriber gets at once
 LATCHED = (topics.PATH, topics.CONTROL, topics.HEALTH, topics.POSE, topics.TF)
 
@@ -86,6 +95,8 @@ class LiveView:
         self._channels: dict[str, foxglove.Channel] = {}
         self._last: dict[str, tuple[bytes, int]] = {}
         self.sent = 0
+        self._stopping: threading.Thread | None = None
+        self._stop_started = 0.0
         log.info("live view on ws://%s:%d (Foxglove: open a WebSocket connection)", host, port)
 
     @property
@@ -124,5 +135,27 @@ class LiveView:
         if last is not None and channel is not None:
             channel.log(last[0], log_time=last[1])
 
-    def close(self) -> None:
-        self._server.stop()
+    def start_close(self) -> None:
+        """Begin stopping the server (on a thread of its own); :meth:`close` waits for it.
+        The owner starts it before closing the rest, so the wait overlaps theirs."""
+        if self._stopping is None:
+            self._stopping = threading.Thread(
+                target=self._server.stop, name="live view stop", daemon=True
+            )
+            self._stop_started = time.monotonic()
+            self._stopping.start()
+
+    def close(self, timeout_s: float = CLOSE_TIMEOUT_S) -> bool:
+        """Stop serving within ``timeout_s`` of :meth:`start_close` (or of now); True if
+        every client took the close in time (else they are dropped with the process: see
+        the module doc)."""
+        self.start_close()
+        assert self._stopping is not None
+        self._stopping.join(max(0.0, self._stop_started + timeout_s - time.monotonic()))
+        if self._stopping.is_alive():
+            log.warning(
+                "live view: clients that do not read held the close for %g s; dropped",
+                timeout_s,
+            )
+            return False
+        return True

@@ -4,8 +4,10 @@ same messages the MCAP file gets; addresses that are not loopback need a flag.""
 
 import json
 import re
+import socket
 import struct
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -19,9 +21,13 @@ from rover_driver.control.cycle import ControlRow
 from rover_driver.errors import ConfigError
 from rover_driver.recording import topics
 from rover_driver.recording.layout import layout_json
-from rover_driver.recording.live import LiveView, parse_address
+from rover_driver.recording.live import CLOSE_TIMEOUT_S, LiveView, parse_address
 from rover_driver.recording.reader import read_log
+from rover_driver.service import ExitReason
+from websockets.client import ClientProtocol
+from websockets.frames import Frame, Opcode
 from websockets.sync.client import connect
+from websockets.uri import parse_uri
 
 SUBPROTOCOL = "foxglove.sdk.v1"  # what foxglove-sdk servers accept (the v1 framing)
 MESSAGE_DATA = 0x01
@@ -94,6 +100,64 @@ def test_a_live_client_gets_the_same_messages_as_the_file(tmp_path: Path) -> Non
     assert {"state", "x", "x_ref", "v", "omega"} <= set(control)
     health = read_log(stack.log_path).last_health  # what the live view was handed
     assert health["live_messages"] > len(poses) and health["recorder_dropped"] == 0
+
+
+def _stuck_client(port: int) -> socket.socket:
+    """A client that subscribes to every channel and then never reads: the `websockets`
+    library's sans-I/O client protocol on a socket of ours with a tiny receive buffer."""
+    protocol = ClientProtocol(parse_uri(f"ws://127.0.0.1:{port}"), subprotocols=[SUBPROTOCOL])
+    sock = socket.create_connection(("127.0.0.1", port), timeout=5)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    protocol.send_request(protocol.connect())
+    for data in protocol.data_to_send():
+        sock.sendall(data)
+    advertised = None
+    while advertised is None:
+        protocol.receive_data(sock.recv(65536))
+        for event in protocol.events_received():
+            if isinstance(event, Frame) and event.opcode == Opcode.TEXT:
+                message = json.loads(event.data)
+                if message["op"] == "advertise":
+                    advertised = message["channels"]
+    subscriptions = [{"id": i + 1, "channelId": c["id"]} for i, c in enumerate(advertised)]
+    protocol.send_text(json.dumps({"op": "subscribe", "subscriptions": subscriptions}).encode())
+    for data in protocol.data_to_send():
+        sock.sendall(data)
+    return sock
+
+
+def test_clients_that_never_read_do_not_hold_the_end_of_a_run(tmp_path: Path, caplog) -> None:
+    # the red team's 200 clients that subscribe and never read: before, the stack's exit
+    # (foxglove-sdk's stop, waiting for each client to take its close) held the process
+    # for minutes after FINISHED; now the close gives up after CLOSE_TIMEOUT_S and says so
+    config = load_config(
+        None,
+        [
+            "simulator.in_process=true",
+            'link.can.channel="live-stuck"',
+            "service.clock=realtime",
+            "service.rate_hz=50",
+            "trajectory.duration_s=1.5",
+            f'recording.directory="{tmp_path}"',
+        ],
+    )
+    live = LiveView("127.0.0.1", 0)
+    schema = ("foxglove.SceneUpdate", "protobuf", b"")
+    live.add(topics.PATH, schema, "protobuf", b"the plan", 1)  # a channel to subscribe to
+    stuck = [_stuck_client(live.port) for _ in range(200)]
+    try:
+        with build_stack(config, live=live) as stack:
+            for i in range(300):  # big messages: every client's buffers fill
+                live.add(topics.PATH, schema, "protobuf", bytes(20_000), 2 + i)
+            summary = stack.service.run()
+            finished = time.monotonic()
+        closed_s = time.monotonic() - finished
+    finally:
+        for sock in stuck:
+            sock.close()
+    assert summary.reason == ExitReason.FINISHED
+    assert "clients that do not read held the close for 1 s; dropped" in caplog.text
+    assert closed_s < CLOSE_TIMEOUT_S + 3.0  # bounded (before: minutes); measured ~1.1 s
 
 
 def test_a_late_joiner_gets_the_planned_path_at_once(tmp_path: Path) -> None:
