@@ -1,15 +1,30 @@
 """What every command line of the project shares (``rover-driver`` and ``sim-bridge``):
-``--debug`` / ``--log-level`` / ``--log-file``, logging set-up, and running a command so
-that an error prints one ``error: ...`` line and exits with its documented code."""
+``--debug`` / ``--log-level`` / ``--log-file``, logging set-up, running a command so that
+an error prints one ``error: ...`` line and exits with its documented code, and the one
+signal path of the commands that drive a vehicle or a simulator (:func:`stop_requests`).
+
+The signal path (``run``, ``demo``, ``link-check``, every ``sim-bridge`` simulator):
+SIGINT, SIGTERM and SIGHUP become a stop request that the loop takes at its next period —
+the rover brakes and gets zero setpoints, the log is closed, the summary printed — never a
+KeyboardInterrupt raised wherever the main thread happens to be. (One that lands inside
+``queue.Queue`` between taking its lock and entering its ``with`` leaves the lock held;
+the emergency stop's next record then waits on it for ever: ``demo`` hung that way once in
+18 Ctrl-Cs.) SIGHUP (the SSH session that started the command dropped) is a stop request
+like the others. A second signal repeats the request; the handlers are the previous ones
+again once the command's context ends. Commands that drive nothing (``simulate``, the log
+tools) keep Python's Ctrl-C: ``interrupted``, exit 130."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
+import signal
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from types import FrameType
 
 from rover_driver.errors import RoverError
 
@@ -80,3 +95,27 @@ def run_command(
             file=sys.stderr,
         )
         return 1
+
+
+#: the signals that stop a run cleanly (brake, zero setpoints, the summary, its exit code)
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+@contextlib.contextmanager
+def stop_requests(request_stop: Callable[[], None]) -> Iterator[None]:
+    """While the context lasts, each of ``STOP_SIGNALS`` calls ``request_stop`` (which must
+    only set a flag) and says so on stderr."""
+
+    def stop(signum: int, frame: FrameType | None) -> None:
+        del frame
+        request_stop()
+        # stderr may be a closed pipe (a dropped terminal): saying so must not raise
+        with contextlib.suppress(OSError, ValueError):
+            print(f"{signal.Signals(signum).name}: stopping", file=sys.stderr, flush=True)
+
+    previous = {s: signal.signal(s, stop) for s in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

@@ -26,16 +26,14 @@ import dataclasses
 import json
 import logging
 import math
-import signal
 import threading
 import urllib.parse
 from collections.abc import Sequence
 from pathlib import Path
-from types import FrameType
 from typing import TYPE_CHECKING
 
 from rover_driver import __version__
-from rover_driver.console import add_logging_arguments, run_command
+from rover_driver.console import add_logging_arguments, run_command, stop_requests
 from rover_driver.control import unicycle
 from rover_driver.errors import UsageError
 from rover_driver.links.can import CanLinkParams
@@ -350,18 +348,10 @@ def _check_timing(args: argparse.Namespace) -> None:
 
 
 def _run_until_stopped(runner: RealTimeRunner | _Idle, duration_s: float | None) -> None:
-    """Run until the duration is over, SIGINT, SIGTERM or SIGHUP."""
-
-    def stop(signum: int, frame: FrameType | None) -> None:
-        del signum, frame
-        runner.stop(timeout_s=0.0)
-
-    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-    try:
+    """Run until the duration is over, SIGINT, SIGTERM or SIGHUP (the driver's one signal
+    path: a stop request the runner takes at its next step)."""
+    with stop_requests(lambda: runner.stop(timeout_s=0.0)):
         runner.run_for(math.inf if duration_s is None else duration_s)
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
 
 
 def run_open_loop(args: argparse.Namespace) -> int:

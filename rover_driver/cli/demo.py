@@ -25,7 +25,7 @@ from rover_driver.cli.output import (
     live_view_from_args,
     print_run_result,
 )
-from rover_driver.cli.signals import stop_requests
+from rover_driver.console import stop_requests
 from rover_driver.service import ExitReason
 
 HELP = "the whole stack on the paper's trajectory: simulated rover on virtual CAN, summary, figure"

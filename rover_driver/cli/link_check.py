@@ -21,7 +21,7 @@ import time
 from rover_driver.app.config import check_link, load_config, vehicle_problem
 from rover_driver.app.links import configured_link, link_setup
 from rover_driver.cli.output import add_config_argument, config_path
-from rover_driver.cli.signals import stop_requests
+from rover_driver.console import stop_requests
 from rover_driver.errors import LinkError, UsageError
 from rover_driver.links.mavlink import MavlinkLinkParams
 

@@ -7,7 +7,7 @@ allowed to resume, the vehicle stopped obeying, or the run-time limit.
 
 SIGHUP (the SSH session that started the service dropped) is a stop request like SIGINT
 and SIGTERM: the rover brakes and gets zero setpoints before the service exits
-(:mod:`rover_driver.cli.signals`).
+(:func:`rover_driver.console.stop_requests`).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from rover_driver.cli.output import (
     live_view_from_args,
     print_run_result,
 )
-from rover_driver.cli.signals import stop_requests
+from rover_driver.console import stop_requests
 from rover_driver.errors import LinkError
 
 HELP = "run the service: connect to the vehicle, track the trajectory, stop safely"

@@ -254,3 +254,33 @@ def test_ctrl_c_ends_link_check_with_its_report_and_the_vehicle_left_as_on_finis
     assert "SIGINT: stopping" in err and "interrupted" not in err
     assert "poses: " in out and "last pose: " in out
     assert "vehicle left as on_finish = disarm says" in out and not vehicle.sim.armed
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGHUP])
+def test_a_stop_signal_ends_a_sim_bridge_simulator_on_the_same_path(tmp_path, signum) -> None:
+    """The simulators take the driver's one signal path (``console.stop_requests``): the
+    vehicle loop stops at its next step, exit 0, and it says so."""
+    port = free_udp_port()  # nobody listens: the vehicle only sends, to loopback
+    err_path, out_path = tmp_path / "stderr.txt", tmp_path / "stdout.txt"
+    with err_path.open("w") as err_file, out_path.open("w") as out_file:
+        simulator = _driver(
+            "-m",
+            "sim_bridge",
+            "mavlink",
+            "--connect",
+            f"udpout:127.0.0.1:{port}",
+            "--duration",
+            "60",
+            stdout=out_file,
+            stderr=err_file,
+        )
+        try:  # the vehicle loop runs: its boot messages come from it
+            _wait_until(lambda: "sim vehicle says" in err_path.read_text(), "booted", 0.05)
+            simulator.send_signal(signum)
+            simulator.wait(timeout=TIMEOUT_S)
+        finally:
+            simulator.kill()
+    err = err_path.read_text()
+    assert simulator.returncode == 0, err
+    assert f"{signal.Signals(signum).name}: stopping" in err and "Traceback" not in err
+    assert out_path.read_text().startswith("simulated ")  # its end-of-run summary
