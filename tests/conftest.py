@@ -75,3 +75,30 @@ def no_leaked_buses_or_threads(request):
         time.sleep(0.01)
     assert not leaked_buses, f"test left CAN buses open: {leaked_buses}"
     assert not leaked_threads, f"test left threads running: {leaked_threads}"
+
+
+# --- logging: a command a test runs (main(...)) points the root logger's handler at that
+# test's captured stderr; put the logging set-up back, so a later test's records do not go
+# to a closed stream ("--- Logging error ---" and a traceback in that test's output)
+
+import logging  # noqa: E402
+
+_OUR_LOGGERS = ("rover_driver", "sim_bridge")
+
+
+@pytest.fixture(autouse=True)
+def _logging_set_up_restored():
+    root = logging.getLogger()
+    handlers, level = list(root.handlers), root.level
+    ours = {name: logging.getLogger(name).level for name in _OUR_LOGGERS}
+    yield
+    for handler in root.handlers:
+        if handler not in handlers:
+            root.removeHandler(handler)
+            handler.close()
+    for handler in handlers:
+        if handler not in root.handlers:
+            root.addHandler(handler)
+    root.setLevel(level)
+    for name, was in ours.items():
+        logging.getLogger(name).setLevel(was)

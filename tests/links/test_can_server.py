@@ -110,5 +110,6 @@ def test_a_client_that_leaves_is_one_line_and_no_traceback(server, caplog, capfd
     assert _wait_for(lambda: server.client_count == 0)
     time.sleep(0.2)  # anything printed late would be printed by now
     assert len(_left_lines(caplog, peer)) == 1
-    captured = capfd.readouterr()
-    assert "Traceback" not in captured.err + captured.out
+    printed = "".join(capfd.readouterr())
+    assert "Exception occurred during processing of request" not in printed  # socketserver's
+    assert "Traceback" not in printed
