@@ -32,15 +32,6 @@ def _raw_client(url: str) -> WebSocket:
     return websocket
 
 
-def _wait_for(condition, timeout_s: float = TIMEOUT_S) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.01)
-    return bool(condition())
-
-
 def _name(sock: socket.socket) -> str:
     host, port = sock.getsockname()[:2]
     return f"{host}:{port}"
@@ -58,7 +49,7 @@ def server(caplog):
 
 
 def test_a_frame_claiming_a_gigabyte_is_refused_unread_and_the_bus_serves_on(
-    server, caplog
+    server, caplog, wait_until
 ) -> None:
     # before: the server allocated whatever a frame header claimed (bytearray(n)): 1 GiB
     attacker = _raw_client(server.url)
@@ -73,7 +64,7 @@ def test_a_frame_claiming_a_gigabyte_is_refused_unread_and_the_bus_serves_on(
     assert received[:2] == bytes([0x88, 2 + len("frame too large")])  # a close frame,
     assert struct.unpack(">H", received[2:4]) == (1009,)  # "message too big"
     assert _resident_bytes() - resident_before < 256 * 2**20
-    assert _wait_for(lambda: len(_left_lines(caplog, peer)) == 1)
+    assert wait_until(lambda: len(_left_lines(caplog, peer)) == 1)
     assert any(
         f"sent a frame of {GIB} bytes (more than {MAX_FRAME_BYTES}): disconnected" in r.getMessage()
         for r in caplog.records
@@ -89,25 +80,27 @@ def test_a_frame_claiming_a_gigabyte_is_refused_unread_and_the_bus_serves_on(
 
 
 @pytest.mark.parametrize("how", ["reset", "closed without a close frame", "shut down"])
-def test_a_client_that_leaves_is_one_line_and_no_traceback(server, caplog, capfd, how) -> None:
+def test_a_client_that_leaves_is_one_line_and_no_traceback(
+    server, caplog, capfd, how, wait_until
+) -> None:
     # before: a reset connection printed socketserver's full traceback (the library's own
     # close raised OSError on the dead socket) and stayed in the server's client list
     if how == "shut down":
         bus = can.Bus(interface=REMOTE_INTERFACE, channel=server.url)
         peer = _name(bus.socket)
-        assert _wait_for(lambda: server.client_count == 1)
+        assert wait_until(lambda: server.client_count == 1)
         bus.shutdown()
     else:
         websocket = _raw_client(server.url)
         peer = _name(websocket.socket)
-        assert _wait_for(lambda: server.client_count == 1)
+        assert wait_until(lambda: server.client_count == 1)
         if how == "reset":  # SO_LINGER 0: the kernel sends RST
             websocket.socket.setsockopt(
                 socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0)
             )
         websocket.socket.close()
-    assert _wait_for(lambda: len(_left_lines(caplog, peer)) == 1)
-    assert _wait_for(lambda: server.client_count == 0)
+    assert wait_until(lambda: len(_left_lines(caplog, peer)) == 1)
+    assert wait_until(lambda: server.client_count == 0)
     time.sleep(0.2)  # anything printed late would be printed by now
     assert len(_left_lines(caplog, peer)) == 1
     printed = "".join(capfd.readouterr())
