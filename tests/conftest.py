@@ -77,9 +77,10 @@ def no_leaked_buses_or_threads(request):
     assert not leaked_threads, f"test left threads running: {leaked_threads}"
 
 
-# --- logging: a command a test runs (main(...)) points the root logger's handler at that
-# test's captured stderr; put the logging set-up back, so a later test's records do not go
-# to a closed stream ("--- Logging error ---" and a traceback in that test's output)
+# --- logging: a command a test runs (main(...)) gives the root logger a handler on that
+# test's captured stderr; it is removed after the test, so a later test's records do not
+# go to a closed stream ("--- Logging error ---" and a traceback in that test's output).
+# pytest's own capture handlers (module _pytest.logging) are pytest's to add and remove.
 
 import logging  # noqa: E402
 
@@ -89,16 +90,13 @@ _OUR_LOGGERS = ("rover_driver", "sim_bridge")
 @pytest.fixture(autouse=True)
 def _logging_set_up_restored():
     root = logging.getLogger()
-    handlers, level = list(root.handlers), root.level
+    level = root.level
     ours = {name: logging.getLogger(name).level for name in _OUR_LOGGERS}
     yield
-    for handler in root.handlers:
-        if handler not in handlers:
+    for handler in list(root.handlers):
+        if type(handler).__module__ != "_pytest.logging":
             root.removeHandler(handler)
             handler.close()
-    for handler in handlers:
-        if handler not in root.handlers:
-            root.addHandler(handler)
     root.setLevel(level)
     for name, was in ours.items():
         logging.getLogger(name).setLevel(was)

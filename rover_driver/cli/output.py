@@ -164,8 +164,8 @@ def print_run_result(
 class StatusPrinter:
     """One status line per call on ``stream`` (the service calls at most once a second)."""
 
-    def __init__(self, stream: TextIO = sys.stderr) -> None:
-        self.stream = stream
+    def __init__(self, stream: TextIO | None = None) -> None:
+        self.stream = sys.stderr if stream is None else stream  # now's, not import time's
 
     def __call__(self, status: Status) -> None:
         print(status.line(), file=self.stream, flush=True)
@@ -176,8 +176,9 @@ class ProgressBar:
     and pipes get the summary only); log lines printed meanwhile go above the bar
     (``tqdm.contrib.logging.logging_redirect_tqdm``). Call :meth:`finish` at the end."""
 
-    def __init__(self, stream: TextIO = sys.stderr) -> None:
-        self.stream = stream
+    def __init__(self, stream: TextIO | None = None) -> None:
+        # sys.stderr as it is now (a default argument would keep the one of import time)
+        self.stream = stream = sys.stderr if stream is None else stream
         self.enabled = stream.isatty()
         if not self.enabled:  # no bar at all
             return
