@@ -19,7 +19,7 @@ from rover_driver.control.trajectories import Circle, Line
 from rover_driver.errors import LinkError
 from rover_driver.links.base import LinkBase, LinkSetup
 from rover_driver.links.pose_gate import PoseGate
-from rover_driver.service import ExitReason, Service, ServiceParams, Status
+from rover_driver.service import ExitReason, Service, ServiceParams, Status, far_start
 from rover_driver.types import DriverState, Pose2D, Reference, Twist, WheelSpeeds
 
 RATE_HZ = 10.0
@@ -812,3 +812,23 @@ def test_a_rover_that_turns_slower_than_configured_is_reported_once_with_its_lag
     )
     assert any("MISMATCH: the rover responds slower" in s.line() for s in statuses)
     assert sum("responds slower than configured" in e for e in recorder.events) == 1
+
+
+@pytest.mark.parametrize(
+    ("pose_xy", "limit_m", "refused"),
+    [
+        ((3.0, 6.0), 5.0, False),  # 5.0 m from the start (3, 1): at the limit, allowed
+        ((3.0, 6.01), 5.0, True),  # 5.01 m: refused
+        ((0.0, 1.0), 2.9, True),  # 3 m along x, the start off the origin: refused
+        ((3.0, 1.6), 0.5, True),  # 0.6 m with a limit under 1 m: still a limit
+        ((30.0, 1.0), 0.0, False),  # 0: no limit
+    ],
+)
+def test_far_start_measures_the_distance_to_the_trajectory_start(pose_xy, limit_m, refused) -> None:
+    # the start of this line is (3, 1); the distance is the plane distance to it
+    line = Line(start_x_m=3.0, start_y_m=1.0)
+    why = far_start(line, Pose2D(0.0, *pose_xy, 0.0), limit_m)
+    assert bool(why) is refused
+    if refused:
+        distance_m = math.hypot(pose_xy[0] - 3.0, pose_xy[1] - 1.0)
+        assert why.startswith(f"the rover is {distance_m:.1f} m from the trajectory's start")

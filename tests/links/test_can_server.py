@@ -62,7 +62,8 @@ def test_a_frame_claiming_a_gigabyte_is_refused_unread_and_the_bus_serves_on(
     while chunk := attacker.socket.recv(4096):  # until the server closes: EOF
         received += chunk
     assert received[:2] == bytes([0x88, 2 + len("frame too large")])  # a close frame,
-    assert struct.unpack(">H", received[2:4]) == (1009,)  # "message too big"
+    assert struct.unpack(">H", received[2:4]) == (1009,)  # "message too big",
+    assert received[4:] == b"frame too large"
     assert _resident_bytes() - resident_before < 256 * 2**20
     assert wait_until(lambda: len(_left_lines(caplog, peer)) == 1)
     assert any(

@@ -11,7 +11,12 @@ import pytest
 from rover_driver.errors import LinkError
 from rover_driver.links.base import LinkSetup
 from rover_driver.links.mavlink import MavlinkLinkParams
-from rover_driver.links.mavlink_adapter import ROVER_MODES, MavlinkConnection, mavlink
+from rover_driver.links.mavlink_adapter import (
+    ROVER_MODES,
+    MavlinkConnection,
+    mavlink,
+    refuse_a_held_udp_port,
+)
 from rover_driver.links.mavlink_link import MavlinkLink
 from rover_driver.links.pose_gate import PoseGate
 from rover_driver.types import Pose2D, Twist, WheelSpeeds
@@ -384,3 +389,18 @@ def test_as_the_pose_link_it_never_asks_for_guided_or_arming_nor_judges_the_mode
         assert (vehicle.mode, vehicle.armed) == (ROVER_MODES["MANUAL"], False)
         assert vehicle.setpoints_received == 0
         assert link.problem() == ""
+
+
+@pytest.mark.parametrize("scheme", ["udpin", "udp"])
+def test_a_listening_connection_on_a_held_udp_port_is_refused(scheme) -> None:
+    # pymavlink's "udp:" listens as "udpin:" does; a sending "udpout:" binds no port
+    holder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    holder.bind(("127.0.0.1", 0))
+    port = holder.getsockname()[1]
+    try:
+        with pytest.raises(LinkError, match=f"UDP port {port} is already in use"):
+            refuse_a_held_udp_port(f"{scheme}:127.0.0.1:{port}")
+        refuse_a_held_udp_port(f"udpout:127.0.0.1:{port}")  # not listening: no probe
+    finally:
+        holder.close()
+    refuse_a_held_udp_port(f"{scheme}:127.0.0.1:{port}")  # free again

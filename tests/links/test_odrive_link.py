@@ -13,7 +13,7 @@ from rover_driver.links.base import LinkSetup
 from rover_driver.links.can import CanLinkParams
 from rover_driver.links.odrive import OdriveLinkParams
 from rover_driver.links.odrive_codec import Command
-from rover_driver.links.odrive_link import OdriveLink
+from rover_driver.links.odrive_link import OdriveLink, _Axis
 from rover_driver.types import WheelSpeeds
 from sim_bridge.config import OdriveNodeParams
 from sim_bridge.odrive_node import WATCHDOG_TIMER_EXPIRED, OdriveSimNode
@@ -263,3 +263,24 @@ def test_as_the_pose_link_it_only_listens_and_an_axis_error_is_a_problem() -> No
         assert dict(bench.node.received) == {}  # it never sent the axes a thing
     finally:
         bench.close()
+
+
+@pytest.mark.parametrize(
+    ("moved_turns", "jump"),
+    [
+        (0.64, False),  # 2 turns/s for 0.1 s (+ 0.1 s slack) + 0.25 turns = 0.65 explained
+        (0.66, True),
+        (-0.66, True),  # backwards too
+    ],
+)
+def test_an_encoder_jump_is_a_move_the_axis_velocity_cannot_explain(moved_turns, jump) -> None:
+    axis = _Axis("left", 0, 1.0, position_turns=10.0, velocity_turns_per_s=2.0, estimate_s=5.0)
+    why = OdriveLink()._jump(axis, 5.1, 10.0 + moved_turns, 2.0)
+    assert bool(why) is jump
+    if jump:
+        assert f"jumped {moved_turns:+.3f} turns in 0.100 s at 2.00 turns/s" in why
+
+
+def test_an_encoder_jump_needs_a_previous_estimate() -> None:
+    axis = _Axis("right", 1, -1.0)
+    assert OdriveLink()._jump(axis, 1.0, 1000.0, 0.0) == ""

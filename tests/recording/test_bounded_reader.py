@@ -10,16 +10,17 @@ import os
 import subprocess
 import sys
 import time
+import tracemalloc
 from pathlib import Path
 
 import pytest
-from mcap.records import Message
+from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 from rover_driver.app.log_report import summarise
 from rover_driver.cli import main
-from rover_driver.errors import RecordTooLargeError
-from rover_driver.recording.bounded import records
+from rover_driver.errors import RecordingError, RecordTooLargeError
+from rover_driver.recording.bounded import inflated, records
 from rover_driver.recording.reader import read_log
 
 GIB = 1 << 30
@@ -47,10 +48,48 @@ def _genuine_log(chunk_bytes: int, compression: CompressionType = CompressionTyp
 )
 def test_a_chunk_that_inflates_beyond_the_bound_is_refused(mcap_bomb, compression, claimed) -> None:
     # a chunk that says 1 GiB is refused on its word; one that lies is inflated only to
-    # one byte past the bound (64 MiB) and refused then
+    # one byte past the bound (64 MiB) and refused then: Python's allocations (the codecs'
+    # output buffers are bytes objects) peak near the bound, never near the 1 GiB
     data = mcap_bomb(compression, GIB, claimed)
-    with pytest.raises(RecordTooLargeError, match="more than the reader's bound of 64 MiB"):
-        list(records(io.BytesIO(data)))
+    tracemalloc.start()
+    try:
+        with pytest.raises(RecordTooLargeError, match="more than the reader's bound of 64 MiB"):
+            list(records(io.BytesIO(data)))
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 3 * 64 * MIB
+
+
+def test_a_chunk_of_exactly_the_bound_is_read() -> None:
+    # one chunk holding one 1 MiB message: a bound of its inflated size to the byte reads
+    # it, one byte less refuses it
+    out = io.BytesIO()
+    writer = Writer(out, compression=CompressionType.ZSTD, chunk_size=1 << 40)
+    writer.start()
+    schema = writer.register_schema("blob", "jsonschema", b"{}")
+    channel = writer.register_channel("/blob", "json", schema)
+    writer.add_message(channel, 1, bytes(MIB), 1)
+    writer.finish()
+    data = out.getvalue()
+    stored = StreamReader(io.BytesIO(data), emit_chunks=True).records
+    exact = next(r for r in stored if isinstance(r, Chunk)).uncompressed_size
+    assert len([r for r in records(io.BytesIO(data), exact) if isinstance(r, Message)]) == 1
+    with pytest.raises(RecordTooLargeError):
+        list(records(io.BytesIO(data), exact - 1))
+
+
+def test_a_chunk_in_a_compression_mcap_does_not_define_is_a_recording_error() -> None:
+    chunk = Chunk(
+        compression="brotli",
+        data=b"x",
+        message_start_time=0,
+        message_end_time=0,
+        uncompressed_crc=0,
+        uncompressed_size=1,
+    )
+    with pytest.raises(RecordingError, match="compressed with 'brotli', which MCAP does not"):
+        inflated(chunk, MIB)
 
 
 def test_a_record_longer_than_the_bound_on_disk_is_refused() -> None:
@@ -62,7 +101,7 @@ def test_a_record_longer_than_the_bound_on_disk_is_refused() -> None:
 def test_within_the_bound_the_records_are_mcaps_own() -> None:
     # the records equal those of mcap's stream reader on a log mcap's writer wrote, in
     # both codecs, with chunks just under the bound; one byte less and the log is refused
-    for compression in (CompressionType.ZSTD, CompressionType.LZ4):
+    for compression in (CompressionType.ZSTD, CompressionType.LZ4, CompressionType.NONE):
         data = _genuine_log(2 * MIB, compression)
         theirs = [r for r in StreamReader(io.BytesIO(data)).records if isinstance(r, Message)]
         ours = [r for r in records(io.BytesIO(data), 3 * MIB) if isinstance(r, Message)]
@@ -70,6 +109,7 @@ def test_within_the_bound_the_records_are_mcaps_own() -> None:
         assert [(m.log_time, m.data) for m in ours] == [(m.log_time, m.data) for m in theirs]
         with pytest.raises(RecordTooLargeError):
             list(records(io.BytesIO(data), 2 * MIB))
+        assert all(isinstance(m.data, bytes) for m in ours)
 
 
 @pytest.fixture(scope="module", params=[None, 1000], ids=["claims 1 GiB", "claims 1000 bytes"])
