@@ -38,7 +38,7 @@ from types import TracebackType
 from typing import Any, Self
 
 from can_remote.server import ClientRequestHandler, RemoteServer, RemoteServerProtocol
-from can_remote.websocket import WebSocket, WebsocketClosed
+from can_remote.websocket import WebSocket, WebsocketClosed, get_accept_key
 
 from rover_driver.errors import LinkError, UsageError
 
@@ -83,7 +83,7 @@ class _ClientHandler(ClientRequestHandler):  # type: ignore[misc]
         self.send_header("Upgrade", "WebSocket")
         self.send_header("Connection", "Upgrade")
         self.send_header(
-            "Sec-WebSocket-Accept", _accept_key(self.headers["Sec-WebSocket-Key"] or "")
+            "Sec-WebSocket-Accept", get_accept_key(self.headers["Sec-WebSocket-Key"] or "")
         )
         offered = self.headers.get("Sec-WebSocket-Protocol", "can.json.v1")
         protocols = [p.strip() for p in offered.split(",")]
@@ -114,13 +114,6 @@ class _Server(RemoteServer):  # type: ignore[misc]
     def handle_error(self, request: Any, client_address: Any) -> None:
         exc = sys.exc_info()[1]
         log.info("CAN client %s left: %s", _peer(client_address), _reason(exc))
-
-
-def _accept_key(key: str) -> str:
-    from can_remote.websocket import get_accept_key  # noqa: PLC0415 - the library's own
-
-    accepted: str = get_accept_key(key)
-    return accepted
 
 
 def _address_of(sock: Any) -> Any:

@@ -31,6 +31,8 @@ from rover_driver.errors import RecordingError, RecordTooLargeError
 from rover_driver.recording.params import DEFAULT_MAX_RECORD_BYTES
 
 MIB = 2**20
+#: what every refusal ends with: the way out for a genuine log
+_RAISE_IT = "(--max-record-mib: raise it if the log is genuine)"
 
 
 def records(
@@ -50,9 +52,7 @@ def records(
         except StopIteration:
             return
         except RecordLengthLimitExceeded as exc:  # a record longer than the bound on disk
-            raise RecordTooLargeError(
-                f"{exc} (--max-record-mib: raise it if the log is genuine)"
-            ) from exc
+            raise RecordTooLargeError(f"{exc} {_RAISE_IT}") from exc
         if isinstance(record, Chunk):
             yield from breakup_chunk(inflated(record, max_record_bytes))
         else:
@@ -91,7 +91,4 @@ def _decompress(chunk: Chunk, at_most: int) -> bytes:
 
 
 def _too_large(what: str, bound: int) -> str:
-    return (
-        f"{what} more than the reader's bound of {bound / MIB:g} MiB "
-        "(--max-record-mib: raise it if the log is genuine)"
-    )
+    return f"{what} more than the reader's bound of {bound / MIB:g} MiB {_RAISE_IT}"
