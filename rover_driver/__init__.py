@@ -5,7 +5,7 @@ Layers, top to bottom (imports only point down; ``lint-imports`` checks it in CI
 assembly layer: whole config, stacks, simulations, replay, plots) →
 :mod:`rover_driver.service`, :mod:`rover_driver.recording` and :mod:`sim_bridge` →
 :mod:`rover_driver.links` and :mod:`rover_driver.tracking` → :mod:`rover_driver.control`
-(pure maths) → :mod:`rover_driver.types`, ``errors``, ``params``, ``clock``. The README's
+(pure maths) → :mod:`rover_driver.types`, ``errors``, ``params``, ``clock``. docs/development.md's
 module map says what each module does.
 """
 

@@ -1,8 +1,9 @@
 """The service's clocks: wall-clock monotonic time, or simulated lock-step time.
 
-The service owns time (README, "Frames and units"): it asks its clock for ``now()`` and sleeps with
-``sleep_until(deadline)``. A lock-step clock jumps to the deadline at once, so a run
-against an in-process simulator goes as fast as the CPU allows and is deterministic.
+The service owns time (docs/controller.md, "Frames and units"): it asks its clock for
+``now()`` and sleeps with ``sleep_until(deadline)``. A lock-step clock jumps to the deadline
+at once, so a run against an in-process simulator goes as fast as the CPU allows and is
+deterministic.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Every error the driver raises on purpose is a :class:`RoverError`; library exceptions
 (``can.CanError``, ``OSError`` from sockets, ...) are wrapped with ``raise ... from`` at the
 edge where they happen, so callers only ever catch these. Each class carries the exit code
-the commands use for it (README, "Exit codes").
+the commands use for it (docs/getting-started.md, "Exit codes").
 """
 
 

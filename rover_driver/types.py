@@ -1,6 +1,6 @@
 """Values that cross module boundaries: frozen, slotted dataclasses in SI units.
 
-Frame convention (see README, "Frames and units"): one planar world frame, x and y in
+Frame convention (see docs/controller.md, "Frames and units"): one planar world frame, x and y in
 metres, heading θ in radians measured from +x towards +y, so ẋ = v cos θ, ẏ = v sin θ,
 θ̇ = ω. MAVLink LOCAL_NED maps onto it as x = north, y = east, θ = yaw.
 """

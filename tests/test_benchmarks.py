@@ -1,6 +1,6 @@
 """Every benchmark runs (in a quick mode where it has one) and prints a table of figures.
 
-Nothing here asserts a time: the figures are for the closing notes and the README."""
+Nothing here asserts a time: the figures are for the closing notes and the docs."""
 
 import pytest
 from benchmarks import (

@@ -1,4 +1,5 @@
-"""The README stays true: its commands are the ones CI runs, its generated tables current."""
+"""The README and the docs site stay true: the README's commands are the ones CI runs, it is
+a front door that links only to pages that exist, and the docs' generated tables are current."""
 
 import re
 from pathlib import Path
@@ -8,15 +9,19 @@ from rover_driver.links.can_codec import protocol_markdown
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
+DOCS = ROOT / "docs"
+#: the issue's bound on the front door
+README_MAX_LINES = 300
 
 
 def _shell_blocks() -> list[str]:
     return re.findall(r"```sh\n(.*?)```", README, flags=re.DOTALL)
 
 
-def _generated(name: str) -> str:
+def _generated(page: str, name: str) -> str:
+    text = (DOCS / page).read_text(encoding="utf-8")
     start, end = f"<!-- {name}:start -->\n", f"<!-- {name}:end -->"
-    return README[README.index(start) + len(start) : README.index(end)]
+    return text[text.index(start) + len(start) : text.index(end)]
 
 
 def test_the_readme_test_command_is_exactly_what_ci_runs() -> None:
@@ -31,13 +36,27 @@ def test_the_readme_demo_command_sets_up_and_runs_the_demo() -> None:
     assert demo_command.endswith("rover-driver demo")
 
 
-def test_the_config_reference_in_the_readme_is_current() -> None:
-    assert _generated("config-reference") == markdown(), (
-        "README config reference is stale: paste `python -m rover_driver.app.config_reference`"
+def test_the_readme_is_a_front_door_whose_links_exist() -> None:
+    assert len(README.splitlines()) <= README_MAX_LINES
+    targets = re.findall(r"\]\(((?!https?:)[^)#]+)(?:#[^)]*)?\)", README)
+    assert "docs/images/demo.png" in targets  # the picture of a run
+    missing = [t for t in targets if not (ROOT / t).exists()]
+    assert missing == []
+
+
+def test_every_docs_page_is_in_the_site_navigation() -> None:
+    nav = (ROOT / "mkdocs.yml").read_text(encoding="utf-8")
+    pages = sorted(p.name for p in DOCS.glob("*.md"))
+    assert pages and [p for p in pages if f" {p}" not in nav] == []
+
+
+def test_the_config_reference_in_the_docs_is_current() -> None:
+    assert _generated("configuration.md", "config-reference") == markdown(), (
+        "docs/configuration.md is stale: paste `python -m rover_driver.app.config_reference`"
     )
 
 
-def test_the_can_protocol_tables_in_the_readme_are_current() -> None:
-    assert _generated("can-protocol") == protocol_markdown(), (
-        "README CAN tables are stale: paste `python -m rover_driver.links.can_codec`"
+def test_the_can_protocol_tables_in_the_docs_are_current() -> None:
+    assert _generated("can.md", "can-protocol") == protocol_markdown(), (
+        "docs/can.md CAN tables are stale: paste `python -m rover_driver.links.can_codec`"
     )

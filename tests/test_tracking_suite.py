@@ -1,5 +1,5 @@
 """The tracking scenario suite (benchmarks/tracking_suite.py) as behaviour: fixed seeds, no
-timing. The full grid and its table are in the README."""
+timing. The full grid and its table are in docs/controller.md."""
 
 import dataclasses
 

@@ -1,8 +1,9 @@
 """The config reference as Markdown, made from the parameter schema itself.
 
-``python -m rover_driver.app.config_reference`` prints it; the README holds a copy between
-``<!-- config-reference:start -->`` and ``<!-- config-reference:end -->`` and a test checks
-that the copy is current, so the documented keys, defaults and ranges cannot drift.
+``python -m rover_driver.app.config_reference`` prints it; docs/configuration.md holds a
+copy between ``<!-- config-reference:start -->`` and ``<!-- config-reference:end -->`` and a
+test checks that the copy is current, so the documented keys, defaults and ranges cannot
+drift.
 """
 
 from __future__ import annotations

@@ -158,7 +158,7 @@ def print_run_result(
     if figure_path is not None:
         print(f"figure written to {figure_path}")
     if log_path is not None:
-        print(f"MCAP log written to {log_path} (open it in Foxglove: see the README)")
+        print(f"MCAP log written to {log_path} (open it in Foxglove: see docs/logs.md)")
 
 
 class StatusPrinter:

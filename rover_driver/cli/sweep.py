@@ -51,7 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=[],
         metavar="KEY=VALUE",
         help="the rover's drivetrain, which the controller is not told: time_constant_s, "
-        "dead_time_s, accel_mps2, yaw_accel_radps2, speed_gain, turn_gain (README, "
+        "dead_time_s, accel_mps2, yaw_accel_radps2, speed_gain, turn_gain (docs/controller.md, "
         "robustness envelope)",
     )
     parser.add_argument(

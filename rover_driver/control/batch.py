@@ -135,7 +135,7 @@ def _step_towards(current: Array, target: Array, max_step: Array) -> Array:
     return result
 
 
-#: ``full``-mode extensions the batch simulator does not have yet (README, "Controller
+#: ``full``-mode extensions the batch simulator does not have yet (docs/controller.md, "Controller
 #: extensions"): a sweep with one of them on would not be the controller the service runs
 UNBATCHED_EXTENSIONS = ("actuator_delay_s",)
 

@@ -85,7 +85,7 @@ class ThetaDDotSource(StrEnum):
 @dataclass(frozen=True, slots=True)
 class ControllerParams:
     """Gains and options of the double-loop controller. The defaults are ``full`` mode's
-    (README, "Controller extensions"); :meth:`paper` is the paper's own set."""
+    (docs/controller.md, "Controller extensions"); :meth:`paper` is the paper's own set."""
 
     mode: str = param(
         HeadingMode.FULL.value,

@@ -13,7 +13,7 @@ and advances the pose along that arc with the exact unicycle
 exact for wheels that turned at constant speeds between two updates, whatever the update
 rate. What odometry cannot see — wheel slip, a wheel radius or track width that is not
 quite the configured one, the body pushed sideways — it integrates as error: the heading
-error grows with the distance driven and the position error faster (README, "Wheel
+error grows with the distance driven and the position error faster (docs/odrive.md, "Wheel
 odometry").
 """
 

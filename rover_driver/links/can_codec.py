@@ -314,7 +314,7 @@ _DIRECTION = {
 
 def protocol_markdown() -> str:
     """Every frame and signal of the DBC as Markdown tables (``python -m
-    rover_driver.links.can_codec`` prints it; the README keeps a checked copy)."""
+    rover_driver.links.can_codec`` prints it; docs/can.md keeps a checked copy)."""
     codec = RoverCanCodec()
     lines = [
         "| frame | id (base 0x100) | direction | cycle (GenMsgCycleTime) | config key |",

@@ -9,7 +9,7 @@ message encoding, payload, log time) from the recorder's thread:
 * :class:`FoxgloveSdkFile` — foxglove-sdk's ``MCAPWriter`` (Rust): a channel per topic in
   the writer's own ``Context``, ``Channel.log`` per message, :meth:`flush` likewise.
 
-``[recording] writer`` picks one; the README's "Logs" section has the comparison.
+``[recording] writer`` picks one; docs/logs.md has the comparison.
 """
 
 from __future__ import annotations

@@ -173,7 +173,7 @@ def test_the_envelopes_quick_subset_has_no_runaway() -> None:
     ends in the divergence failsafe; nowhere does it run away. (Worked from the full
     envelope: on these 30 cells the issue's rover and the pure delay are won or close, the
     worst drivetrain ends in failsafes, and the figure-eight behind a 1 rad/s² yaw limit
-    is a known loss — README, "Rovers the config does not describe".)"""
+    is a known loss — docs/controller.md, "Rovers the config does not describe".)"""
     cells, results = envelope.quick_envelope()
     tally = envelope.counts(results)
     assert tally["runaway"] == 0

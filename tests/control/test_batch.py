@@ -44,7 +44,7 @@ IDS = [
     "extensions",
     "extensions-10-hz-bound",
 ]
-#: the full-mode extensions the batch has (README, "Controller extensions")
+#: the full-mode extensions the batch has (docs/controller.md, "Controller extensions")
 EXTENDED = ControllerParams(
     k1=1.0,
     k2=1.0,

@@ -298,7 +298,7 @@ def test_the_shipped_waypoint_square_ends_facing_its_way_without_a_spin() -> Non
     assert summary.final_error_m < 0.003
 
 
-# --- full-mode extensions (README, "Controller extensions") ------------------------------
+# --- full-mode extensions (docs/controller.md, "Controller extensions") -------------------
 
 
 def test_the_heading_gain_is_bounded_by_the_control_period() -> None:

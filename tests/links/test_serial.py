@@ -1,5 +1,5 @@
 """Serial links without hardware, over a pseudo-terminal pair (the ``pty_pair`` fixture;
-pyserial underneath): MAVLink on a serial port (the README's real-autopilot path) and
+pyserial underneath): MAVLink on a serial port (docs/mavlink.md's real-autopilot path) and
 python-can's serial and slcan interfaces."""
 
 import math
