@@ -28,6 +28,22 @@ from types import FrameType
 
 from rover_driver.errors import RoverError
 
+
+class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """``--help`` with each real default once: argparse's formatter appends
+    ``(default: …)`` to every option, so an option whose help already says its default got
+    it twice (``(default: logs) (default: logs)``) and one without a default got
+    ``(default: None)``. This one appends it only where there is a default to tell (not
+    None, not a flag's False, not an empty list) and the help does not mention one."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        default = action.default
+        if "default" in text.lower() or default in (None, False, argparse.SUPPRESS, []):
+            return text
+        return super()._get_help_string(action)
+
+
 LOG_LEVELS = ("debug", "info", "warning", "error")
 
 

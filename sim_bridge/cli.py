@@ -33,7 +33,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rover_driver import __version__
-from rover_driver.console import add_logging_arguments, run_command, stop_requests
+from rover_driver.console import (
+    DefaultsHelpFormatter,
+    add_logging_arguments,
+    run_command,
+    stop_requests,
+)
 from rover_driver.control import unicycle
 from rover_driver.errors import UsageError
 from rover_driver.links.can import CanLinkParams
@@ -58,7 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     add_logging_arguments(parser, top=True)
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    defaults = argparse.ArgumentDefaultsHelpFormatter
+    defaults = DefaultsHelpFormatter
 
     can_cmd = commands.add_parser(
         "can",

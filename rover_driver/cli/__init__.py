@@ -28,7 +28,7 @@ from rover_driver.cli import (
     simulate,
     sweep,
 )
-from rover_driver.console import add_logging_arguments, run_command
+from rover_driver.console import DefaultsHelpFormatter, add_logging_arguments, run_command
 
 
 @dataclass(frozen=True)
@@ -73,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
             name,
             help=command.help,
             description=command.help,
-            formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+            formatter_class=DefaultsHelpFormatter,
         )
         command.add_arguments(sub)
         add_logging_arguments(sub, top=False)
