@@ -2,8 +2,9 @@
 
 The service drives the simulated rover on an in-process virtual CAN bus through the CAN
 link, in lock-step (``--realtime``: at wall-clock speed), for 20 s at 100 Hz with the
-paper's gains; prints the tracking summary and the loop figures and writes the four-panel
-figure and the run's MCAP log to ``logs/``. The config is ``configs/sim-can.toml`` built
+paper's gains; prints the tracking summary and the loop figures and writes the run's MCAP
+log and its four-panel figure (the same name, ``.png``) to ``logs/``. ``--live`` runs it at
+wall-clock speed, to watch. The config is ``configs/sim-can.toml`` built
 in, so the demo works from any directory. SIGINT (Ctrl-C), SIGTERM and SIGHUP stop it as
 they stop ``run``: zero setpoints, the log closed, the summary of the part it drove.
 """
@@ -51,7 +52,9 @@ DEMO_OVERRIDES = (
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--realtime", action="store_true", help="run at wall-clock speed instead of lock-step"
+        "--realtime",
+        action="store_true",
+        help="run at wall-clock speed instead of lock-step (--live implies it)",
     )
     parser.add_argument(
         "--output-dir",
@@ -65,6 +68,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     overrides = [*DEMO_OVERRIDES, f"recording.directory={json.dumps(str(args.output_dir))}"]
+    if args.live is not None:  # a live view of a lock-step run is over in a second
+        args.realtime = True
     if args.realtime:
         overrides.append("service.clock=realtime")
     config = load_config(None, overrides)
@@ -88,11 +93,11 @@ def run(args: argparse.Namespace) -> int:
         f"{config.controller.mode} mode"
     )
     figure_path = None
-    if result.trace is not None:
-        stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-        figure_path = plot_tracking(
-            result.trace, args.output_dir / f"demo-{stamp}.png", title=heading
-        )
+    if result.trace is not None:  # the figure is named after the run's log: one stem
+        log_path = stack.log_path
+        if log_path is None:
+            log_path = args.output_dir / f"demo-{datetime.now(UTC):%Y%m%dT%H%M%SZ}.mcap"
+        figure_path = plot_tracking(result.trace, log_path.with_suffix(".png"), title=heading)
     print_run_result(
         result,
         as_json=args.json,

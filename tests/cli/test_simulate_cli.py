@@ -118,8 +118,31 @@ def test_demo_prints_the_summary_and_writes_the_figure(capsys, tmp_path: Path) -
     out = capsys.readouterr().out
     assert "the paper's aperiodic trajectory, simulated rover on virtual CAN" in out
     assert "final position error" in out and "0 overruns, 0 failsafes" in out
-    figures = list(tmp_path.glob("demo-*.png"))
+    figures = list(tmp_path.glob("*.png"))
     assert len(figures) == 1 and figures[0].read_bytes().startswith(PNG_MAGIC)
+    # the figure and the log share one stem (the log's timestamp)
+    assert [p.stem for p in tmp_path.glob("*.mcap")] == [figures[0].stem]
+
+
+def test_demo_live_runs_at_wall_clock_speed(monkeypatch, tmp_path: Path) -> None:
+    """A lock-step demo is over in about a second: with --live there would be nothing to
+    watch, so --live implies --realtime (the config the demo builds says which clock)."""
+    import rover_driver.cli.demo as demo_cli  # noqa: PLC0415 - the module under test
+
+    seen: list[str] = []
+
+    def stop_at_the_config(path, overrides):
+        seen.extend(overrides)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(demo_cli, "load_config", stop_at_the_config)
+    with pytest.raises(SystemExit):
+        main(["demo", "--live", "--output-dir", str(tmp_path)])
+    assert "service.clock=realtime" in seen
+    seen.clear()
+    with pytest.raises(SystemExit):
+        main(["demo", "--output-dir", str(tmp_path)])
+    assert "service.clock=realtime" not in seen
 
 
 def test_the_installed_command_runs_from_any_directory(tmp_path: Path) -> None:
