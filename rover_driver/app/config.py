@@ -487,10 +487,14 @@ def link_needs(config: Config) -> LinkNeeds:
 def check_link(config: Config) -> None:
     """The link's own protocol checks (bandwidth, the ranges its protocol carries) against
     what the service will ask of it; the first problem is a ConfigError."""
+    from rover_driver.links.can_bus import bus_problem  # noqa: PLC0415 - loads python-can
+
     needs = link_needs(config)
     for kind, params in config.link.all_params():
         pose_only = kind == config.link.pose_link  # it carries no setpoint
         problems = params.problems(LinkNeeds(0.0, 0.0) if pose_only else needs)
+        if isinstance(params, CanLinkParams | OdriveLinkParams):  # a python-can bus
+            problems = [*problems, *filter(None, [bus_problem(params, f"[link.{kind}]")])]
         if problems:
             raise ConfigError(f"{config.source}: {problems[0]}")
 

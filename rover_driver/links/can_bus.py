@@ -50,6 +50,30 @@ class BusParams(Protocol):
     def config_context(self) -> str: ...
 
 
+def bus_problem(params: BusParams, section: str = "[link.can]") -> str | None:
+    """What makes ``params`` a bus python-can cannot open whatever the hardware does, found
+    without opening it (``check-config`` and ``run`` ask the same): an empty interface with
+    none in python-can's own config, or an interface name it does not know. None: none."""
+    interface: str | None = params.interface
+    if not interface:
+        try:  # python-can 4.6 raises here for "no interface" itself
+            interface = can.util.load_config(context=params.config_context or None).get("interface")
+        except can.CanInterfaceNotImplementedError:
+            interface = None
+        if not interface:
+            return (
+                f"{section} interface is empty and python-can has no interface configured "
+                "(~/.canrc, /etc/can.conf or CAN_INTERFACE): name one, e.g. "
+                "interface = 'socketcan'"
+            )
+    if interface not in can.interfaces.VALID_INTERFACES:
+        return (
+            f"{section} interface {interface!r} is not one python-can knows; it knows: "
+            + ", ".join(sorted(can.interfaces.VALID_INTERFACES))
+        )
+    return None
+
+
 class CanBus:
     """A python-can bus that sends and receives :class:`CanFrame` s."""
 
@@ -63,19 +87,9 @@ class CanBus:
             kwargs["bitrate"] = params.bitrate
         if params.config_context:
             kwargs["config_context"] = params.config_context
-        if not params.interface:
-            try:  # python-can 4.6 raises here for "no interface" itself
-                interface = can.util.load_config(context=params.config_context or None).get(
-                    "interface"
-                )
-            except can.CanInterfaceNotImplementedError:
-                interface = None
-            if not interface:
-                raise ConfigError(
-                    "[link.can] interface is empty and python-can has no interface configured "
-                    "(~/.canrc, /etc/can.conf or CAN_INTERFACE): name one, e.g. "
-                    "interface = 'socketcan'"
-                )
+        problem = bus_problem(params)
+        if problem is not None:
+            raise ConfigError(problem)
         try:
             self._bus = can.Bus(**kwargs)
         except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:

@@ -46,7 +46,10 @@ def test_a_log_line_during_progress_gets_its_own_line(monkeypatch) -> None:
 def test_help_shows_each_options_default(capsys) -> None:
     with pytest.raises(SystemExit):
         main(["simulate", "--help"])
-    assert "(default: none)" in capsys.readouterr().out  # --limits
+    text = " ".join(capsys.readouterr().out.split())
+    # --limits says its default in its own words, once (not again as "(default: none)")
+    assert "none: the paper's ideal unicycle (default)" in text
+    assert "(default: none)" not in text
 
 
 def test_sim_bridge_has_a_version(capsys) -> None:

@@ -37,16 +37,36 @@ def no_link(monkeypatch):
             "clock = 'lockstep' needs [simulator] in_process = true",
         ),
         ("[link]\nkind = 'mavlink'\n[simulator]\nin_process = true\n", "in_process = true needs"),
+        # the bus python-can cannot open whatever the hardware (issue 27: check-config
+        # passed these and run refused them once it opened the link)
+        ("", "[link.can] interface is empty and python-can has no interface configured"),
+        (
+            "[link.can]\ninterface = 'sockectan'\n",
+            "[link.can] interface 'sockectan' is not one python-can knows; it knows: ",
+        ),
+        (
+            "[link]\nkind = 'odrive'\n[link.odrive]\ninterface = 'nope'\n",
+            "[link.odrive] interface 'nope' is not one python-can knows",
+        ),
     ],
 )
 def test_a_bad_config_exits_1_naming_the_key_and_sends_nothing(
-    tmp_path: Path, capsys, no_link, text: str, message: str
+    tmp_path: Path, capsys, monkeypatch, no_link, text: str, message: str
 ) -> None:
+    """One validation path: ``check-config`` refuses what ``run`` refuses, with the same
+    line, and ``run`` refuses it before it builds a link."""
+    if Path("/etc/can.conf").exists():
+        pytest.skip("/etc/can.conf configures python-can on this machine")
+    monkeypatch.setenv("HOME", str(tmp_path))  # no ~/.canrc
+    for name in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
+        monkeypatch.delenv(name, raising=False)
     path = tmp_path / "bad.toml"
     path.write_text(text)
     assert main(["run", "--config", str(path)]) == 1
     err = capsys.readouterr().err
     assert err.startswith(f"error: {path}: ") and message in err
+    assert main(["check-config", str(path)]) == 1
+    assert capsys.readouterr().err == err
 
 
 def test_a_missing_config_file_exits_1(tmp_path: Path, capsys, no_link) -> None:
@@ -116,13 +136,14 @@ def test_version() -> None:
 
 
 def test_a_config_with_no_vehicle_says_so_at_once(monkeypatch, tmp_path: Path, capsys) -> None:
-    # configs/paper-aperiodic.toml names no bus, and python-can has none configured here
+    # configs/paper-aperiodic.toml without its in-process rover names no bus, and python-can
+    # has none configured here
     monkeypatch.setenv("HOME", str(tmp_path))
     for name in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_BITRATE", "CAN_CONFIG"):
         monkeypatch.delenv(name, raising=False)
     started = time.monotonic()
     argv = ["run", str(ROOT / "configs" / "paper-aperiodic.toml"), "--quiet"]
-    argv += ["--set", "recording.enabled=false"]
+    argv += ["--set", "recording.enabled=false", "--set", "simulator.in_process=false"]
     assert main(argv) == 1
     assert time.monotonic() - started < 5.0  # not the 30 s wait for a pose
     assert "python-can has no interface configured" in capsys.readouterr().err
@@ -158,7 +179,8 @@ def test_check_config_rejects_waypoints_outside_the_workspace(tmp_path: Path, ca
     _write(tmp_path / "route.csv", "t_s,x_m,y_m\n0,0,0\n10,1e300,0\n")
     config = _write(
         tmp_path / "far.toml",
-        "[trajectory]\nname='waypoints'\n[trajectory.waypoints]\nfile='route.csv'\n",
+        "[trajectory]\nname='waypoints'\n[trajectory.waypoints]\nfile='route.csv'\n"
+        "[simulator]\nin_process=true\n",
     )
     assert main(["check-config", str(config)]) == 1
     err = capsys.readouterr().err
@@ -172,7 +194,7 @@ def test_check_config_rejects_a_reference_just_outside_a_smaller_workspace(
     # the default circle: radius 2 m about (0, 2), 0.5 m/s; 4 m from the origin at 4π s
     config = _write(
         tmp_path / "c.toml",
-        "[trajectory]\nname='circle'\nduration_s=20\nworkspace_m=3.9\n",
+        "[trajectory]\nname='circle'\nduration_s=20\nworkspace_m=3.9\n[simulator]\nin_process=true\n",
     )
     assert main(["check-config", str(config)]) == 1
     assert "outside [trajectory] workspace_m = 3.9" in capsys.readouterr().err

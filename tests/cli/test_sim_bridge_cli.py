@@ -52,9 +52,12 @@ def test_can_node_runs_in_real_time_for_a_bounded_duration(capsys) -> None:
     assert "no driver in another process can see this rover" in captured.err
 
 
-def test_can_node_reports_a_bus_it_cannot_open(capsys) -> None:
-    assert main(["can", "--interface", "no-such-interface", "--duration", "0.1"]) == 3
-    assert "cannot open CAN bus" in capsys.readouterr().err
+def test_can_node_refuses_an_interface_python_can_does_not_know(capsys) -> None:
+    # a permanent error: exit 1 (not 3, which a systemd unit restarts), with the names it knows
+    assert main(["can", "--interface", "no-such-interface", "--duration", "0.1"]) == 1
+    err = capsys.readouterr().err
+    assert "interface 'no-such-interface' is not one python-can knows" in err
+    assert "socketcan" in err and "virtual" in err
 
 
 @pytest.mark.parametrize(

@@ -205,7 +205,13 @@ def test_configured_ids_are_used_by_both_ends(bus_params) -> None:
 
 
 def test_an_unopenable_bus_is_a_link_error() -> None:
+    # a SocketCAN channel that does not exist (here: no SocketCAN at all): the bus fails
     with pytest.raises(LinkError, match="cannot open CAN bus"):
+        CanLink(CanLinkParams(interface="socketcan", channel="no-such-can9")).open()
+
+
+def test_an_interface_python_can_does_not_know_is_a_config_error() -> None:
+    with pytest.raises(ConfigError, match="interface 'no-such-interface' is not one python-can"):
         CanLink(CanLinkParams(interface="no-such-interface", channel="x")).open()
 
 
