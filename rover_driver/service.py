@@ -95,6 +95,8 @@ _EMERGENCY_ZERO_SENDS = 5
 _EMERGENCY_ZERO_SPACING_S = 0.02
 #: at the end of a run, wait at most this long for a reconnect that is still running
 _RECONNECT_JOIN_S = 2.0
+#: an identical 'link not ready' is said again at most this often while it waits (s)
+_OPEN_REPEAT_S = 10.0
 #: states in which a late period is not an overrun: nothing is being controlled yet
 _NOT_YET_RUNNING = (DriverState.WAITING_FOR_LINK, DriverState.WAITING_FOR_POSE)
 
@@ -401,6 +403,7 @@ class Service:
         """Ask the loop to brake and return (safe to call from a signal handler)."""
         self._stop_requested = True
         self.clock.interrupt()
+        self.link.interrupt_open()  # a link still waiting for the vehicle gives up
 
     @property
     def state(self) -> DriverState:
@@ -415,7 +418,13 @@ class Service:
         wall_start = time.monotonic()
         try:
             if not self._open_link():
-                self._result.reason = ExitReason.LINK_FAILED
+                if self._stop_requested:  # asked to stop while it waited: a clean end
+                    text = "stopped while waiting for the vehicle (stop requested)"
+                    log.info("%s", text)
+                    self.recorder.event(self.clock.now(), text)
+                    self._result.reason = ExitReason.FINISHED
+                else:
+                    self._result.reason = ExitReason.LINK_FAILED
                 return self._result
             self._enter(DriverState.WAITING_FOR_POSE, "link open")
             self._loop()
@@ -439,17 +448,28 @@ class Service:
     # --- the loop -----------------------------------------------------------------------
 
     def _open_link(self) -> bool:
+        """Open the link, retrying each second up to ``link_timeout_s``: said at once (what
+        it waits for and where), then each failure once, and the same one again only every
+        ``_OPEN_REPEAT_S`` with how many it held back."""
         deadline = self.clock.now() + self.params.link_timeout_s
+        log.info(
+            "opening the link to the vehicle: %s (up to %g s)",
+            self.link.describe(),
+            self.params.link_timeout_s,
+        )
+        waits = ThrottledLog(log, _OPEN_REPEAT_S, self.clock.now)
         while not self._stop_requested:
             try:
                 self.link.open()
                 return True
             except LinkError as exc:
+                if self._stop_requested:  # the stop interrupted the wait: not a failure
+                    return False
                 if self.clock.now() >= deadline:
                     log.error("giving up on the link: %s", exc)
                     self.recorder.event(self.clock.now(), f"link failed: {exc}")
                     return False
-                log.warning("link not ready (%s); retrying in 1 s", exc)
+                waits.warning(f"link not ready ({exc}); retrying each second")
                 self.clock.sleep_until(self.clock.now() + 1.0)
         return False
 

@@ -308,6 +308,76 @@ def test_a_link_that_never_opens_gives_up_after_link_timeout() -> None:
     assert result.reason is ExitReason.LINK_FAILED and link.sent == []
 
 
+def test_waiting_for_the_vehicle_says_where_at_once_and_repeats_itself_rarely(caplog) -> None:
+    """Issue 27: 30 identical warnings, one a second, then exit 3. Now: what it waits for
+    and where before the first try, each failure once, the same one again every 10 s with
+    how many it held back. A lock-step clock: tries at t = 0, 1, …, 29 s; said at 0, at 10
+    (1–9 held back) and at 20 (11–19); at 30 s the deadline: it gives up."""
+    service, link, _ = _service(
+        on_the_line, params=ServiceParams(rate_hz=RATE_HZ, link_timeout_s=30.0)
+    )
+    link.open_failures = 100
+    with caplog.at_level("INFO", logger="rover_driver.service"):
+        result = service.run()
+    assert result.reason is ExitReason.LINK_FAILED
+    lines = [r.getMessage() for r in caplog.records if r.name == "rover_driver.service"]
+    assert lines[0] == "opening the link to the vehicle: scripted (up to 30 s)"
+    waits = [line for line in lines if line.startswith("link not ready")]
+    assert waits == [
+        "link not ready (vehicle not there yet); retrying each second",
+        "link not ready (vehicle not there yet); retrying each second (9 more like this in 10.0 s)",
+        "link not ready (vehicle not there yet); retrying each second (9 more like this in 10.0 s)",
+    ]
+    assert lines[-1] == "giving up on the link: vehicle not there yet"
+
+
+class WaitingLink(ScriptedLink):
+    """A link whose open waits for a vehicle that never comes, until interrupted."""
+
+    def __init__(self, clock: LockStepClock) -> None:
+        super().__init__(clock, on_the_line)
+        self.waiting = threading.Event()
+        self._interrupted = threading.Event()
+
+    def _open(self) -> None:
+        self.waiting.set()
+        if not self._interrupted.wait(10.0):
+            raise LinkError("no vehicle within 10 s")
+        raise LinkError("stopped while waiting for the vehicle's heartbeat")
+
+    def interrupt_open(self) -> None:
+        self._interrupted.set()
+
+
+def test_a_stop_while_waiting_for_the_vehicle_ends_the_run_at_once_and_cleanly() -> None:
+    """Issue 27: Ctrl-C while waiting took 8.8 s more and reported LINK_FAILED (exit 3).
+    Now the wait gives up at once, the run ends FINISHED (exit 0), and the log says how."""
+    clock = MonotonicClock()
+    link = WaitingLink(LockStepClock())
+    recorder = Recorder()
+    service = Service(
+        link,
+        Line(speed_mps=1.0),
+        3.0,
+        controller=ControllerParams.paper(mode="full"),
+        vehicle=FAST_VEHICLE,
+        params=ServiceParams(rate_hz=RATE_HZ, link_timeout_s=30.0),
+        clock=clock,
+        recorder=recorder,
+    )
+    results: list = []
+    runner = threading.Thread(target=lambda: results.append(service.run()), daemon=True)
+    runner.start()
+    assert link.waiting.wait(5.0)
+    asked = time.monotonic()
+    service.request_stop()
+    runner.join(5.0)
+    assert not runner.is_alive() and time.monotonic() - asked < 1.0
+    assert results[0].reason is ExitReason.FINISHED
+    assert "stopped while waiting for the vehicle (stop requested)" in recorder.events
+    assert link.sent == []
+
+
 def test_a_stop_request_brakes_and_returns() -> None:
     service, link, _ = _service(on_the_line, duration_s=60.0)
 

@@ -55,6 +55,15 @@ def load_messages(path: Path, max_record_bytes: int = DEFAULT_MAX_RECORD_BYTES) 
     return items
 
 
+def log_channels(items: list[Item]) -> dict[str, tuple[tuple[str, str, bytes], str]]:
+    """Each topic of the messages and its (schema, message encoding), as the log has them:
+    what the live view declares before it serves (``LiveView(channels=...)``)."""
+    channels: dict[str, tuple[tuple[str, str, bytes], str]] = {}
+    for _, (topic, schema, encoding, _) in items:
+        channels.setdefault(topic, (schema, encoding))
+    return channels
+
+
 def play_live(
     items: list[Item],
     live: Any,

@@ -220,12 +220,16 @@ def run_to_bus(args: argparse.Namespace, contents: LogContents) -> int:
 
 
 def run_live(args: argparse.Namespace) -> int:
-    from rover_driver.app.live_replay import load_messages, play_live  # noqa: PLC0415
+    from rover_driver.app.live_replay import (  # noqa: PLC0415
+        load_messages,
+        log_channels,
+        play_live,
+    )
 
     if not (math.isfinite(args.speed) and args.speed > 0.0):
         raise UsageError(f"--speed must be > 0, got {args.speed}")
     items = load_messages(args.log, max_record_bytes(args))  # a bad log: refused before serving
-    live = live_view_from_args(args)
+    live = live_view_from_args(args, log_channels(items))  # every channel before it serves
     try:
         bar = ProgressBar()
         progress = None if not bar.enabled else (lambda f: bar.fraction(f, "playing"))

@@ -85,14 +85,17 @@ def add_live_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def live_view_from_args(args: argparse.Namespace) -> Any:
-    """The LiveView ``--live`` asks for, or None (loads foxglove-sdk only then)."""
+def live_view_from_args(args: argparse.Namespace, channels: Any = None) -> Any:
+    """The LiveView ``--live`` asks for, or None (loads foxglove-sdk only then). It declares
+    ``channels`` (topic → (schema, encoding)) before it serves; by default every topic a
+    run records (``recording.recorder.run_topic_schemas``)."""
     if args.live is None:
         return None
     from rover_driver.recording.live import LiveView, parse_address  # noqa: PLC0415
+    from rover_driver.recording.recorder import run_topic_schemas  # noqa: PLC0415
 
     host, port = parse_address(args.live, allow_remote=args.live_allow_remote)
-    view = LiveView(host, port)
+    view = LiveView(host, port, run_topic_schemas() if channels is None else channels)
     print(f"live view: ws://{host}:{view.port}", file=sys.stderr, flush=True)
     return view
 

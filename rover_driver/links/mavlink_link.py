@@ -76,6 +76,8 @@ from rover_driver.throttle import ThrottledLog
 from rover_driver.types import DriverState, Pose2D, Twist
 
 log = logging.getLogger(__name__)
+#: the wait for the first heartbeat checks for a stop request this often (s)
+_OPEN_POLL_S = 0.1
 
 #: SET_POSITION_TARGET_LOCAL_NED: ignore position, vz, acceleration and yaw; use vx, vy, yaw_rate
 TYPE_MASK_SPEED_AND_TURN_RATE = 1511
@@ -154,6 +156,7 @@ class MavlinkLink(LinkBase):
         self._prepared_once = False
         self._speed_mps: float | None = None  # |LOCAL_POSITION_NED velocity|
         self._throttled = ThrottledLog(log)
+        self._open_interrupted = False
 
     # --- LinkBase ---------------------------------------------------------------------
 
@@ -380,11 +383,23 @@ class MavlinkLink(LinkBase):
         said = "; ".join(dict.fromkeys(reasons))  # each reason once, in order
         return f"the vehicle refused {what}: {name}" + (f" ({said})" if said else "")
 
+    def interrupt_open(self) -> None:
+        """Stop waiting for the vehicle's first heartbeat (a stop request while it waits).
+        No lock: a signal handler may run it on the thread that holds ``_events``."""
+        self._open_interrupted = True
+
     def _wait_for_vehicle(self) -> None:
+        self._open_interrupted = False
+        deadline = time.monotonic() + self.params.connect_timeout_s
         with self._events:
-            if not self._events.wait_for(
-                lambda: self._heartbeat is not None, self.params.connect_timeout_s
-            ):
+            while self._heartbeat is None and not self._open_interrupted:
+                left = deadline - time.monotonic()
+                if left <= 0.0:
+                    break
+                self._events.wait(min(left, _OPEN_POLL_S))  # bounded: sees an interrupt
+            if self._open_interrupted and self._heartbeat is None:
+                raise LinkError("stopped while waiting for the vehicle's heartbeat")
+            if self._heartbeat is None:
                 p = self.params
                 raise LinkError(
                     f"no HEARTBEAT from system {p.target_system} component "

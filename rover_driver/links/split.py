@@ -84,6 +84,10 @@ class SplitLink:
             self.pose.close()
             raise
 
+    def interrupt_open(self) -> None:
+        self.pose.interrupt_open()
+        self.actuator.interrupt_open()
+
     def close(self) -> None:
         """Close the actuator (after the service's last zero setpoint), then the pose link."""
         try:

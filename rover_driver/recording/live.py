@@ -25,6 +25,7 @@ import ipaddress
 import logging
 import threading
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import foxglove
@@ -77,8 +78,25 @@ class _Listener(ServerListener):
 
 
 class LiveView:
-    def __init__(self, host: str = "127.0.0.1", port: int = 8765) -> None:
+    """The server, and a channel per topic. ``channels`` (topic → (schema, message
+    encoding)) are declared before it serves: a client then learns them as it connects,
+    before it can subscribe. A channel first seen while a client is connected is advertised
+    to it while the server's own record of that client's channels may still lack it:
+    foxglove-sdk 0.30 then answers a subscription that arrives within that moment with
+    "Unknown channel ID" and the client never gets the topic (the live test lost
+    /rover/control so 3 times in 25 under load)."""
+
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 8765,
+        channels: Mapping[str, tuple[tuple[str, str, bytes], str]] | None = None,
+    ) -> None:
         self._context = foxglove.Context()
+        self._lock = threading.Lock()
+        self._channels: dict[str, foxglove.Channel] = {}
+        for topic, (schema, message_encoding) in (channels or {}).items():
+            self._channel(topic, schema, message_encoding)
         try:
             self._server = foxglove.start_server(
                 name="rover-driver",
@@ -91,8 +109,6 @@ class LiveView:
         except Exception as exc:  # the SDK raises its own error types
             raise RecordingError(f"live view: cannot serve on {host}:{port}: {exc}") from exc
         self.host = host
-        self._lock = threading.Lock()
-        self._channels: dict[str, foxglove.Channel] = {}
         self._last: dict[str, tuple[bytes, int]] = {}
         self.sent = 0
         self._stopping: threading.Thread | None = None
@@ -114,19 +130,24 @@ class LiveView:
     ) -> None:
         """One message, as the file gets it (schema = (name, encoding, data))."""
         with self._lock:
-            channel = self._channels.get(topic)
-            if channel is None:
-                name, encoding, data = schema
-                channel = self._channels[topic] = foxglove.Channel(
-                    topic,
-                    schema=foxglove.Schema(name=name, encoding=encoding, data=data),
-                    message_encoding=message_encoding,
-                    context=self._context,
-                )
+            channel = self._channels.get(topic) or self._channel(topic, schema, message_encoding)
             if topic in LATCHED:
                 self._last[topic] = (payload, log_ns)
         channel.log(payload, log_time=log_ns)
         self.sent += 1
+
+    def _channel(
+        self, topic: str, schema: tuple[str, str, bytes], message_encoding: str
+    ) -> foxglove.Channel:
+        """A new channel for ``topic`` (the caller holds the lock, or owns the view)."""
+        name, encoding, data = schema
+        channel = self._channels[topic] = foxglove.Channel(
+            topic,
+            schema=foxglove.Schema(name=name, encoding=encoding, data=data),
+            message_encoding=message_encoding,
+            context=self._context,
+        )
+        return channel
 
     def resend(self, topic: str) -> None:
         """Send a latched topic's last message again (a client just subscribed to it)."""

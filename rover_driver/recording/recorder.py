@@ -57,6 +57,41 @@ log = logging.getLogger(__name__)
 _LOG_LEVELS = {"info": Log.Level.INFO, "warning": Log.Level.WARNING, "error": Log.Level.ERROR}
 
 
+#: the topics every run records, and the protobuf message type of each (None: JSON, its
+#: schema generated from the record type)
+RUN_TOPICS: dict[str, type | None] = {
+    topics.LOG: Log,
+    topics.CONTROL: None,
+    topics.HEALTH: None,
+    topics.POSE: PoseInFrame,
+    topics.TF: FrameTransform,
+    topics.REFERENCE: PoseInFrame,
+    topics.PATH: SceneUpdate,
+}
+
+
+def protobuf_schema(message_type: type) -> tuple[Schema, str]:
+    """(schema name, encoding, data) and the message encoding of a protobuf topic: the
+    message's file descriptor set, as ``mcap-protobuf-support`` registers it."""
+    descriptor = build_file_descriptor_set(message_type).SerializeToString()
+    return (message_type.DESCRIPTOR.full_name, "protobuf", descriptor), "protobuf"  # type: ignore[attr-defined]
+
+
+def json_schema(data: bytes) -> tuple[Schema, str]:
+    """The same for a JSON topic, from its JSON Schema."""
+    return (json.loads(data)["title"], "jsonschema", data), "json"
+
+
+def run_topic_schemas() -> dict[str, tuple[Schema, str]]:
+    """The schema of every topic in ``RUN_TOPICS``, as the recorder writes it: what a live
+    view declares before it serves (:class:`~rover_driver.recording.live.LiveView`)."""
+    fixed = {topics.CONTROL: topics.control_schema(), topics.HEALTH: topics.health_schema()}
+    return {
+        topic: protobuf_schema(kind) if kind is not None else json_schema(fixed[topic])
+        for topic, kind in RUN_TOPICS.items()
+    }
+
+
 def log_file_name(start: datetime) -> str:
     """``rover-YYYYmmddTHHMMSS.ffffffZ.mcap`` for a UTC start time."""
     return f"rover-{start.strftime('%Y%m%dT%H%M%S.%fZ')}.mcap"
@@ -247,12 +282,9 @@ class McapRecorder:
         known = self._topic_schemas.get(topic)
         if known is None:
             if message is not None:
-                descriptor = build_file_descriptor_set(type(message)).SerializeToString()
-                name = type(message).DESCRIPTOR.full_name
-                known = ((name, "protobuf", descriptor), "protobuf")
+                known = protobuf_schema(type(message))
             else:
-                data = self._json_schema(topic, record)
-                known = ((json.loads(data)["title"], "jsonschema", data), "json")
+                known = json_schema(self._json_schema(topic, record))
             self._topic_schemas[topic] = known
         return known
 

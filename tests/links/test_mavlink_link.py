@@ -4,6 +4,7 @@ the test."""
 
 import math
 import socket
+import threading
 import time
 from pathlib import Path
 
@@ -207,6 +208,18 @@ def test_no_vehicle_is_a_clear_error_after_the_timeout() -> None:
     port = free_udp_port()
     with pytest.raises(LinkError, match="no HEARTBEAT from system 1 component 1"):
         MavlinkLink(_params(port, connect_timeout_s=0.3)).open()
+
+
+def test_waiting_for_the_first_heartbeat_gives_up_at_once_when_interrupted() -> None:
+    """A stop request while the link waits for the vehicle (issue 27: 8.8 s more)."""
+    link = MavlinkLink(_params(free_udp_port(), connect_timeout_s=10.0))
+    timer = threading.Timer(0.3, link.interrupt_open)
+    started = time.monotonic()
+    timer.start()
+    with pytest.raises(LinkError, match="stopped while waiting for the vehicle's heartbeat"):
+        link.open()
+    assert 0.3 <= time.monotonic() - started < 1.0
+    assert not link.health().is_open
 
 
 def test_the_link_sends_twists_only(tmp_path: Path) -> None:

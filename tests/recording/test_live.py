@@ -23,6 +23,7 @@ from rover_driver.recording import topics
 from rover_driver.recording.layout import layout_json
 from rover_driver.recording.live import CLOSE_TIMEOUT_S, LiveView, parse_address
 from rover_driver.recording.reader import read_log
+from rover_driver.recording.recorder import RUN_TOPICS, run_topic_schemas
 from rover_driver.service import ExitReason
 from websockets.client import ClientProtocol
 from websockets.frames import Frame, Opcode
@@ -75,7 +76,7 @@ def test_a_live_client_gets_the_same_messages_as_the_file(tmp_path: Path) -> Non
             f'recording.directory="{tmp_path}"',
         ],
     )
-    live = LiveView("127.0.0.1", 0)
+    live = LiveView("127.0.0.1", 0, run_topic_schemas())  # as run --live makes it
     received: dict = {}
     ready, stop = threading.Event(), threading.Event()
     client = threading.Thread(target=_watch, args=(live.port, received, ready, stop), daemon=True)
@@ -100,6 +101,38 @@ def test_a_live_client_gets_the_same_messages_as_the_file(tmp_path: Path) -> Non
     assert {"state", "x", "x_ref", "v", "omega"} <= set(control)
     health = read_log(stack.log_path).last_health  # what the live view was handed
     assert health["live_messages"] > len(poses) and health["recorder_dropped"] == 0
+    # the channels it declared before serving are the file's, schema for schema
+    declared = run_topic_schemas()
+    with stack.log_path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    for channel in summary.channels.values():
+        if channel.topic in declared:
+            schema = summary.schemas[channel.schema_id]
+            (name, encoding, data), message_encoding = declared[channel.topic]
+            assert (schema.name, schema.encoding, schema.data) == (name, encoding, data)
+            assert channel.message_encoding == message_encoding
+
+
+def test_a_client_that_connects_before_the_run_learns_every_run_topic_at_once() -> None:
+    """The cause of the flaky live test: a channel created while a client is connected is
+    advertised to it before foxglove-sdk's record of that client's channels has it, and a
+    subscription in that moment is refused ("Unknown channel ID"; 3 runs in 25 under load
+    lost /rover/control). Declared before serving, every run topic is in the advertisement
+    a client gets as it connects, before its first subscription can be read."""
+    live = LiveView("127.0.0.1", 0, run_topic_schemas())
+    try:
+        url = f"ws://127.0.0.1:{live.port}"
+        with connect(url, subprotocols=[SUBPROTOCOL], open_timeout=5, close_timeout=0.5) as ws:
+            advertised: set[str] = set()
+            deadline = time.monotonic() + 5.0
+            while not set(RUN_TOPICS) <= advertised and time.monotonic() < deadline:
+                message = json.loads(ws.recv(timeout=5))
+                if message["op"] == "advertise":
+                    advertised |= {c["topic"] for c in message["channels"]}
+            assert set(RUN_TOPICS) <= advertised
+    finally:
+        live.close()
 
 
 def _stuck_client(port: int) -> socket.socket:

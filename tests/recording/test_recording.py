@@ -301,10 +301,21 @@ def test_replay_refuses_keys_it_does_not_use(recorded, capsys) -> None:
 
 def test_to_bus_onto_a_bus_that_cannot_open_is_a_link_error(recorded, capsys) -> None:
     path, _, _ = recorded
-    argv = ["replay", str(path), "--to-bus", "--interface", "no-such-interface"]
+    argv = ["replay", str(path), "--to-bus", "--interface", "socketcan", "--channel", "nocan9"]
     assert main(argv) == 3
     err = capsys.readouterr().err
     assert err.startswith("error: cannot open CAN bus") and "Traceback" not in err
+
+
+def test_to_bus_onto_an_interface_python_can_does_not_know_is_a_config_error(
+    recorded, capsys
+) -> None:
+    path, _, _ = recorded
+    argv = ["replay", str(path), "--to-bus", "--interface", "no-such-interface"]
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "interface 'no-such-interface' is not one python-can knows" in err
+    assert "Traceback" not in err
 
 
 @pytest.mark.parametrize("suffix", [".asc", ".blf", ".log"])
