@@ -26,6 +26,14 @@ class ConfigError(RoverError):
     """
 
 
+class OverrideError(ConfigError):
+    """An override of the config (a command-line flag such as ``--rate 5``, or ``--set
+    KEY=VALUE``) is malformed or makes the config invalid: a usage error, exit 2, like any
+    other flag's value out of range (the file alone is valid)."""
+
+    exit_code = 2
+
+
 class TrajectoryError(ConfigError):
     """A trajectory cannot be built: unknown name, bad parameters or a bad waypoint file."""
 

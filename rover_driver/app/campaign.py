@@ -50,7 +50,7 @@ from rover_driver.app.config import Config, config_as_dict, load_config
 from rover_driver.app.gain_grid import Row, Scenario
 from rover_driver.control.batch import BatchGains
 from rover_driver.control.drivetrain import DrivetrainParams
-from rover_driver.errors import ConfigError, RoverError, UsageError
+from rover_driver.errors import ConfigError, OverrideError, RoverError, UsageError
 from rover_driver.params import load_toml, param, parse_section
 
 #: the scenario used when a campaign names none
@@ -137,7 +137,10 @@ def load_campaign(path: Path | str) -> Campaign:
     params = parse_section(CampaignParams, scalars, source, "campaign")
     overrides = [f"trajectory.duration_s={params.duration_s!r}"] if params.duration_s else []
     config_file = (path.parent / params.config) if params.config else None
-    config = load_config(config_file, overrides)
+    try:
+        config = load_config(config_file, overrides)
+    except OverrideError as exc:  # the campaign file's duration_s: a config error, exit 1
+        raise ConfigError(f"{source}: {exc}") from None
     grid = _grid(table.get("grid"), source)
     raw = table.get("scenario", [])
     if not isinstance(raw, list) or not all(isinstance(item, dict) for item in raw):

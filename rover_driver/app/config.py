@@ -46,7 +46,7 @@ from rover_driver.app.trajectory_catalog import (
 from rover_driver.control.double_loop import ControllerParams, HeadingMode
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import PaperAperiodic, Trajectory
-from rover_driver.errors import ConfigError, TrajectoryError
+from rover_driver.errors import ConfigError, OverrideError, TrajectoryError
 from rover_driver.links.base import (
     LINK_KINDS,
     POSE_LINK_KINDS,
@@ -278,8 +278,8 @@ def _blame_override(
     base_dir: Path,
     labels: Mapping[str, str],
 ) -> None:
-    """Re-raise the error as the first override's whose addition makes the config invalid
-    (returns when the file is invalid without any)."""
+    """Re-raise the error as the first override's whose addition makes the config invalid,
+    an :class:`OverrideError` (returns when the file is invalid without any)."""
     try:
         parse_config(table, source, base_dir)
     except ConfigError:
@@ -289,7 +289,7 @@ def _blame_override(
         try:
             parse_config(apply_overrides(table, overrides[:count], label), label, base_dir)
         except ConfigError as exc:
-            raise ConfigError(str(exc)) from None
+            raise OverrideError(str(exc)) from None
 
 
 def parse_config(table: Mapping[str, Any], source: str, base_dir: Path) -> Config:

@@ -22,10 +22,10 @@ BAD = [
     (
         rover_driver,
         ["simulate", "--set", "controller.k1=-1"],
-        1,
+        2,  # a command-line value out of range (OverrideError): usage
         "--set controller.k1=-1: [controller] k1 = -1: must be > 0",
     ),
-    (rover_driver, ["simulate", "--rate", "5"], 1, "--rate 5.0: [service] rate_hz = 5.0"),
+    (rover_driver, ["simulate", "--rate", "5"], 2, "--rate 5.0: [service] rate_hz = 5.0"),
     (rover_driver, ["sweep", *GRID, "--disturbance", "v_bias_mps=abc"], 2, "'abc' is not a number"),
     (rover_driver, ["sweep", *GRID, "--seeds", "0"], 2, "--seeds 0: must be 1..1000"),
     (
@@ -37,7 +37,7 @@ BAD = [
             "--set",
             'link.mavlink.connect="udpin:127.0.0.1:70000"',
         ],
-        1,
+        1,  # the link's protocol check (after the config parsed): a config error
         "port '70000' must be a number in 1..65535",
     ),
     (rover_driver, ["link-check", "--duration", "-1"], 2, "--duration must be within 0..3600 s"),

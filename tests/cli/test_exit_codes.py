@@ -1,0 +1,99 @@
+"""The exit-code table of docs/getting-started.md is true: a test per row, each a real
+command, and the table lists exactly the codes walked here (issue 27: `simulate --rate 5`,
+`--duration -3` and `--set foo` exited 1 where the table says 2)."""
+
+import re
+from pathlib import Path
+
+import pytest
+import rover_driver.cli.simulate as simulate_cli
+from rover_driver.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+SIM_CAN = str(ROOT / "configs" / "sim-can.toml")
+QUIET = ["--quiet", "--set", "recording.enabled=false"]
+
+
+def _table_codes() -> list[int]:
+    text = (ROOT / "docs" / "getting-started.md").read_text(encoding="utf-8")
+    table = text[text.index("**Exit codes**") :]
+    return [int(code) for code in re.findall(r"^\| (\d+) \|", table, flags=re.MULTILINE)]
+
+
+def _bad_gain(tmp_path: Path) -> list[str]:
+    path = tmp_path / "bad.toml"
+    path.write_text("[controller]\nk1 = -1\n")
+    return ["simulate", "--config", str(path), "--duration", "1"]
+
+
+def _interrupted(monkeypatch) -> list[str]:
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(simulate_cli, "simulate", interrupt)
+    return ["simulate", "--duration", "1"]
+
+
+CASES = [
+    (0, "the trajectory finished", lambda tmp, mp: ["simulate", "--duration", "1"]),
+    (
+        0,
+        "a lock-step run that finished",
+        lambda tmp, mp: [
+            "run",
+            SIM_CAN,
+            *QUIET,
+            "--set",
+            "service.clock=lockstep",
+            "--set",
+            "trajectory.duration_s=1",
+        ],
+    ),
+    (1, "a bad config file", lambda tmp, mp: _bad_gain(tmp)),
+    (2, "a flag's value out of range", lambda tmp, mp: ["simulate", "--rate", "5"]),
+    (2, "a negative duration", lambda tmp, mp: ["simulate", "--duration", "-3"]),
+    (2, "a malformed --set", lambda tmp, mp: ["simulate", "--set", "foo"]),
+    (2, "a --set out of range", lambda tmp, mp: ["simulate", "--set", "service.rate_hz=5"]),
+    (
+        3,
+        "a bus that can never reach a vehicle",
+        lambda tmp, mp: [
+            "run",
+            SIM_CAN,
+            *QUIET,
+            "--set",
+            "simulator.in_process=false",
+            "--set",
+            "service.clock=realtime",
+        ],
+    ),
+    (
+        4,
+        "a start farther than max_start_distance_m",
+        lambda tmp, mp: [
+            "run",
+            SIM_CAN,
+            *QUIET,
+            "--set",
+            "service.clock=lockstep",
+            "--set",
+            "simulator.initial_x_m=10.0",
+        ],
+    ),
+    (130, "Ctrl-C outside a run", lambda tmp, mp: _interrupted(mp)),
+]
+
+
+@pytest.mark.parametrize(("code", "why", "argv"), CASES, ids=[c[1] for c in CASES])
+def test_each_row_of_the_exit_code_table(tmp_path, monkeypatch, capsys, code, why, argv) -> None:
+    assert main(argv(tmp_path, monkeypatch)) == code, capsys.readouterr().err
+
+
+def test_the_table_lists_exactly_the_codes_walked() -> None:
+    assert sorted(set(_table_codes())) == sorted({code for code, _, _ in CASES})
+
+
+def test_an_unknown_flag_is_argparse_s_usage_error_2(capsys) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["simulate", "--bogus"])
+    assert info.value.code == 2 and "unrecognized arguments: --bogus" in capsys.readouterr().err
