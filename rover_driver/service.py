@@ -409,6 +409,11 @@ class Service:
     def state(self) -> DriverState:
         return self._state
 
+    @property
+    def ever_tracked(self) -> bool:
+        """The run reached TRACKING at least once (its log holds a tracking run)."""
+        return any(state is DriverState.TRACKING for _, state, _ in self._result.transitions)
+
     def run(self) -> RunResult:
         """Run to the end. Every way out sends the vehicle a stop: the loop's own end
         brakes and sends zero; an exception from anywhere in it sends zero setpoints (best

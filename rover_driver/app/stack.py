@@ -74,6 +74,23 @@ class Stack:
     log_path: Path | None = None
 
 
+#: where the log of a run that never reached TRACKING goes, under the log directory
+FAILED_DIR = "failed"
+
+
+def _set_aside(log_path: Path) -> Path:
+    """Move the log of a run that never tracked (no vehicle, a refused start) into
+    ``FAILED_DIR`` beside the others: kept for the post-mortem, out of the way of the runs
+    (an hour of a service restarting without its vehicle wrote 28 logs among them)."""
+    target = log_path.parent / FAILED_DIR / log_path.name
+    try:
+        target.parent.mkdir(exist_ok=True)
+        return log_path.replace(target)
+    except OSError as exc:
+        log.warning("could not move %s into %s/: %s", log_path, FAILED_DIR, exc)
+        return log_path
+
+
 def _in_process_node(config: Config) -> CanSimNode | OdriveSimNode | SplitSimNode:
     """The simulated rover on the link's in-process bus: speaking the project's CAN
     protocol, or as two ODrive axes; with a pose link, its pose on that link too (the
@@ -194,10 +211,13 @@ def build_stack(
         keep_trace=keep_trace,
         recording_problem=recording_problem,
     )
+    stack = Stack(service, clock, duration_s, node, runner, log_path)
     try:
         if runner is not None:
             runner.start()
-        yield Stack(service, clock, duration_s, node, runner, log_path)
+        yield stack
+        if log_path is not None and not service.ever_tracked:
+            stack.log_path = _set_aside(log_path)
     finally:
         if live is not None:  # its clients take the close while the rest closes
             live.start_close()

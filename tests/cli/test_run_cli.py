@@ -235,3 +235,18 @@ def test_a_0x_prefixed_hex_key_is_the_hex_key(tmp_path: Path, capsys) -> None:
         tmp_path / "m.toml", f"[link]\nkind='mavlink'\n[link.mavlink]\nsigning_key_file='{key}'\n"
     )
     assert main(["check-config", str(config)]) == 0
+
+
+def test_the_log_of_a_run_that_never_tracked_is_set_aside_in_failed(tmp_path, capsys) -> None:
+    """Issue 27: every failed start wrote an MCAP among the runs (28 in an hour). A run
+    that never reached TRACKING keeps its log, in ``failed/`` under the log directory."""
+    base = ["run", "--config", str(ROOT / "configs" / "sim-can.toml")]
+    where = f'recording.directory="{tmp_path}"'
+    never = [*base, "--set", where, "--set", "service.clock=lockstep"]
+    assert main([*never, "--set", "simulator.initial_x_m=10.0"]) == 4  # a start refused
+    failed = list((tmp_path / "failed").glob("*.mcap"))
+    assert len(failed) == 1 and list(tmp_path.glob("*.mcap")) == []
+    assert f"MCAP log written to {failed[0]}" in capsys.readouterr().out
+    ran = [*base, "--set", where, "--set", "service.clock=lockstep"]
+    assert main([*ran, "--set", "trajectory.duration_s=1"]) == 0
+    assert len(list(tmp_path.glob("*.mcap"))) == 1  # a run that tracked stays where it was
