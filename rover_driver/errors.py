@@ -45,6 +45,11 @@ class LinkError(RoverError):
     exit_code = 3
 
 
+class MissingExtraError(RoverError):
+    """A command needs an optional part of the install (an extra) that is not installed:
+    the message names the extra (:mod:`rover_driver.extras`)."""
+
+
 class RecordingError(RoverError):
     """An MCAP log cannot be written or read."""
 

@@ -51,6 +51,7 @@ from rover_driver.app.gain_grid import Row, Scenario
 from rover_driver.control.batch import BatchGains
 from rover_driver.control.drivetrain import DrivetrainParams
 from rover_driver.errors import ConfigError, OverrideError, RoverError, UsageError
+from rover_driver.extras import need
 from rover_driver.params import load_toml, param, parse_section
 
 #: the scenario used when a campaign names none
@@ -250,8 +251,8 @@ def open_client(scheduler: str | None = None, workers: int | None = None) -> Ite
     or of an embedded ``LocalCluster`` on 127.0.0.1 with ``workers`` single-threaded
     worker processes (default: one per core), no dashboard. Dask's own logging (the
     workers' too) says warnings and errors only."""
-    import dask  # noqa: PLC0415 - only campaigns need Dask
-
+    dask = need("dask", "campaign", "a campaign")  # only campaigns need Dask
+    need("distributed", "campaign", "a campaign")
     dask.config.set({"logging": {"distributed": "warning"}})  # (before distributed loads)
     from distributed import Client, LocalCluster  # noqa: PLC0415
 

@@ -26,6 +26,7 @@ from rover_driver.control.batch import BatchDisturbance, BatchGains, simulate_ba
 from rover_driver.control.drivetrain import DrivetrainParams
 from rover_driver.control.trajectories import start_off_path
 from rover_driver.errors import ConfigError, UsageError
+from rover_driver.extras import need
 from rover_driver.params import parse_section
 
 #: gain names a grid may use (short aliases too) → BatchGains' field
@@ -291,8 +292,7 @@ def plot(
     title: str,
 ) -> None:
     """The mean RMS error over a one- or two-gain grid (a line, or a heat map)."""
-    import matplotlib  # noqa: PLC0415
-
+    matplotlib = need("matplotlib", "plot", "sweep --plot")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 

@@ -15,13 +15,13 @@ from typing import Any
 import numpy as np
 
 from rover_driver.errors import RoverError
+from rover_driver.extras import need
 from rover_driver.tracking import TrackingTrace
 
 
 def tracking_figure(trace: TrackingTrace, title: str = "", *, north_east: bool = False) -> Any:
     """The four-panel matplotlib figure (the caller closes it)."""
-    import matplotlib  # noqa: PLC0415 - lazy: matplotlib costs ~0.5 s to import
-
+    matplotlib = need("matplotlib", "plot", "a figure")  # lazy: ~0.5 s to import
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 

@@ -27,6 +27,7 @@ from rover_driver.cli.output import (
     print_run_result,
 )
 from rover_driver.console import stop_requests
+from rover_driver.extras import need
 from rover_driver.service import ExitReason
 
 HELP = "the whole stack on the paper's trajectory: simulated rover on virtual CAN, summary, figure"
@@ -67,6 +68,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    need("matplotlib", "plot", "the demo's figure")  # said before the run, not after it
     overrides = [*DEMO_OVERRIDES, f"recording.directory={json.dumps(str(args.output_dir))}"]
     if args.live is not None:  # a live view of a lock-step run is over in a second
         args.realtime = True

@@ -8,6 +8,7 @@ from importlib import resources
 from pathlib import Path
 
 from rover_driver.cli.output import add_config_argument, config_path
+from rover_driver.extras import need
 
 HELP = "write the Foxglove layout that shows a run (3D path, errors, commands, state, log)"
 
@@ -37,6 +38,8 @@ def run(args: argparse.Namespace) -> int:
         text = shipped_layout()
     else:
         from rover_driver.app.config import load_config  # noqa: PLC0415
+
+        need("foxglove", "live", "layout --config")
         from rover_driver.recording.layout import layout_json  # noqa: PLC0415 - foxglove-sdk
 
         text = layout_json(load_config(path).vehicle)

@@ -14,6 +14,7 @@ from tqdm.contrib.logging import logging_redirect_tqdm
 
 from rover_driver.app.config import Config, load_config
 from rover_driver.errors import UsageError
+from rover_driver.extras import need
 from rover_driver.service import RunResult, Status
 from rover_driver.tracking import TrackingSummary, format_summary
 
@@ -91,6 +92,7 @@ def live_view_from_args(args: argparse.Namespace, channels: Any = None) -> Any:
     run records (``recording.recorder.run_topic_schemas``)."""
     if args.live is None:
         return None
+    need("foxglove", "live", "--live")
     from rover_driver.recording.live import LiveView, parse_address  # noqa: PLC0415
     from rover_driver.recording.recorder import run_topic_schemas  # noqa: PLC0415
 

@@ -18,6 +18,7 @@ from rover_driver.app.campaign import open_client
 from rover_driver.app.log_report import COLUMNS, finite, report
 from rover_driver.cli.logs import add_log_arguments, max_record_bytes
 from rover_driver.errors import UsageError
+from rover_driver.extras import need
 
 HELP = "summarise many run logs (a directory or globs) in parallel: table, CSV, plot"
 
@@ -92,8 +93,7 @@ def _write(path: Path, rows: list[dict[str, Any]]) -> None:
 
 
 def _plot(path: Path, rows: list[dict[str, Any]]) -> None:
-    import matplotlib  # noqa: PLC0415
-
+    matplotlib = need("matplotlib", "plot", "report --plot")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import IO, Any, Protocol
 
 from rover_driver.errors import RecordingError
+from rover_driver.extras import need
 
 __all__ = ["WRITERS", "FileSink", "FoxgloveSdkFile", "McapLibraryFile", "open_file_sink"]
 
@@ -91,6 +92,7 @@ class McapLibraryFile:
 
 class FoxgloveSdkFile:
     def __init__(self, path: Path, compression: str, library: str) -> None:
+        need("foxglove", "live", '[recording] writer = "foxglove-sdk"')
         import foxglove  # noqa: PLC0415
         from foxglove.mcap import MCAPCompression, MCAPWriteOptions  # noqa: PLC0415
 
