@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -37,6 +37,8 @@ class TrackingTrace:
     theta_e: FloatArray
     v: FloatArray
     omega: FloatArray
+    #: trajectory times at which a failsafe interrupted tracking (the last tracked ``t``)
+    failsafe_t: tuple[float, ...] = ()
 
     @property
     def position_error_m(self) -> FloatArray:
@@ -44,14 +46,20 @@ class TrackingTrace:
 
     @classmethod
     def from_rows(cls, rows: Iterable[ControlRow]) -> TrackingTrace:
-        """The tracked rows the controller accepted as a trace; ``t`` is the trajectory time."""
-        values = [
-            tuple(getattr(row, name) for name in _TRACE_COLUMNS)
-            for row in rows
-            if row.tracked and row.valid
-        ]
+        """The tracked rows the controller accepted as a trace; ``t`` is the trajectory time;
+        where a FAILSAFE period followed a tracked one, that row's ``t`` (``failsafe_t``)."""
+        values = []
+        failsafe_t: list[float] = []
+        last_t: float | None = None  # the last tracked row's time, until a failsafe takes it
+        for row in rows:
+            if row.tracked and row.valid:
+                values.append(tuple(getattr(row, name) for name in _TRACE_COLUMNS))
+                last_t = row.trajectory_t
+            elif row.state == "FAILSAFE" and last_t is not None:
+                failsafe_t.append(last_t)
+                last_t = None
         columns = np.asarray(values, dtype=np.float64).reshape(-1, len(_TRACE_COLUMNS)).T
-        return cls(*columns)
+        return replace(cls(*columns), failsafe_t=tuple(failsafe_t))
 
 
 #: the ControlRow field behind each TrackingTrace field, in order

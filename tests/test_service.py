@@ -20,6 +20,7 @@ from rover_driver.errors import LinkError
 from rover_driver.links.base import LinkBase, LinkSetup
 from rover_driver.links.pose_gate import PoseGate
 from rover_driver.service import ExitReason, Service, ServiceParams, Status, far_start
+from rover_driver.tracking import TrackingTrace
 from rover_driver.types import DriverState, Pose2D, Reference, Twist, WheelSpeeds
 
 RATE_HZ = 10.0
@@ -271,6 +272,20 @@ def test_failsafe_resumes_when_poses_return_with_the_trajectory_paused() -> None
     assert resumed[0].trajectory_t == pytest.approx(0.9, abs=1e-9)
     assert max(abs(p.x_e) for p in resumed if p.tracked) == pytest.approx(0.0, abs=1e-9)
     assert result.stats.failsafes == 1
+    # the plots mark it: the last tracked time before the failsafe (the pose at 0.9 s)
+    trace = TrackingTrace.from_rows(recorder.periods)
+    assert trace.failsafe_t == pytest.approx((0.9,), abs=1e-9)
+    import matplotlib.pyplot as plt  # noqa: PLC0415 - the [plot] extra
+    from rover_driver.app.plotting import tracking_figure  # noqa: PLC0415
+
+    fig = tracking_figure(trace)
+    try:
+        _, heading_ax, error_ax, command_ax, _ = fig.axes
+        for ax in (heading_ax, error_ax, command_ax):
+            marks = [list(line.get_xdata()) for line in ax.get_lines()]
+            assert [0.9, 0.9] in [[round(float(x), 9) for x in m] for m in marks]
+    finally:
+        plt.close(fig)
 
 
 def test_an_unhealthy_link_causes_failsafe() -> None:

@@ -19,8 +19,17 @@ from rover_driver.extras import need
 from rover_driver.tracking import TrackingTrace
 
 
-def tracking_figure(trace: TrackingTrace, title: str = "", *, north_east: bool = False) -> Any:
-    """The four-panel matplotlib figure (the caller closes it)."""
+def tracking_figure(
+    trace: TrackingTrace,
+    title: str = "",
+    *,
+    north_east: bool = False,
+    limits: tuple[float, float] | None = None,
+) -> Any:
+    """The four-panel matplotlib figure (the caller closes it). ``north_east``: x is north
+    and y east (MAVLink's NED frame): the path is drawn as a map, east right and north up.
+    ``limits`` (max |v| m/s, max |ω| rad/s) are drawn on the command panel; each failsafe
+    (``trace.failsafe_t``) is a vertical line on the time panels."""
     matplotlib = need("matplotlib", "plot", "a figure")  # lazy: ~0.5 s to import
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
@@ -28,10 +37,12 @@ def tracking_figure(trace: TrackingTrace, title: str = "", *, north_east: bool =
     fig, axes = plt.subplots(2, 2, figsize=(12, 9), constrained_layout=True)
     path_ax, heading_ax, error_ax, command_ax = axes.ravel()
 
-    path_ax.plot(trace.x_ref, trace.y_ref, "r--", label="reference")
-    path_ax.plot(trace.x, trace.y, "b-", label="rover")
-    path_ax.plot(trace.x[:1], trace.y[:1], "bo", label="start")
-    x_name, y_name = ("x = north", "y = east") if north_east else ("x", "y")
+    across, up = (trace.y, trace.x) if north_east else (trace.x, trace.y)  # a map: east →
+    across_ref, up_ref = (trace.y_ref, trace.x_ref) if north_east else (trace.x_ref, trace.y_ref)
+    path_ax.plot(across_ref, up_ref, "r--", label="reference")
+    path_ax.plot(across, up, "b-", label="rover")
+    path_ax.plot(across[:1], up[:1], "bo", label="start")
+    x_name, y_name = ("east = y", "north = x") if north_east else ("x", "y")
     path_ax.set(xlabel=f"{x_name} (m)", ylabel=f"{y_name} (m)", title="(a) path")
     path_ax.axis("equal")
 
@@ -51,6 +62,25 @@ def tracking_figure(trace: TrackingTrace, title: str = "", *, north_east: bool =
     omega_ax.set_ylabel("ω (rad/s)")
     omega_ax.tick_params(axis="y", colors="C1")
 
+    if limits is not None:
+        v_max, omega_max = limits
+        for sign in (1.0, -1.0):
+            command_ax.axhline(sign * v_max, color="C0", linestyle=":", linewidth=1)
+            omega_ax.axhline(sign * omega_max, color="C1", linestyle=":", linewidth=1)
+        command_ax.plot([], [], "k:", linewidth=1, label="limits")  # (the legend's entry)
+    for i, t_s in enumerate(trace.failsafe_t):
+        for ax in (heading_ax, error_ax, command_ax):
+            ax.axvline(
+                t_s,
+                color="k",
+                linestyle="--",
+                linewidth=1,
+                alpha=0.6,
+                label="failsafe" if i == 0 and ax is not command_ax else None,
+            )
+        if i == 0:
+            command_ax.plot([], [], "k--", linewidth=1, alpha=0.6, label="failsafe")
+
     for ax in axes.ravel():
         ax.grid(True, alpha=0.3)
     for ax in (path_ax, heading_ax, error_ax):
@@ -63,10 +93,15 @@ def tracking_figure(trace: TrackingTrace, title: str = "", *, north_east: bool =
 
 
 def plot_tracking(
-    trace: TrackingTrace, path: Path, title: str = "", *, north_east: bool = False
+    trace: TrackingTrace,
+    path: Path,
+    title: str = "",
+    *,
+    north_east: bool = False,
+    limits: tuple[float, float] | None = None,
 ) -> Path:
     """Write the four-panel figure as a PNG to ``path`` (parent folders are created)."""
-    fig = tracking_figure(trace, title, north_east=north_east)  # selects the Agg backend
+    fig = tracking_figure(trace, title, north_east=north_east, limits=limits)  # Agg backend
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
     try:

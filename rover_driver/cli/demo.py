@@ -99,7 +99,10 @@ def run(args: argparse.Namespace) -> int:
         log_path = stack.log_path
         if log_path is None:
             log_path = args.output_dir / f"demo-{datetime.now(UTC):%Y%m%dT%H%M%SZ}.mcap"
-        figure_path = plot_tracking(result.trace, log_path.with_suffix(".png"), title=heading)
+        limits = (config.vehicle.max_speed_mps, config.vehicle.max_yaw_rate_radps)
+        figure_path = plot_tracking(
+            result.trace, log_path.with_suffix(".png"), title=heading, limits=limits
+        )
     print_run_result(
         result,
         as_json=args.json,

@@ -153,9 +153,18 @@ def run_title(contents: LogContents) -> str:
 
 def run_plot(args: argparse.Namespace) -> int:
     contents = read_with_progress(args)
-    north_east = contents.config().get("link", {}).get("kind") == "mavlink"
+    config = contents.config()
+    north_east = config.get("link", {}).get("kind") == "mavlink"
+    vehicle = config.get("vehicle", {})
+    limits = None
+    if "max_speed_mps" in vehicle and "max_yaw_rate_radps" in vehicle:
+        limits = (float(vehicle["max_speed_mps"]), float(vehicle["max_yaw_rate_radps"]))
     plot_tracking(
-        contents.tracking_trace(), args.output, title=run_title(contents), north_east=north_east
+        contents.tracking_trace(),
+        args.output,
+        title=run_title(contents),
+        north_east=north_east,
+        limits=limits,
     )
     print(f"plot written to {args.output}")
     return 0

@@ -83,7 +83,14 @@ def run(args: argparse.Namespace) -> int:
     summary = summarize(trace)
     print_summary(summary, as_json=args.json, heading=describe(config, setup))
     if args.plot is not None:
-        plot_tracking(trace, args.plot, title=describe(config, setup))
+        vehicle = config.vehicle
+        limits = (vehicle.max_speed_mps, vehicle.max_yaw_rate_radps)
+        plot_tracking(
+            trace,
+            args.plot,
+            title=describe(config, setup),
+            limits=limits if args.limits == "vehicle" else None,
+        )
         if not args.json:
             print(f"plot written to {args.plot}")
     return 0

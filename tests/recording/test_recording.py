@@ -376,11 +376,25 @@ def test_a_plot_says_what_run_it_is_with_v_and_omega_on_their_own_axes(recorded)
     title = run_title(contents)
     started = contents.metadata[topics.METADATA_RUN]["started_utc"][:10]
     assert title.startswith("trajectory paper_aperiodic, full mode, link can, " + started)
-    fig = tracking_figure(contents.tracking_trace(), title, north_east=True)
+    trace = contents.tracking_trace()
+    fig = tracking_figure(trace, title, north_east=True, limits=(2.0, 3.0))
     try:
         path_ax, _, _, command_ax, omega_ax = fig.axes
-        assert (path_ax.get_xlabel(), path_ax.get_ylabel()) == ("x = north (m)", "y = east (m)")
+        # a map (issue 27: north was on the horizontal axis, a mirrored map): east right
+        assert (path_ax.get_xlabel(), path_ax.get_ylabel()) == ("east = y (m)", "north = x (m)")
+        rover = next(line for line in path_ax.get_lines() if line.get_label() == "rover")
+        assert list(rover.get_xdata()) == list(trace.y)
+        assert list(rover.get_ydata()) == list(trace.x)
         assert (command_ax.get_ylabel(), omega_ax.get_ylabel()) == ("v (m/s)", "ω (rad/s)")
         assert fig._suptitle.get_text() == title
+
+        def levels(ax) -> set[float]:  # the horizontal lines across the whole panel
+            return {
+                float(line.get_ydata()[0])
+                for line in ax.get_lines()
+                if list(line.get_xdata()) == [0, 1]  # axhline: axes coordinates across
+            }
+
+        assert {2.0, -2.0} <= levels(command_ax) and {3.0, -3.0} <= levels(omega_ax)
     finally:
         plt.close(fig)
