@@ -85,7 +85,11 @@ def tracking_figure(
         ax.grid(True, alpha=0.3)
     for ax in (path_ax, heading_ax, error_ax):
         ax.legend(loc="best")
-    lines = command_ax.get_lines() + omega_ax.get_lines()
+    lines = [  # (matplotlib names unlabelled lines "_child…": not legend entries)
+        line
+        for line in [*command_ax.get_lines(), *omega_ax.get_lines()]
+        if not str(line.get_label()).startswith("_")
+    ]
     command_ax.legend(lines, [line.get_label() for line in lines], loc="best")
     if title:
         fig.suptitle(title)
