@@ -74,7 +74,7 @@ def test_a_campaign_on_two_workers_equals_sweep_in_one_process(tmp_path, client)
     argv = ["sweep", str(ROOT / "configs" / "paper-aperiodic.toml"), "--seeds", "2"]
     argv += ["--grid", "k3=2:10:3", "--grid", "eta3=0.1:0.5:2", "--duration", "4", "--rate", "50"]
     argv += ["--disturbance", "omega_noise_std_radps=0.2", "--disturbance", "pose_noise_xy_m=0.01"]
-    assert main([*argv, "-o", str(sweep)]) == 0
+    assert main([*argv, "--score-after", "0", "-o", str(sweep)]) == 0  # the campaign's: all
     noisy = [r for r in rows if r["scenario"] == "noisy at 50 Hz" and r["combination"] != "-1"]
     expected = _read(sweep)
     assert len(noisy) == len(expected) == 12

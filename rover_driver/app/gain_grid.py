@@ -290,8 +290,10 @@ def plot(
     grid: Mapping[str, np.ndarray],
     results: Sequence[Mapping[str, float]],
     title: str,
+    configured: Mapping[str, float] | None = None,
 ) -> None:
-    """The mean RMS error over a one- or two-gain grid (a line, or a heat map)."""
+    """The mean RMS error over a one- or two-gain grid (a line, or a heat map), the best
+    cell marked (a star) and the config's gains (``configured``, a cross) where known."""
     matplotlib = need("matplotlib", "plot", "sweep --plot")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
@@ -309,10 +311,38 @@ def plot(
         mesh = ax.pcolormesh(grid[a], grid[b], image, shading="nearest")
         fig.colorbar(mesh, ax=ax, label="mean RMS position error (m)")
         ax.set(xlabel=a, ylabel=b)
+        if means:
+            best = min(means, key=lambda k: means[k])
+            ax.plot(
+                [best[0]],
+                [best[1]],
+                "w*",
+                markersize=16,
+                markeredgecolor="k",
+                label=f"best: {means[best]:.3g} m",
+            )
+        if configured and a in configured and b in configured:
+            ax.plot(
+                [configured[a]],
+                [configured[b]],
+                "rx",
+                markersize=12,
+                mew=2,
+                label="the config's gains",
+            )
     else:
         keys = sorted(means)
         ax.plot([k[0] for k in keys], [means[k] for k in keys], "o-")
         ax.set(xlabel=names[0], ylabel="mean RMS position error (m)")
+        if keys:
+            best = min(keys, key=lambda k: means[k])
+            ax.plot(
+                [best[0]], [means[best]], "k*", markersize=14, label=f"best: {means[best]:.3g} m"
+            )
+        if configured and names[0] in configured:
+            ax.axvline(configured[names[0]], color="r", linestyle="--", label="the config's gain")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="best")
     ax.set_title(title)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)

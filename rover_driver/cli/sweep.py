@@ -71,9 +71,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--score-after",
         type=float,
-        default=0.0,
         metavar="S",
-        help="count the RMS and max errors from S seconds on (the start left out)",
+        help="count the RMS and max errors from S seconds on (default: the suite's scored "
+        f"window, from {SCORED_FROM_S:g} s, or half the duration if that is shorter; 0: all)",
     )
     parser.add_argument("--seeds", type=int, default=1, help="noise seeds per combination")
     parser.add_argument("--shard", default="0/1", metavar="I/N", help="this shard of N")
@@ -147,6 +147,11 @@ def parse_start_offset(
     return None if offset is None else start_off_path(trajectory, *offset)
 
 
+#: the tracking suite's scored window starts here (s): the start transient left out, so a
+#: heat map shows the gains' tracking, not how fast they close the start's gap
+SCORED_FROM_S = 10.0
+
+
 def run(args: argparse.Namespace) -> int:
     overrides = []
     if args.duration is not None:
@@ -159,13 +164,18 @@ def run(args: argparse.Namespace) -> int:
     if not 1 <= args.seeds <= 1000:
         raise UsageError(f"--seeds {args.seeds}: must be 1..1000")
     disturbance_values = parse_disturbances(args.disturbance)
-    if not (math.isfinite(args.score_after) and args.score_after >= 0.0):
-        raise UsageError(f"--score-after {args.score_after}: must be >= 0")
+    trajectory = build_trajectory(config.trajectory.params, config.base_dir)
+    duration_s = resolve_duration_s(config.trajectory.duration_s, trajectory)
+    score_after = args.score_after
+    if score_after is None:
+        score_after = min(SCORED_FROM_S, 0.5 * duration_s)
+    if not (math.isfinite(score_after) and score_after >= 0.0):
+        raise UsageError(f"--score-after {score_after}: must be >= 0")
     scenario = Scenario(
         "command line",
         pose_latency_s=args.pose_latency,
         start_offset=parse_offset(args.start_offset),
-        score_after_s=args.score_after,
+        score_after_s=score_after,
         disturbance=disturbance_values,
         drivetrain=parse_drivetrain(args.drivetrain),
     )
@@ -178,8 +188,6 @@ def run(args: argparse.Namespace) -> int:
     gain_grid.refuse_too_many_runs(  # a shard runs 1/n of the grid
         grid, args.seeds, gain_grid.MAX_RUNS * shard[1], "--grid", "fewer values, or --shard"
     )
-    trajectory = build_trajectory(config.trajectory.params, config.base_dir)
-    duration_s = resolve_duration_s(config.trajectory.duration_s, trajectory)
     points = combinations(grid, shard)
     rows = [(i, values, seed) for i, values in points for seed in range(args.seeds)]
     names = list(grid)
@@ -198,13 +206,17 @@ def run(args: argparse.Namespace) -> int:
     gain_grid.write_csv(args.output, results, names)
     print(
         f"{len(points)} combinations × {args.seeds} seeds on {config.trajectory.name} "
-        f"({duration_s:g} s at {config.service.rate_hz:g} Hz), shard {shard[0]}/{shard[1]}: "
-        f"{args.output}"
+        f"({duration_s:g} s at {config.service.rate_hz:g} Hz, scored from {score_after:g} s), "
+        f"shard {shard[0]}/{shard[1]}: {args.output}"
     )
     print("best (mean RMS error over the seeds):")
     for values, rms in gain_grid.best(results, names, args.top):
         print("  " + ", ".join(f"{k} = {v:g}" for k, v in values.items()) + f": {rms:.6g} m")
     if args.plot is not None:
-        gain_grid.plot(args.plot, grid, results, "rover-driver sweep")
+        configured = {
+            n: float(getattr(config.controller, n)) for n in names if hasattr(config.controller, n)
+        }
+        title = f"rover-driver sweep: mean RMS error from {score_after:g} s on"
+        gain_grid.plot(args.plot, grid, results, title, configured=configured)
         print(f"plot written to {args.plot}")
     return 0

@@ -143,7 +143,7 @@ def test_the_drivetrain_knobs_reach_the_batch_simulator(tmp_path: Path, capsys) 
     the ideal rover's."""
     out = tmp_path / "lagging.csv"
     argv = ["sweep", "--config", str(ROOT / "configs" / "figure-eight.toml"), "--grid", "k3=5:5:1"]
-    argv += ["--duration", "12", "--rate", "50", "-o", str(out)]
+    argv += ["--duration", "12", "--rate", "50", "-o", str(out), "--score-after", "0"]
     argv += ["--drivetrain", "time_constant_s=0.15", "--drivetrain", "accel_mps2=1.0"]
     assert main(argv) == 0
     capsys.readouterr()
@@ -172,3 +172,31 @@ def test_an_unknown_drivetrain_knob_is_a_usage_error_naming_it(capsys) -> None:
     argv = ["sweep", "--grid", "k3=5:5:1", "--drivetrain", "lag=0.1"]
     assert main(argv) == 2
     assert "lag" in capsys.readouterr().err
+
+
+def test_sweep_scores_the_suite_s_window_by_default_and_marks_the_best_and_the_config(
+    tmp_path: Path, capsys
+) -> None:
+    """Issue 27: the README's first heat map was dominated by the start transient and
+    marked neither the best cell nor the config's gains. Default window: from 10 s on (or
+    half the duration); the plot's legend names both marks."""
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    out = tmp_path / "grid.csv"
+    argv = ["sweep", "--config", str(ROOT / "configs" / "paper-aperiodic.toml")]
+    argv += ["--grid", "k3=2:4:2", "--grid", "eta3=0.25:0.5:2", "--duration", "12", "-o", str(out)]
+    figures: list = []
+    real_savefig = plt.Figure.savefig
+
+    def keep(fig, *args, **kwargs):  # the figure sweep writes, looked at before it closes
+        figures.append([(t.get_text()) for t in fig.axes[0].get_legend().get_texts()])
+        return real_savefig(fig, *args, **kwargs)
+
+    plt.Figure.savefig = keep
+    try:
+        assert main([*argv, "--plot", str(tmp_path / "grid.png")]) == 0
+    finally:
+        plt.Figure.savefig = real_savefig
+    assert "scored from 6 s" in capsys.readouterr().out  # half of 12 s: shorter than 10
+    (legend,) = figures
+    assert legend[0].startswith("best: ") and legend[1] == "the config's gains"
