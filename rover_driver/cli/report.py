@@ -92,20 +92,37 @@ def _write(path: Path, rows: list[dict[str, Any]]) -> None:
         raise UsageError(f"-o {path}: cannot write the CSV: {exc}") from exc
 
 
+def _short_name(name: str) -> str:
+    """A log's name for an axis: ``rover-20261223T213845.278595Z.mcap`` →
+    ``2026-12-23 21:38:45`` (the run's start); any other name as it is."""
+    stamp = name.removeprefix("rover-").removesuffix(".mcap")
+    if len(stamp) >= 15 and stamp[8] == "T" and stamp[:8].isdigit() and stamp[9:15].isdigit():
+        day, clock = stamp[:8], stamp[9:15]
+        return f"{day[:4]}-{day[4:6]}-{day[6:]} {clock[:2]}:{clock[2:4]}:{clock[4:]}"
+    return name
+
+
 def _plot(path: Path, rows: list[dict[str, Any]]) -> None:
     matplotlib = need("matplotlib", "plot", "report --plot")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
+    from matplotlib.ticker import MaxNLocator  # noqa: PLC0415
 
-    names = [Path(r["log"]).name for r in rows]
+    names = [_short_name(Path(r["log"]).name) for r in rows]
     rms = [r["rms_error_m"] if finite(r["rms_error_m"]) else 0.0 for r in rows]
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), sharex=True, constrained_layout=True)
-    top.bar(range(len(rows)), rms)
-    top.set_ylabel("RMS position error (m)")
-    bottom.bar(range(len(rows)), [int(r["failsafes"] or 0) for r in rows], color="tab:red")
-    bottom.set_ylabel("failsafes")
-    bottom.set_xticks(range(len(rows)), names, rotation=60, ha="right", fontsize=7)
-    top.set_title("rover-driver report")
+    # one row per log, names horizontal and readable: the logs down the side
+    height = max(4.0, 1.2 + 0.32 * len(rows))
+    fig, (left, right) = plt.subplots(
+        1, 2, figsize=(11, height), sharey=True, constrained_layout=True
+    )
+    left.barh(range(len(rows)), rms)
+    left.set_xlabel("RMS position error (m)")
+    left.set_yticks(range(len(rows)), names, fontsize=9)
+    left.invert_yaxis()  # the first log on top
+    right.barh(range(len(rows)), [int(r["failsafes"] or 0) for r in rows], color="tab:red")
+    right.set_xlabel("failsafes")
+    right.xaxis.set_major_locator(MaxNLocator(integer=True))  # a count: whole ticks
+    fig.suptitle("rover-driver report")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
     plt.close(fig)
