@@ -60,3 +60,12 @@ def test_the_can_protocol_tables_in_the_docs_are_current() -> None:
     assert _generated("can.md", "can-protocol") == protocol_markdown(), (
         "docs/can.md CAN tables are stale: paste `python -m rover_driver.links.can_codec`"
     )
+
+
+def test_the_campaign_file_the_docs_show_is_the_shipped_one_verbatim() -> None:
+    """Issue 27: the docs' campaign block showed `retries = 2`, which the file lacked."""
+    text = (DOCS / "tuning.md").read_text(encoding="utf-8")
+    start = text.index("```toml\nconfig = ") + len("```toml\n")
+    shown = text[start : text.index("```", start)]
+    shipped = (ROOT / "configs" / "campaigns" / "k3-eta.toml").read_text(encoding="utf-8")
+    assert shipped.rstrip().endswith(shown.rstrip())

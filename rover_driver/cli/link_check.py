@@ -7,8 +7,8 @@ what rate), the last pose, and every rejected frame or message by reason. It nev
 setpoint; it changes the vehicle's mode or arms it only when asked (``--guided``,
 ``--arm``: ``[link.mavlink] set_guided`` / ``arm``), and then leaves it as
 ``[link.mavlink] on_finish`` says when it ends, as a run does. SIGINT (Ctrl-C), SIGTERM
-and SIGHUP end the listening early with the same report. Exit 0 when poses arrived, 1
-otherwise.
+and SIGHUP end the listening early with the same report. Exit 0 when poses arrived, 3
+(the vehicle is not there) otherwise.
 """
 
 from __future__ import annotations

@@ -194,7 +194,8 @@ class ControllerParams:
         ge=0.0,
         le=1.0,
         description="full mode, with pose_age_compensation: dead time from a command sent to "
-        "the vehicle moving with it (ArduPilot Rover: about 0.06 s; 0: at once)",
+        "the vehicle moving with it (ArduPilot Rover: about 0.07 s, its 40 ms dead time, "
+        "50 Hz loop and turn lag; 0: at once)",
     )
     half_step_lead: bool = param(
         True,
