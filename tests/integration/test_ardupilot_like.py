@@ -148,12 +148,36 @@ def test_a_vehicle_killed_mid_run_is_a_quiet_failsafe_and_the_loop_keeps_its_rat
         driver = subprocess.Popen(
             [*argv, "--json", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
         )
-        killer = threading.Timer(4.0, sim.process.kill)  # boot 0: tracking from ~1 s
-        killer.start()
+        # the vehicle dies 3 s into tracking, timed from the driver's own "→ TRACKING" line:
+        # a kill timed from the launch left too little tracking on a loaded machine (a
+        # slow start ate it: 96 tracked periods where the test wants > 100)
+        killer = threading.Timer(3.0, sim.process.kill)
+        lines: list[str] = []
+
+        def read_stderr() -> None:
+            assert driver.stderr is not None
+            for line in driver.stderr:
+                lines.append(line)
+                if "→ TRACKING" in line and not killer.is_alive() and not killer.finished.is_set():
+                    killer.start()
+
+        stdout: list[str] = []
+
+        def read_stdout() -> None:
+            assert driver.stdout is not None
+            stdout.append(driver.stdout.read())
+
+        readers = [threading.Thread(target=f, daemon=True) for f in (read_stderr, read_stdout)]
+        for reader in readers:
+            reader.start()
         try:
-            out, err = driver.communicate(timeout=60)
+            driver.wait(timeout=60)  # bounded: a hung driver fails the test, never hangs it
+            for reader in readers:
+                reader.join(5.0)
         finally:
             killer.cancel()
+            driver.kill()
+        out, err = "".join(stdout), "".join(lines)
     assert driver.returncode == 4, err[-2000:]
     result = json.loads(out)  # stdout is the JSON and nothing else: no pymavlink prints
     assert result["exit_reason"] == "failsafe_stop"
