@@ -493,10 +493,12 @@ def check_link(config: Config) -> None:
     for kind, params in config.link.all_params():
         pose_only = kind == config.link.pose_link  # it carries no setpoint
         problems = params.problems(LinkNeeds(0.0, 0.0) if pose_only else needs)
-        if isinstance(params, CanLinkParams | OdriveLinkParams):  # a python-can bus
-            problems = [*problems, *filter(None, [bus_problem(params, f"[link.{kind}]")])]
         if problems:
             raise ConfigError(f"{config.source}: {problems[0]}")
+        if isinstance(params, CanLinkParams | OdriveLinkParams):  # a python-can bus
+            problem = bus_problem(params, f"[link.{kind}]")
+            if problem is not None:
+                raise ConfigError(f"{config.source}: {problem}")
 
 
 def _parse_kinds(

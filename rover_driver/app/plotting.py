@@ -65,21 +65,13 @@ def tracking_figure(
     if limits is not None:
         v_max, omega_max = limits
         for sign in (1.0, -1.0):
-            command_ax.axhline(sign * v_max, color="C0", linestyle=":", linewidth=1)
+            label = "limits" if sign > 0 else None  # one legend entry for the four lines
+            command_ax.axhline(sign * v_max, color="C0", linestyle=":", linewidth=1, label=label)
             omega_ax.axhline(sign * omega_max, color="C1", linestyle=":", linewidth=1)
-        command_ax.plot([], [], "k:", linewidth=1, label="limits")  # (the legend's entry)
     for i, t_s in enumerate(trace.failsafe_t):
         for ax in (heading_ax, error_ax, command_ax):
-            ax.axvline(
-                t_s,
-                color="k",
-                linestyle="--",
-                linewidth=1,
-                alpha=0.6,
-                label="failsafe" if i == 0 and ax is not command_ax else None,
-            )
-        if i == 0:
-            command_ax.plot([], [], "k--", linewidth=1, alpha=0.6, label="failsafe")
+            label = "failsafe" if i == 0 else None  # one legend entry per panel
+            ax.axvline(t_s, color="k", linestyle="--", linewidth=1, alpha=0.6, label=label)
 
     for ax in axes.ravel():
         ax.grid(True, alpha=0.3)

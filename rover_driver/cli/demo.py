@@ -70,16 +70,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     need("matplotlib", "plot", "the demo's figure")  # said before the run, not after it
     overrides = [*DEMO_OVERRIDES, f"recording.directory={json.dumps(str(args.output_dir))}"]
-    if args.live is not None:  # a live view of a lock-step run is over in a second
-        args.realtime = True
-    if args.realtime:
+    # a live view of a lock-step run is over in a second: --live implies --realtime
+    realtime = args.realtime or args.live is not None
+    if realtime:
         overrides.append("service.clock=realtime")
     config = load_config(None, overrides)
-    progress = StatusPrinter() if args.realtime else ProgressBar()
+    progress = StatusPrinter() if realtime else ProgressBar()
     try:
         live = live_view_from_args(args)
         with build_stack(config, on_status=progress, keep_trace=True, live=live) as stack:
-            stack.service.status_interval_s = 1.0 if args.realtime else 0.25
+            stack.service.status_interval_s = 1.0 if realtime else 0.25
             with stop_requests(stack.service.request_stop):  # Ctrl-C stops it as it does run
                 result = stack.service.run()
         if isinstance(progress, ProgressBar) and result.reason is ExitReason.FINISHED:
@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if isinstance(progress, ProgressBar):
             progress.finish()
-    mode = "real time" if args.realtime else "lock-step"
+    mode = "real time" if realtime else "lock-step"
     heading = (
         "rover-driver demo: the paper's aperiodic trajectory, simulated rover on virtual CAN, "
         f"{stack.duration_s:g} s at {config.service.rate_hz:g} Hz in {mode}, "

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -86,7 +87,10 @@ def add_live_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def live_view_from_args(args: argparse.Namespace, channels: Any = None) -> Any:
+def live_view_from_args(
+    args: argparse.Namespace,
+    channels: Mapping[str, tuple[tuple[str, str, bytes], str]] | None = None,
+) -> Any:
     """The LiveView ``--live`` asks for, or None (loads foxglove-sdk only then). It declares
     ``channels`` (topic → (schema, encoding)) before it serves; by default every topic a
     run records (``recording.recorder.run_topic_schemas``)."""

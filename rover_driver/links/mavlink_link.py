@@ -397,9 +397,9 @@ class MavlinkLink(LinkBase):
                 if left <= 0.0:
                     break
                 self._events.wait(min(left, _OPEN_POLL_S))  # bounded: sees an interrupt
-            if self._open_interrupted and self._heartbeat is None:
-                raise LinkError("stopped while waiting for the vehicle's heartbeat")
             if self._heartbeat is None:
+                if self._open_interrupted:
+                    raise LinkError("stopped while waiting for the vehicle's heartbeat")
                 p = self.params
                 raise LinkError(
                     f"no HEARTBEAT from system {p.target_system} component "

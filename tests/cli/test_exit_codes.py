@@ -34,20 +34,17 @@ def _interrupted(monkeypatch) -> list[str]:
     return ["simulate", "--duration", "1"]
 
 
+def _sim_can(*settings: str) -> list[str]:
+    """``run`` on configs/sim-can.toml, quiet and unrecorded, with these ``--set`` keys."""
+    return ["run", SIM_CAN, *QUIET, *(arg for key in settings for arg in ("--set", key))]
+
+
 CASES = [
     (0, "the trajectory finished", lambda tmp, mp: ["simulate", "--duration", "1"]),
     (
         0,
         "a lock-step run that finished",
-        lambda tmp, mp: [
-            "run",
-            SIM_CAN,
-            *QUIET,
-            "--set",
-            "service.clock=lockstep",
-            "--set",
-            "trajectory.duration_s=1",
-        ],
+        lambda tmp, mp: _sim_can("service.clock=lockstep", "trajectory.duration_s=1"),
     ),
     (1, "a bad config file", lambda tmp, mp: _bad_gain(tmp)),
     (2, "a flag's value out of range", lambda tmp, mp: ["simulate", "--rate", "5"]),
@@ -57,28 +54,12 @@ CASES = [
     (
         3,
         "a bus that can never reach a vehicle",
-        lambda tmp, mp: [
-            "run",
-            SIM_CAN,
-            *QUIET,
-            "--set",
-            "simulator.in_process=false",
-            "--set",
-            "service.clock=realtime",
-        ],
+        lambda tmp, mp: _sim_can("simulator.in_process=false", "service.clock=realtime"),
     ),
     (
         4,
         "a start farther than max_start_distance_m",
-        lambda tmp, mp: [
-            "run",
-            SIM_CAN,
-            *QUIET,
-            "--set",
-            "service.clock=lockstep",
-            "--set",
-            "simulator.initial_x_m=10.0",
-        ],
+        lambda tmp, mp: _sim_can("service.clock=lockstep", "simulator.initial_x_m=10.0"),
     ),
     (130, "Ctrl-C outside a run", lambda tmp, mp: _interrupted(mp)),
 ]

@@ -175,7 +175,7 @@ def test_an_unknown_drivetrain_knob_is_a_usage_error_naming_it(capsys) -> None:
 
 
 def test_sweep_scores_the_suite_s_window_by_default_and_marks_the_best_and_the_config(
-    tmp_path: Path, capsys
+    tmp_path: Path, capsys, monkeypatch
 ) -> None:
     """Issue 27: the README's first heat map was dominated by the start transient and
     marked neither the best cell nor the config's gains. Default window: from 10 s on (or
@@ -189,14 +189,11 @@ def test_sweep_scores_the_suite_s_window_by_default_and_marks_the_best_and_the_c
     real_savefig = plt.Figure.savefig
 
     def keep(fig, *args, **kwargs):  # the figure sweep writes, looked at before it closes
-        figures.append([(t.get_text()) for t in fig.axes[0].get_legend().get_texts()])
+        figures.append([t.get_text() for t in fig.axes[0].get_legend().get_texts()])
         return real_savefig(fig, *args, **kwargs)
 
-    plt.Figure.savefig = keep
-    try:
-        assert main([*argv, "--plot", str(tmp_path / "grid.png")]) == 0
-    finally:
-        plt.Figure.savefig = real_savefig
+    monkeypatch.setattr(plt.Figure, "savefig", keep)
+    assert main([*argv, "--plot", str(tmp_path / "grid.png")]) == 0
     assert "scored from 6 s" in capsys.readouterr().out  # half of 12 s: shorter than 10
     (legend,) = figures
     assert legend[0].startswith("best: ") and legend[1] == "the config's gains"
