@@ -29,6 +29,7 @@ nav:
       - Tuning and campaigns: tuning.md
   - Reference:
       - Configuration: configuration.md
+      - Command line: cli.md
       - Status: status.md
       - Performance: performance.md
       - Development: development.md

@@ -57,7 +57,9 @@ def add_logging_arguments(parser: argparse.ArgumentParser, *, top: bool) -> None
     parser.add_argument(
         "--log-level", choices=LOG_LEVELS, default=default, help="log level (default: info)"
     )
-    parser.add_argument("--log-file", type=Path, default=default, help="also log to this file")
+    parser.add_argument(
+        "--log-file", type=Path, default=default, metavar="PATH", help="also log to this file"
+    )
 
 
 def setup_logging(args: argparse.Namespace, ours: Sequence[str]) -> None:

@@ -87,9 +87,12 @@ def build_parser() -> argparse.ArgumentParser:
     mav_cmd.add_argument(
         "--connect",
         required=True,
+        metavar="STRING",
         help="pymavlink connection string, e.g. udpout:127.0.0.1:14550 or tcpin:127.0.0.1:5760",
     )
-    mav_cmd.add_argument("--config", type=Path, help="driver config: [simulator] is used")
+    mav_cmd.add_argument(
+        "--config", type=Path, metavar="FILE", help="driver config: [simulator] is used"
+    )
     mav_cmd.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key"
     )
@@ -109,11 +112,17 @@ def build_parser() -> argparse.ArgumentParser:
         help="drive the plant with a constant (v, ω) and print t,x,y,theta as CSV",
         formatter_class=defaults,
     )
-    open_loop.add_argument("--v", type=float, default=0.5, help="forward speed (m/s)")
-    open_loop.add_argument("--omega", type=float, default=0.0, help="yaw rate (rad/s)")
-    open_loop.add_argument("--duration", type=float, default=10.0, help="seconds")
-    open_loop.add_argument("--rate", type=float, default=10.0, help="output rows per second")
-    for sub in (can_cmd, mav_cmd, open_loop):
+    open_loop.add_argument(
+        "--v", type=float, default=0.5, metavar="MPS", help="forward speed (m/s)"
+    )
+    open_loop.add_argument(
+        "--omega", type=float, default=0.0, metavar="RADPS", help="yaw rate (rad/s)"
+    )
+    open_loop.add_argument("--duration", type=float, default=10.0, metavar="S", help="seconds")
+    open_loop.add_argument(
+        "--rate", type=float, default=10.0, metavar="HZ", help="output rows per second"
+    )
+    for sub in (can_cmd, odrive_cmd, mav_cmd, open_loop):
         add_logging_arguments(sub, top=False)
     return parser
 
@@ -121,11 +130,18 @@ def build_parser() -> argparse.ArgumentParser:
 def _bus_node_arguments(command: argparse.ArgumentParser, kind: str) -> None:
     """The options of a simulated node on a CAN bus (``can``, ``odrive``)."""
     command.add_argument(
-        "--config", type=Path, help=f"driver config: [link.{kind}] and [simulator]"
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help=f"driver config: [link.{kind}] and [simulator]",
     )
-    command.add_argument("--interface", help="python-can interface (overrides the config)")
-    command.add_argument("--channel", help="bus channel, e.g. vcan0 (overrides the config)")
-    command.add_argument("--bitrate", type=int, help="bit/s (overrides the config)")
+    command.add_argument(
+        "--interface", metavar="NAME", help="python-can interface (overrides the config)"
+    )
+    command.add_argument(
+        "--channel", metavar="NAME", help="bus channel, e.g. vcan0 (overrides the config)"
+    )
+    command.add_argument("--bitrate", type=int, metavar="N", help="bit/s (overrides the config)")
     command.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key"
     )

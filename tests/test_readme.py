@@ -5,6 +5,7 @@ import re
 from pathlib import Path
 
 from rover_driver.app.config_reference import markdown
+from rover_driver.cli import reference as cli_reference
 from rover_driver.links.can_codec import protocol_markdown
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,6 +54,12 @@ def test_every_docs_page_is_in_the_site_navigation() -> None:
 def test_the_config_reference_in_the_docs_is_current() -> None:
     assert _generated("configuration.md", "config-reference") == markdown(), (
         "docs/configuration.md is stale: paste `python -m rover_driver.app.config_reference`"
+    )
+
+
+def test_the_command_line_reference_in_the_docs_is_current() -> None:
+    assert _generated("cli.md", "cli-reference") == cli_reference.markdown(), (
+        "docs/cli.md is stale: paste `python -m rover_driver.cli.reference`"
     )
 
 

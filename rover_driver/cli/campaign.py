@@ -39,7 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="embedded cluster: worker processes (default: cores)",
     )
     parser.add_argument("--plot", type=Path, metavar="PNG", help="draw the mean RMS error")
-    parser.add_argument("--top", type=int, default=5, help="print this many best combinations")
+    parser.add_argument(
+        "--top", type=int, default=5, metavar="N", help="print this many best combinations"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -60,6 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--output-dir",
         type=Path,
+        metavar="DIR",
         default=Path("logs"),
         help="where the figure goes (default: logs)",
     )

@@ -180,7 +180,10 @@ REPLAY_SECTIONS = ("controller.", "vehicle.")
 def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
     add_log_arguments(parser)
     parser.add_argument(
-        "--config", type=Path, help="take [controller] and [vehicle] from this file instead"
+        "--config",
+        type=Path,
+        metavar="FILE",
+        help="take [controller] and [vehicle] from this file instead",
     )
     parser.add_argument(
         "--set",
@@ -195,11 +198,19 @@ def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="instead: play the received CAN frames / MAVLink messages with their timing",
     )
-    parser.add_argument("--interface", help="--to-bus on CAN: python-can interface")
-    parser.add_argument("--channel", help="--to-bus on CAN: channel (default: the recorded one)")
-    parser.add_argument("--connect", help="--to-bus on MAVLink: where to send, e.g. udpout:...")
+    parser.add_argument("--interface", metavar="NAME", help="--to-bus on CAN: python-can interface")
     parser.add_argument(
-        "--speed", type=float, default=1.0, help="--to-bus / --live: time factor (2: twice as fast)"
+        "--channel", metavar="NAME", help="--to-bus on CAN: channel (default: the recorded one)"
+    )
+    parser.add_argument(
+        "--connect", metavar="STRING", help="--to-bus on MAVLink: where to send, e.g. udpout:..."
+    )
+    parser.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        metavar="X",
+        help="--to-bus / --live: time factor (2: twice as fast)",
     )
     add_live_arguments(parser)  # instead: play the whole log into the live view
 

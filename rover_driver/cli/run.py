@@ -33,7 +33,12 @@ HELP = "run the service: connect to the vehicle, track the trajectory, stop safe
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_argument(parser, required=True, help="TOML config file")
-    parser.add_argument("--trajectory", choices=tuple(TRAJECTORY_KINDS), help="[trajectory] name")
+    parser.add_argument(
+        "--trajectory",
+        choices=tuple(TRAJECTORY_KINDS),
+        metavar="NAME",
+        help="[trajectory] name: %(choices)s",
+    )
     parser.add_argument("--duration", type=float, metavar="S", help="[trajectory] duration_s")
     parser.add_argument("--rate", type=float, metavar="HZ", help="[service] rate_hz")
     parser.add_argument(

@@ -27,7 +27,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         parser, required=False, help="TOML config file (default: built-in defaults)"
     )
     parser.add_argument(
-        "--trajectory", choices=tuple(TRAJECTORY_KINDS), help="trajectory name ([trajectory] name)"
+        "--trajectory",
+        choices=tuple(TRAJECTORY_KINDS),
+        metavar="NAME",
+        help="trajectory name ([trajectory] name): %(choices)s",
     )
     parser.add_argument(
         "--mode",

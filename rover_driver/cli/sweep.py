@@ -75,13 +75,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="count the RMS and max errors from S seconds on (default: the suite's scored "
         f"window, from {SCORED_FROM_S:g} s, or half the duration if that is shorter; 0: all)",
     )
-    parser.add_argument("--seeds", type=int, default=1, help="noise seeds per combination")
+    parser.add_argument(
+        "--seeds", type=int, default=1, metavar="N", help="noise seeds per combination"
+    )
     parser.add_argument("--shard", default="0/1", metavar="I/N", help="this shard of N")
     parser.add_argument("--duration", type=float, metavar="S", help="[trajectory] duration_s")
     parser.add_argument("--rate", type=float, metavar="HZ", help="[service] rate_hz")
     parser.add_argument("-o", "--output", type=Path, default=Path("sweep.csv"), help="CSV file")
     parser.add_argument("--plot", type=Path, metavar="PNG", help="draw the mean RMS error")
-    parser.add_argument("--top", type=int, default=5, help="print this many best combinations")
+    parser.add_argument(
+        "--top", type=int, default=5, metavar="N", help="print this many best combinations"
+    )
 
 
 def parse_shard(text: str) -> tuple[int, int]:

@@ -7,14 +7,12 @@ import re
 
 import pytest
 from rover_driver.cli import build_parser as driver_parser
+from rover_driver.cli.reference import command_markdown, subcommands
 from sim_bridge.cli import build_parser as bridge_parser
 
 
 def _subcommands(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            return dict(action.choices)
-    raise AssertionError("no subcommands")
+    return {name: sub for name, _, sub in subcommands(parser)}
 
 
 COMMANDS = [
@@ -38,3 +36,31 @@ def test_a_real_default_is_shown_once() -> None:
     assert text.count("(default: logs)") == 1
     open_loop = _subcommands(bridge_parser())["open-loop"]
     assert "forward speed (m/s) (default: 0.5)" in " ".join(open_loop.format_help().split())
+
+
+def _reference_rows(prog: str, parser: argparse.ArgumentParser) -> dict[str, list[str]]:
+    table = command_markdown(prog, "", parser).split("| --- | --- | --- |\n")[1]
+    rows = [line.strip("|").split(" | ") for line in table.splitlines()]
+    return {row[0].strip(): [cell.strip() for cell in row[1:]] for row in rows}
+
+
+def test_the_reference_tells_each_default_once_as_help_does() -> None:
+    """docs/cli.md: a default the help already states stays in the meaning only; one it
+    does not state gets its own column; a required option says so."""
+    demo = _reference_rows("rover-driver demo", _subcommands(driver_parser())["demo"])
+    assert demo["`--output-dir DIR`"] == ["", "where the figure goes (default: logs)"]
+    assert demo["`--realtime`"][0] == ""  # a flag
+    bridge = _subcommands(bridge_parser())
+    open_loop = _reference_rows("sim-bridge open-loop", bridge["open-loop"])
+    assert open_loop["`--v MPS`"] == ["`0.5`", "forward speed (m/s)"]
+    mavlink = _reference_rows("sim-bridge mavlink", bridge["mavlink"])
+    assert mavlink["`--connect STRING`"][0] == "required"
+    assert mavlink["`--set KEY=VALUE`"] == ["", "override a config key (repeatable)"]
+
+
+def test_the_reference_lists_long_choices_in_the_meaning() -> None:
+    run = _reference_rows("rover-driver run", _subcommands(driver_parser())["run"])
+    assert run["`--trajectory NAME`"][1].endswith("circle, figure_eight, waypoints")
+    assert run["`--log-level {debug,info,warning,error}`"] == ["", "log level (default: info)"]
+    replay = _subcommands(driver_parser())["replay"]
+    assert "`LOG`" in _reference_rows("rover-driver replay", replay)  # a positional
