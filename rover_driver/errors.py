@@ -45,6 +45,12 @@ class LinkError(RoverError):
     exit_code = 3
 
 
+class HostError(RoverError):
+    """This machine cannot give what the config asks, and waiting will not change it (the
+    kernel has no SocketCAN): exit 1 at once, with the fix, never retried like a vehicle
+    that is not there yet (:class:`LinkError`)."""
+
+
 class MissingExtraError(RoverError):
     """A command needs an optional part of the install (an extra) that is not installed:
     the message names the extra (:mod:`rover_driver.extras`)."""

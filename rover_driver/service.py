@@ -74,7 +74,7 @@ from rover_driver.control.cycle import ControlCycle, ControlRow
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import Anchored, Trajectory
-from rover_driver.errors import LinkError
+from rover_driver.errors import HostError, LinkError
 from rover_driver.links.base import Link, LinkHealth, PoseSample
 from rover_driver.params import param
 from rover_driver.throttle import ThrottledLog
@@ -98,6 +98,12 @@ _RECONNECT_JOIN_S = 2.0
 #: an identical 'link not ready' is said again at most this often while it waits (s)
 _OPEN_REPEAT_S = 10.0
 #: states in which a late period is not an overrun: nothing is being controlled yet
+#: how the log's events begin that end a run which never reached the vehicle (``info`` and
+#: ``report`` read a run's end from them, as from its last ``-> FINISHED`` transition)
+LINK_FAILED_EVENT = "link failed"
+STOPPED_WAITING_EVENT = "stopped while waiting for the vehicle"
+EMERGENCY_STOP_EVENT = "emergency stop"
+ENDING_EVENTS = (LINK_FAILED_EVENT, STOPPED_WAITING_EVENT, EMERGENCY_STOP_EVENT)
 _NOT_YET_RUNNING = (DriverState.WAITING_FOR_LINK, DriverState.WAITING_FOR_POSE)
 
 
@@ -424,7 +430,7 @@ class Service:
         try:
             if not self._open_link():
                 if self._stop_requested:  # asked to stop while it waited: a clean end
-                    text = "stopped while waiting for the vehicle (stop requested)"
+                    text = f"{STOPPED_WAITING_EVENT} (stop requested)"
                     log.info("%s", text)
                     self.recorder.event(self.clock.now(), text)
                     self._result.reason = ExitReason.FINISHED
@@ -433,6 +439,9 @@ class Service:
                 return self._result
             self._enter(DriverState.WAITING_FOR_POSE, "link open")
             self._loop()
+        except HostError as exc:  # the link never opened: there is nothing to stop
+            self.recorder.event(self.clock.now(), f"{LINK_FAILED_EVENT}: {exc}", "error")
+            raise
         except BaseException as exc:
             self._emergency_stop(exc)
             raise
@@ -472,7 +481,7 @@ class Service:
                     return False
                 if self.clock.now() >= deadline:
                     log.error("giving up on the link: %s", exc)
-                    self.recorder.event(self.clock.now(), f"link failed: {exc}")
+                    self.recorder.event(self.clock.now(), f"{LINK_FAILED_EVENT}: {exc}")
                     return False
                 waits.warning(f"link not ready ({exc}); retrying each second")
                 self.clock.sleep_until(self.clock.now() + 1.0)
@@ -866,7 +875,7 @@ class Service:
                 time.sleep(_EMERGENCY_ZERO_SPACING_S)
         self._result.stats.failsafes += 1
         with contextlib.suppress(Exception):
-            self.recorder.event(self.clock.now(), f"emergency stop: {why}", "error")
+            self.recorder.event(self.clock.now(), f"{EMERGENCY_STOP_EVENT}: {why}", "error")
 
     def _finish_link(self) -> None:
         """The link's end-of-run policy (MAVLink ``on_finish``); never raises."""

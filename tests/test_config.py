@@ -109,10 +109,6 @@ def test_a_file_sets_each_section(tmp_path: Path) -> None:
             r"'foo:bar' is not a connection pymavlink can open; expected udpin:HOST:PORT",
         ),
         (
-            "[link]\nkind = 'mavlink'\n[link.mavlink]\nconnect = '/dev/ttyACM-not-there'",
-            r"'/dev/ttyACM-not-there': no such serial device",
-        ),
-        (
             "[controller]\nboundary_layer = 0.1",
             r"unknown key 'boundary_layer' \(did you mean 'boundary_layer_rad'\?\)",
         ),

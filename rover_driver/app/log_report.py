@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 from rover_driver.errors import RecordingError
 from rover_driver.recording.params import DEFAULT_MAX_RECORD_BYTES
+from rover_driver.service import ENDING_EVENTS
 from rover_driver.tracking import summarize
 
 if TYPE_CHECKING:  # the reader loads mcap: only when a log is read
@@ -41,13 +42,14 @@ COLUMNS = (
 
 
 def outcome(contents: LogContents) -> tuple[list[str], str]:
-    """The run's failsafe transitions, and how it ended: its last transition to FINISHED
-    or an emergency stop after it."""
+    """The run's failsafe transitions, and how it ended: its last transition to FINISHED,
+    or an event that ends a run (an emergency stop, the link given up on, a stop while it
+    waited for the vehicle) after it."""
     failsafes = [text for _, _, text in contents.logs if "-> FAILSAFE" in text]
     endings = [
         text
         for _, _, text in contents.logs
-        if "-> FINISHED" in text or text.startswith("emergency stop")
+        if "-> FINISHED" in text or text.startswith(ENDING_EVENTS)
     ]
     return failsafes, endings[-1] if endings else "no end recorded (the run was killed?)"
 

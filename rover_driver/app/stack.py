@@ -216,8 +216,6 @@ def build_stack(
         if runner is not None:
             runner.start()
         yield stack
-        if log_path is not None and not service.ever_tracked:
-            stack.log_path = _set_aside(log_path)
     finally:
         if live is not None:  # its clients take the close while the rest closes
             live.start_close()
@@ -228,3 +226,5 @@ def build_stack(
         link.close()
         if live is not None:
             live.close()
+        if log_path is not None and not service.ever_tracked and log_path.exists():
+            stack.log_path = _set_aside(log_path)  # whether the run ended or raised

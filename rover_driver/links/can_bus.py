@@ -13,6 +13,7 @@ python-can's own configuration (``~/.canrc``, ``/etc/can.conf``, ``CAN_INTERFACE
 from __future__ import annotations
 
 import contextlib
+import errno
 import logging
 import threading
 from collections.abc import Iterable
@@ -21,10 +22,20 @@ from typing import Any, Protocol
 
 import can
 
-from rover_driver.errors import ConfigError, LinkError, UsageError
+from rover_driver.errors import ConfigError, HostError, LinkError, UsageError
 from rover_driver.links.can_codec import CanFrame
 
 log = logging.getLogger(__name__)
+
+
+#: what to do when the kernel has no SocketCAN (python-can's socketcan opens an AF_CAN socket)
+NO_SOCKETCAN = (
+    "this kernel has no SocketCAN (socket(AF_CAN): address family not supported); load it "
+    "with `sudo modprobe can_raw` (and `sudo modprobe vcan` for a virtual bus such as vcan0), "
+    "or use a bus python-can reaches another way: interface = 'virtual' within one process, "
+    "interface = 'remote' across processes (sim-bridge --serve-remote), or an adapter's own "
+    "interface (slcan, pcan, ...)"
+)
 
 
 def _frame(msg: can.Message) -> CanFrame:
@@ -92,7 +103,11 @@ class CanBus:
             raise ConfigError(problem)
         try:
             self._bus = can.Bus(**kwargs)
-        except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
+        except OSError as exc:
+            if exc.errno == errno.EAFNOSUPPORT:  # socket(AF_CAN): the kernel lacks it
+                raise HostError(f"cannot open CAN bus {kwargs}: {NO_SOCKETCAN}") from exc
+            raise LinkError(f"cannot open CAN bus {kwargs}: {exc}") from exc
+        except (can.CanError, ValueError, ImportError, NotImplementedError) as exc:
             raise LinkError(f"cannot open CAN bus {kwargs}: {exc}") from exc
 
     @property

@@ -30,8 +30,9 @@ EXPECTED_FORMS = (
 
 def connection_problem(connect: str) -> str:
     """Why pymavlink could never open ``connect`` ("" when it can try): the forms of
-    ``mavutil.mavlink_connection`` this link supports, a port in 1..65535, or a serial
-    device that exists."""
+    ``mavutil.mavlink_connection`` this link supports and a port in 1..65535. A serial device
+    that does not exist is not a problem of the config: an autopilot on USB enumerates when
+    it likes, so opening waits for it like a network peer (:func:`serial_device_missing`)."""
     form, sep, rest = connect.partition(":")
     if sep and form in NETWORK_FORMS:
         host, sep, port = rest.rpartition(":")
@@ -41,10 +42,19 @@ def connection_problem(connect: str) -> str:
             return f"{connect!r}: port {port!r} must be a number in 1..65535"
         return ""
     if connect.startswith("/") or connect.upper().startswith("COM"):
-        if connect.startswith("/") and not os.path.exists(connect):
-            return f"{connect!r}: no such serial device"
         return ""
     return f"{connect!r} is not a connection pymavlink can open; expected {EXPECTED_FORMS}"
+
+
+def serial_device_missing(connect: str) -> str | None:
+    """What opening waits for when ``connect`` names a serial device that is not there
+    (yet); None when it is there or ``connect`` is not a device path."""
+    if not connect.startswith("/") or os.path.exists(connect):
+        return None
+    return (
+        f"serial device {connect} does not exist (yet): is the autopilot plugged in and "
+        "powered? (ls /dev/serial/by-id/ lists what is)"
+    )
 
 
 #: the form the other end of a network connection uses (pymavlink's ``udp:`` listens)

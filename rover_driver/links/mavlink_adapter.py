@@ -41,6 +41,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from rover_driver.errors import LinkError
+from rover_driver.links.mavlink import serial_device_missing
 from rover_driver.throttle import ThrottledLog
 
 __all__ = [
@@ -184,10 +185,21 @@ def refuse_a_held_udp_port(connect: str) -> None:
         probe.close()
 
 
+#: what to do when a serial device is there but this user may not open it
+_SERIAL_PERMISSION_HINT = (
+    " — this user may not open the device: add it to the device's group (`ls -l` shows it, "
+    "usually dialout: `sudo usermod -aG dialout $USER`, then log in again; the systemd unit "
+    "runs with Group=dialout)"
+)
+
+
 class MavlinkConnection:
     """A MAVLink 2 connection (any pymavlink connection string); errors are LinkError."""
 
     def __init__(self, connect: str, baud: int, system_id: int, component_id: int) -> None:
+        missing = serial_device_missing(connect)
+        if missing is not None:  # waited for like a network peer (the service retries)
+            raise LinkError(missing)
         refuse_a_held_udp_port(connect)
         try:
             conn = mavutil.mavlink_connection(
@@ -198,7 +210,8 @@ class MavlinkConnection:
                 retries=0,  # one connect attempt; pymavlink's retries sleep and print
             )
         except (OSError, ValueError, OverflowError) as exc:
-            raise LinkError(f"cannot open MAVLink connection {connect!r}: {exc}") from exc
+            hint = _SERIAL_PERMISSION_HINT if getattr(exc, "errno", None) == errno.EACCES else ""
+            raise LinkError(f"cannot open MAVLink connection {connect!r}: {exc}{hint}") from exc
         self._peer_closed = False
         if isinstance(conn, mavutil.mavtcp):
             # pymavlink's EOF / reset hooks print and (without autoreconnect) return, so

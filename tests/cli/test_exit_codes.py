@@ -2,9 +2,11 @@
 command, and the table lists exactly the codes walked here (issue 27: `simulate --rate 5`,
 `--duration -3` and `--set foo` exited 1 where the table says 2)."""
 
+import errno
 import re
 from pathlib import Path
 
+import can
 import pytest
 import rover_driver.cli.simulate as simulate_cli
 from rover_driver.cli import main
@@ -34,6 +36,26 @@ def _interrupted(monkeypatch) -> list[str]:
     return ["simulate", "--duration", "1"]
 
 
+def _no_socketcan(monkeypatch) -> list[str]:
+    """``run`` on a SocketCAN config where the kernel has none (this machine and CI have
+    none; patched so that a host with SocketCAN walks the same row)."""
+
+    def no_af_can(**kwargs):
+        raise OSError(errno.EAFNOSUPPORT, "Address family not supported by protocol")
+
+    monkeypatch.setattr(can, "Bus", no_af_can)
+    return ["run", str(ROOT / "configs" / "socketcan.toml"), *QUIET]
+
+
+def _serial_never_there(tmp_path: Path) -> list[str]:
+    path = tmp_path / "usb-autopilot.toml"
+    path.write_text(
+        f"[link]\nkind = 'mavlink'\n[link.mavlink]\nconnect = '{tmp_path / 'ttyACM0'}'\n"
+        "[service]\nlink_timeout_s = 1.0\n"
+    )
+    return ["run", str(path), *QUIET]
+
+
 def _sim_can(*settings: str) -> list[str]:
     """``run`` on configs/sim-can.toml, quiet and unrecorded, with these ``--set`` keys."""
     return ["run", SIM_CAN, *QUIET, *(arg for key in settings for arg in ("--set", key))]
@@ -47,6 +69,7 @@ CASES = [
         lambda tmp, mp: _sim_can("service.clock=lockstep", "trajectory.duration_s=1"),
     ),
     (1, "a bad config file", lambda tmp, mp: _bad_gain(tmp)),
+    (1, "a kernel without SocketCAN", lambda tmp, mp: _no_socketcan(mp)),
     (2, "a flag's value out of range", lambda tmp, mp: ["simulate", "--rate", "5"]),
     (2, "a negative duration", lambda tmp, mp: ["simulate", "--duration", "-3"]),
     (2, "a malformed --set", lambda tmp, mp: ["simulate", "--set", "foo"]),
@@ -56,6 +79,7 @@ CASES = [
         "a bus that can never reach a vehicle",
         lambda tmp, mp: _sim_can("simulator.in_process=false", "service.clock=realtime"),
     ),
+    (3, "a serial device that never appeared", lambda tmp, mp: _serial_never_there(tmp)),
     (
         4,
         "a start farther than max_start_distance_m",

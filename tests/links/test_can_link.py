@@ -5,14 +5,16 @@ where the host has it) and closes both; the leak guard in ``tests/conftest.py`` 
 test that does not.
 """
 
+import errno
 import math
+import socket
 import time
 from collections.abc import Iterator
 from dataclasses import replace
 
 import can
 import pytest
-from rover_driver.errors import ConfigError, LinkError
+from rover_driver.errors import ConfigError, HostError, LinkError
 from rover_driver.links.base import LINK_KINDS, LinkSetup, link_class, make_link
 from rover_driver.links.can import CanLinkParams
 from rover_driver.links.can_codec import CanFrame, FrameKind, RoverCanCodec
@@ -204,10 +206,43 @@ def test_configured_ids_are_used_by_both_ends(bus_params) -> None:
         assert link.wait_for_pose(-math.inf, TIMEOUT_S).pose.t == pytest.approx(1.0)
 
 
-def test_an_unopenable_bus_is_a_link_error() -> None:
-    # a SocketCAN channel that does not exist (here: no SocketCAN at all): the bus fails
-    with pytest.raises(LinkError, match="cannot open CAN bus"):
-        CanLink(CanLinkParams(interface="socketcan", channel="no-such-can9")).open()
+def _kernel_has_socketcan() -> bool:
+    try:
+        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
+    except (AttributeError, OSError):
+        return False
+    return True
+
+
+def test_a_socketcan_bus_fails_as_this_kernel_says() -> None:
+    """For real, on this machine: without SocketCAN in the kernel the error is permanent and
+    says how to load it (issue 27: it was retried for 30 s); with it, a channel that does
+    not exist (a USB adapter not plugged in yet) is a LinkError, waited for."""
+    link = CanLink(CanLinkParams(interface="socketcan", channel="no-such-can9"))
+    if _kernel_has_socketcan():
+        with pytest.raises(LinkError, match="cannot open CAN bus"):
+            link.open()
+    else:
+        with pytest.raises(HostError, match=r"this kernel has no SocketCAN.*sudo modprobe can_raw"):
+            link.open()
+
+
+@pytest.mark.parametrize(
+    ("error", "raised"),
+    [
+        (OSError(errno.EAFNOSUPPORT, "Address family not supported by protocol"), HostError),
+        (OSError(errno.ENODEV, "No such device"), LinkError),
+        (can.CanInitializationError("adapter not found"), LinkError),
+    ],
+)
+def test_only_a_kernel_without_socketcan_is_a_permanent_error(monkeypatch, error, raised) -> None:
+    def fail(**kwargs):
+        raise error
+
+    monkeypatch.setattr(can, "Bus", fail)
+    with pytest.raises(raised) as caught:
+        CanLink(CanLinkParams(interface="socketcan", channel="can0")).open()
+    assert type(caught.value) is raised  # HostError is not a LinkError: never retried
 
 
 def test_an_interface_python_can_does_not_know_is_a_config_error() -> None:

@@ -8,7 +8,10 @@ import select
 import time
 
 import pytest
+import serial
+from pymavlink import mavutil
 from rover_driver.app.config import check_link, load_config
+from rover_driver.errors import LinkError
 from rover_driver.links.base import LinkSetup
 from rover_driver.links.can import CanLinkParams
 from rover_driver.links.can_link import CanLink
@@ -45,10 +48,35 @@ def test_mavlink_over_a_serial_port_arms_streams_and_takes_setpoints(pty_pair) -
         assert vehicle.last_command == Twist(0.5, pytest.approx(0.1))
 
 
-def test_a_serial_device_that_exists_passes_the_config_check(pty_pair) -> None:
+def test_a_serial_device_passes_the_config_check_whether_it_is_there_yet_or_not(
+    pty_pair, tmp_path
+) -> None:
+    """Issue 27: a missing device was a config error (exit 1), so the systemd unit never
+    retried an autopilot on USB that enumerated after the service started."""
     port, _ = pty_pair
-    config = load_config(None, ["link.kind=mavlink", f'link.mavlink.connect="{port}"'])
-    check_link(config)  # a device that is not there is a ConfigError (test_config.py)
+    for connect in (port, str(tmp_path / "ttyACM0")):
+        config = load_config(None, ["link.kind=mavlink", f'link.mavlink.connect="{connect}"'])
+        check_link(config)
+
+
+def test_a_serial_autopilot_that_enumerates_later_is_waited_for(pty_pair, tmp_path) -> None:
+    """Opening a device that is not there yet is a LinkError (the service retries it each
+    second, as it does a network peer that is not up yet) saying what it waits for; once
+    the device appears (udev's /dev/serial/by-id/ link, here a symlink to a pty) the same
+    link opens and talks to the vehicle."""
+    driver_port, vehicle_port = pty_pair
+    device = tmp_path / "usb-ArduPilot_fmuv3-if00"
+    params = MavlinkLinkParams(connect=str(device), baud=115200, pose_rate_hz=20)
+    link = MavlinkLink(params)
+    with pytest.raises(LinkError, match=rf"serial device {device} does not exist \(yet\)"):
+        link.open()
+    device.symlink_to(driver_port)  # the autopilot is plugged in
+    rover = SimulatedRover(PlantParams(), Pose2D(0.0, 1.5, 0.5, 0.0))
+    vehicle = MavlinkSimVehicle(rover, vehicle_port, MavlinkVehicleParams(boot_time_s=0.0))
+    with vehicle, RealTimeRunner(vehicle), link:
+        link.wait_until_ready(TIMEOUT_S)
+        sample = link.wait_for_pose(-math.inf, TIMEOUT_S)
+        assert (sample.pose.x, sample.pose.y) == pytest.approx((1.5, 0.5), abs=1e-3)
 
 
 def test_can_over_python_cans_serial_interface_carries_poses_and_setpoints(pty_pair) -> None:
@@ -81,3 +109,20 @@ def test_the_slcan_interface_opens_a_serial_port_and_writes_its_ascii_frames(pty
         assert b"O\r" in written and b"t1208" in written
     finally:
         os.close(fd)
+
+
+def test_a_serial_device_this_user_may_not_open_says_which_group_to_join(
+    monkeypatch, tmp_path
+) -> None:
+    """pyserial's own error for a device without permission (tests run as root here, who
+    may open anything: the error is pyserial's exception, raised as it raises it)."""
+    device = tmp_path / "ttyACM0"
+    device.touch()
+
+    def refuse(connect, **kwargs):
+        raise serial.SerialException(13, f"could not open port {connect}: Permission denied")
+
+    monkeypatch.setattr(mavutil, "mavlink_connection", refuse)
+    link = MavlinkLink(MavlinkLinkParams(connect=str(device)))
+    with pytest.raises(LinkError, match=r"Permission denied — .*sudo usermod -aG dialout"):
+        link.open()

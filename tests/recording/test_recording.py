@@ -301,7 +301,16 @@ def test_replay_refuses_keys_it_does_not_use(recorded, capsys) -> None:
 
 def test_to_bus_onto_a_bus_that_cannot_open_is_a_link_error(recorded, capsys) -> None:
     path, _, _ = recorded
-    argv = ["replay", str(path), "--to-bus", "--interface", "socketcan", "--channel", "nocan9"]
+    # a python-can-remote server that is not there (loopback, a port nothing listens on)
+    argv = [
+        "replay",
+        str(path),
+        "--to-bus",
+        "--interface",
+        "remote",
+        "--channel",
+        "ws://127.0.0.1:9/",
+    ]
     assert main(argv) == 3
     err = capsys.readouterr().err
     assert err.startswith("error: cannot open CAN bus") and "Traceback" not in err
