@@ -1,9 +1,11 @@
 """``rover-driver run`` and ``check-config``: exit codes, messages, nothing sent on errors."""
 
+import errno
 import json
 import time
 from pathlib import Path
 
+import can
 import pytest
 import rover_driver.app.links
 from rover_driver.cli import main
@@ -250,3 +252,33 @@ def test_the_log_of_a_run_that_never_tracked_is_set_aside_in_failed(tmp_path, ca
     ran = [*base, "--set", where, "--set", "service.clock=lockstep"]
     assert main([*ran, "--set", "trajectory.duration_s=1"]) == 0
     assert len(list(tmp_path.glob("*.mcap"))) == 1  # a run that tracked stays where it was
+
+
+def test_a_run_that_gave_up_on_the_link_says_so_in_its_log(tmp_path, monkeypatch, capsys) -> None:
+    """The log of a run that never reached its vehicle ends with why (issue 27: `info` said
+    "no end recorded (the run was killed?)"): here a serial autopilot never plugged in, and
+    a kernel without SocketCAN, whose error ends the run at once (raised, still set aside)."""
+    device = tmp_path / "ttyACM0"
+    config = _write(
+        tmp_path / "usb.toml",
+        f"[link]\nkind='mavlink'\n[link.mavlink]\nconnect='{device}'\n"
+        f"[service]\nlink_timeout_s=0.5\n[recording]\ndirectory='{tmp_path}'\n",
+    )
+    assert main(["run", str(config), "--quiet"]) == 3
+    (log,) = (tmp_path / "failed").glob("*.mcap")
+    capsys.readouterr()
+    assert main(["info", str(log)]) == 0
+    assert f"ended: link failed: serial device {device} does not exist (yet)" in (
+        capsys.readouterr().out
+    )
+
+    def no_af_can(**kwargs):  # python-can's socketcan on a kernel without it, as here
+        raise OSError(errno.EAFNOSUPPORT, "Address family not supported by protocol")
+
+    monkeypatch.setattr(can, "Bus", no_af_can)
+    socketcan = ["run", str(ROOT / "configs" / "socketcan.toml"), "--quiet"]
+    assert main([*socketcan, "--set", f'recording.directory="{tmp_path}"']) == 1
+    (log,) = set((tmp_path / "failed").glob("*.mcap")) - {log}
+    capsys.readouterr()
+    assert main(["info", str(log)]) == 0
+    assert "ended: link failed: cannot open CAN bus" in capsys.readouterr().out
