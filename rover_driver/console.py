@@ -45,6 +45,8 @@ class DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
 
 LOG_LEVELS = ("debug", "info", "warning", "error")
+#: the exit code of a command Ctrl-C interrupted outside a run (128 + SIGINT, as shells say)
+INTERRUPTED_EXIT = 130
 
 
 def add_logging_arguments(parser: argparse.ArgumentParser, *, top: bool) -> None:
@@ -99,7 +101,7 @@ def run_command(
         return exc.exit_code
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        return 130
+        return INTERRUPTED_EXIT
     except BrokenPipeError:
         # the reader went away (``--json | head``): quietly, as other CLI tools do; point
         # stdout at devnull so the interpreter's final flush does not fail again

@@ -7,7 +7,11 @@ import csv
 import json
 import os
 import random
+import signal
+import subprocess
+import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
@@ -298,3 +302,45 @@ def test_a_campaign_scenario_takes_a_drivetrain_the_controller_is_not_told(tmp_p
     )
     (scenario,) = load_campaign(path).scenarios
     assert scenario.drivetrain == DrivetrainParams(time_constant_s=0.15, accel_mps2=1.0)
+
+
+def test_ctrl_c_stops_a_campaign_and_its_workers_with_one_line_and_keeps_the_tasks_done(
+    tmp_path,
+) -> None:
+    """Issue 27: Ctrl-C on `campaign` printed 27–72 lines of Dask tracebacks (the terminal
+    sends SIGINT to the whole process group: here, os.killpg on the command's own group).
+    Now: one line saying what is kept, exit 130, and a re-run resumes from it."""
+    campaign = _campaign_file(
+        tmp_path,
+        CAMPAIGN.replace("task_rovers = 4", "task_rovers = 1")
+        .replace("duration_s = 4.0", "duration_s = 20.0")
+        .replace("k3 = [2.0, 10.0, 3]", "k3 = [2.0, 10.0, 20]")
+        .replace("eta3 = [0.1, 0.5, 2]", "eta3 = [0.1, 0.5, 5]"),
+    )
+    total = len(plan(load_campaign(campaign)))  # 2 scenarios × 100 combinations × 2 seeds
+    output = tmp_path / "out"
+    command = [
+        *(sys.executable, "-m", "rover_driver", "campaign", str(campaign)),
+        *("-o", str(output), "--workers", "2"),
+    ]
+    process = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    try:
+        deadline = time.monotonic() + 120.0
+        while not list(output.glob("tasks/*.csv")) and time.monotonic() < deadline:
+            assert process.poll() is None, process.communicate()
+            time.sleep(0.05)
+        os.killpg(process.pid, signal.SIGINT)
+        _, err = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.communicate()
+    kept = len(list(output.glob("tasks/*.csv")))
+    assert process.returncode == 130
+    assert 1 <= kept < total
+    assert err.splitlines() == [
+        f"interrupted: {kept} of {total} tasks are kept in {output}; run the campaign again "
+        "to resume"
+    ]

@@ -36,8 +36,11 @@ import contextlib
 import csv
 import hashlib
 import json
+import logging
 import math
 import os
+import signal
+import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -245,6 +248,72 @@ def run_task(config: Config, scenario: Scenario, rows: list[Row]) -> list[dict[s
     return gain_grid.evaluate(config, scenario, rows)
 
 
+#: Dask's logging says warnings and errors only; workers start from a forkserver (see
+#: _start_workers_deaf_to_ctrl_c)
+_DASK_CONFIG = {
+    "logging": {"distributed": "warning"},
+    "distributed.worker.multiprocessing-method": "forkserver",
+}
+
+
+def _start_workers_deaf_to_ctrl_c() -> None:
+    """Start multiprocessing's forkserver with SIGINT ignored, so that every worker process
+    forked from it ignores SIGINT too (the forkserver gives its children its own
+    disposition). A terminal's Ctrl-C reaches the whole process group: the workers printed
+    27–72 lines of KeyboardInterrupt tracebacks (issue 27). This process alone takes it and
+    closes the cluster; the workers end with it (distributed's workers exit when their parent
+    does). Ignored only while the forkserver starts, a fraction of a second, and only where
+    signals can be handled (the main thread); a forkserver already running is kept."""
+    import multiprocessing.forkserver  # noqa: PLC0415
+
+    from distributed.utils import get_mp_context  # noqa: PLC0415
+
+    # distributed's forkserver preload (itself, numpy, ...), set before the server starts
+    get_mp_context()  # type: ignore[no-untyped-call]
+    if threading.current_thread() is not threading.main_thread():
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        multiprocessing.forkserver.ensure_running()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextlib.contextmanager
+def _ctrl_c_held() -> Iterator[list[int]]:
+    """Hold a Ctrl-C (SIGINT) while the embedded cluster starts and say whether one came: a
+    cluster interrupted half-way up closes with pages of tracebacks (its workers' start-up
+    pipes gone, distributed's exit hook asserting on a worker still starting). Where signals
+    cannot be handled (not the main thread), nothing is held."""
+    pressed: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield pressed
+        return
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: pressed.append(signum))
+    try:
+        yield pressed
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _quiet_cancelled_tasks() -> None:
+    """Run on each worker: a task cancelled because the campaign stops ("Async instruction
+    ... ended with CancelledError") is not a warning (the forkserver loaded distributed, and
+    set its loggers, before the campaign's logging config could reach it)."""
+    logging.getLogger("distributed.worker.state_machine").setLevel(logging.ERROR)
+
+
+@contextlib.contextmanager
+def _quiet_when_interrupted() -> Iterator[None]:
+    """A Ctrl-C stops the campaign on purpose: while the cluster closes after it, Dask's own
+    warnings about the workers it stops (killed after its 4 s grace) are not news."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        logging.getLogger("distributed").setLevel(logging.ERROR)
+        raise
+
+
 @contextlib.contextmanager
 def open_client(scheduler: str | None = None, workers: int | None = None) -> Iterator[Any]:
     """A ``distributed.Client``: of the scheduler at ``scheduler`` (``tcp://HOST:8786``),
@@ -252,8 +321,8 @@ def open_client(scheduler: str | None = None, workers: int | None = None) -> Ite
     worker processes (default: one per core), no dashboard. Dask's own logging (the
     workers' too) says warnings and errors only."""
     dask = need("dask", "campaign", "a campaign")  # only campaigns need Dask
+    dask.config.set(_DASK_CONFIG)  # before distributed loads: it sets its loggers on import
     need("distributed", "campaign", "a campaign")
-    dask.config.set({"logging": {"distributed": "warning"}})  # (before distributed loads)
     from distributed import Client, LocalCluster  # noqa: PLC0415
 
     if scheduler:
@@ -265,16 +334,26 @@ def open_client(scheduler: str | None = None, workers: int | None = None) -> Ite
             yield client
         return
     count = workers or os.cpu_count() or 1
-    with (
-        LocalCluster(  # type: ignore[no-untyped-call]  # (distributed's own annotations)
+    _start_workers_deaf_to_ctrl_c()
+    with _ctrl_c_held() as pressed:
+        cluster = LocalCluster(  # type: ignore[no-untyped-call]  # (distributed's annotations)
             n_workers=count,
             threads_per_worker=1,
             processes=True,
             host="127.0.0.1",
             dashboard_address=None,
-        ) as cluster,
+            # the scheduler serves its health routes even without a dashboard: on every
+            # interface at 8787 unless told (a warning when 8787 is taken): loopback, any port
+            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+        )
+    with (
+        cluster,
         Client(cluster) as client,  # type: ignore[no-untyped-call]
+        _quiet_when_interrupted(),  # innermost: quiet before the client and cluster close
     ):
+        if pressed:  # Ctrl-C while the cluster started: taken now that it can close cleanly
+            raise KeyboardInterrupt
+        client.run(_quiet_cancelled_tasks)
         yield client
 
 

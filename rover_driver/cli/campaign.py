@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,7 @@ from typing import Any
 from rover_driver.app import gain_grid
 from rover_driver.app.campaign import BASELINE, load_campaign, open_client, plan, run_campaign
 from rover_driver.cli.output import ProgressBar
+from rover_driver.console import INTERRUPTED_EXIT
 from rover_driver.errors import RoverError, UsageError
 
 HELP = "run a gain grid over scenarios and seeds on a Dask cluster; resumable"
@@ -54,13 +56,22 @@ def run(args: argparse.Namespace) -> int:
     rovers = sum(len(task.rows) for task in tasks)
     bar = ProgressBar()
     started = time.perf_counter()
-    with open_client(args.scheduler, args.workers) as client:
-        result = run_campaign(
-            campaign,
-            args.output,
-            client,
-            on_done=lambda done, total: bar.fraction(done / total, f"{done}/{total} tasks"),
+
+    def progress(done: int, total: int) -> None:
+        bar.fraction(done / total, f"{done}/{total} tasks")
+
+    try:
+        with open_client(args.scheduler, args.workers) as client:
+            result = run_campaign(campaign, args.output, client, on_done=progress)
+    except KeyboardInterrupt:  # the cluster is closed: say what is kept, no tracebacks
+        bar.finish()
+        kept = len(list((args.output / "tasks").glob("*.csv")))
+        print(
+            f"interrupted: {kept} of {len(tasks)} tasks are kept in {args.output}; run the "
+            "campaign again to resume",
+            file=sys.stderr,
         )
+        return INTERRUPTED_EXIT
     bar.finish()
     wall_s = time.perf_counter() - started
     if result.failed:
