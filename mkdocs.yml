@@ -16,6 +16,8 @@ markdown_extensions:
 nav:
   - Home: index.md
   - Getting started: getting-started.md
+  - Configure your own rover: your-rover.md
+  - Troubleshooting: troubleshooting.md
   - The controller: controller.md
   - Links:
       - CAN: can.md

@@ -895,6 +895,8 @@ def test_a_rover_that_turns_slower_than_configured_is_reported_once_with_its_lag
     assert result.mismatch.startswith(
         "the rover responds slower than configured: measured delay ≈ 0.00 s, lag ≈ 0.20 s"
     )
+    # the advice is a key to set, with the value (no command that does not exist)
+    assert "set [controller] actuator_delay_s to about 0.20 s" in result.mismatch
     assert any("MISMATCH: the rover responds slower" in s.line() for s in statuses)
     assert sum("responds slower than configured" in e for e in recorder.events) == 1
 

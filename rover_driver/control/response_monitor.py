@@ -270,7 +270,8 @@ class ResponseMonitor:
         return (
             f"the rover responds slower than configured: measured delay ≈ {m.delay_s:.2f} s, "
             f"lag ≈ {m.lag_s:.2f} s (configured actuator_delay_s = {self.configured.delay_s:g} "
-            "s, no lag) — run `rover-driver identify` or set [controller] actuator_delay_s"
+            f"s, no lag) — set [controller] actuator_delay_s to about {m.delay_s + m.lag_s:.2f} "
+            "s, their sum (docs/your-rover.md)"
         )
 
 
