@@ -76,3 +76,29 @@ def test_the_campaign_file_the_docs_show_is_the_shipped_one_verbatim() -> None:
     shown = text[start : text.index("```", start)]
     shipped = (ROOT / "configs" / "campaigns" / "k3-eta.toml").read_text(encoding="utf-8")
     assert shipped.rstrip().endswith(shown.rstrip())
+
+
+#: what docs/troubleshooting.md and docs/your-rover.md quote of the driver's messages: each
+#: is in the code as quoted (the behaviour behind each has its own test)
+QUOTED_MESSAGES = (
+    "opening the link to the vehicle: ",
+    "giving up on the link: ",
+    "this kernel has no SocketCAN (socket(AF_CAN): address family not supported)",
+    "does not exist (yet): is the autopilot plugged in and powered?",
+    "is already in use by another process (another rover-driver, or its service?)",
+    "this user may not open the device",
+    "setpoints need about ",
+    "the rover responds slower than configured: measured delay",
+    "and growing: the rover cannot follow the reference",
+    "more than [trajectory] max_start_distance_m = ",
+    "which this install does not have: pip install 'rover-driver[",
+)
+
+
+def test_the_messages_the_docs_quote_are_the_ones_the_code_prints() -> None:
+    code = "\n".join(p.read_text(encoding="utf-8") for p in (ROOT / "rover_driver").rglob("*.py"))
+    code = re.sub(r'"\s*\n\s*f?"', "", code)  # one string across implicitly joined lines
+    assert [m for m in QUOTED_MESSAGES if m not in code] == []
+    pages = ("troubleshooting.md", "your-rover.md")
+    docs = " ".join(" ".join((DOCS / p).read_text(encoding="utf-8") for p in pages).split())
+    assert [m for m in QUOTED_MESSAGES if m.strip() not in docs] == []
