@@ -72,14 +72,14 @@ from typing import Protocol
 from rover_driver.clock import Clock, LockStepClock
 from rover_driver.control.cycle import ControlCycle, ControlRow
 from rover_driver.control.double_loop import ControllerParams
-from rover_driver.control.kinematics import VehicleParams
+from rover_driver.control.kinematics import VehicleParams, within_limits
 from rover_driver.control.trajectories import Anchored, Trajectory
 from rover_driver.errors import HostError, LinkError
 from rover_driver.links.base import Link, LinkHealth, PoseSample
 from rover_driver.params import param
 from rover_driver.throttle import ThrottledLog
 from rover_driver.tracking import TrackingStats, TrackingTrace
-from rover_driver.types import DriverState, Pose2D, Twist, WheelSpeeds
+from rover_driver.types import DriverState, Pose2D, Twist, VehicleLimit, WheelSpeeds
 
 log = logging.getLogger(__name__)
 
@@ -231,6 +231,7 @@ class Recorder(Protocol):
 
     def record(self, row: ControlRow) -> None: ...
     def event(self, now_s: float, text: str, level: str = "info") -> None: ...
+    def vehicle(self, vehicle: VehicleParams) -> None: ...
     def plan(self, now_s: float, start: Pose2D, points: list[tuple[float, float]]) -> None: ...
     def health(self, now_s: float, health: LinkHealth) -> None: ...
     def close(self) -> None: ...
@@ -242,6 +243,9 @@ class NullRecorder:
 
     def event(self, now_s: float, text: str, level: str = "info") -> None:
         del now_s, text, level
+
+    def vehicle(self, vehicle: VehicleParams) -> None:
+        pass
 
     def plan(self, now_s: float, start: Pose2D, points: list[tuple[float, float]]) -> None:
         del now_s, start, points
@@ -376,6 +380,8 @@ class Service:
         self.keep_trace = keep_trace
         self.recording_problem = recording_problem or (lambda: "")
         self._period_s = 1.0 / params.rate_hz
+        self.controller = controller
+        self.vehicle = vehicle  # the config's, until the vehicle's own limits tighten it
         self._cycle = ControlCycle(trajectory, controller, vehicle, self._period_s)
         self._stop_requested = False
         self._state = DriverState.WAITING_FOR_LINK
@@ -437,6 +443,7 @@ class Service:
                 else:
                     self._result.reason = ExitReason.LINK_FAILED
                 return self._result
+            self._plan_within(self.link.vehicle_limits())
             self._enter(DriverState.WAITING_FOR_POSE, "link open")
             self._loop()
         except HostError as exc:  # the link never opened: there is nothing to stop
@@ -486,6 +493,19 @@ class Service:
                 waits.warning(f"link not ready ({exc}); retrying each second")
                 self.clock.sleep_until(self.clock.now() + 1.0)
         return False
+
+    def _plan_within(self, limits: tuple[VehicleLimit, ...]) -> None:
+        """Plan with the tighter of the config's limits and the vehicle's own (read as the
+        link opened), before the first period: each one it tightens said once, and the
+        vehicle planned with recorded so that a replay plans with the same."""
+        vehicle, lines = within_limits(self.vehicle, limits)
+        for line in lines:
+            log.info("%s", line)
+            self.recorder.event(self.clock.now(), line)
+        if vehicle != self.vehicle:
+            self.vehicle = vehicle
+            self._cycle = ControlCycle(self.trajectory, self.controller, vehicle, self._period_s)
+            self.recorder.vehicle(vehicle)
 
     def _loop(self) -> None:
         stats = self._result.stats

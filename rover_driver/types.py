@@ -84,3 +84,14 @@ class DriverState(IntEnum):
     TRACKING = 3
     FINISHED = 4
     FAILSAFE = 5
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleLimit:
+    """A bound the vehicle itself puts on what it does with a setpoint, as read from it
+    (ArduPilot's ATC_STR_ACC_MAX, ...): the ``[vehicle]`` key it bounds, the bound in that
+    key's unit, and where it comes from as the vehicle said it."""
+
+    key: str  # e.g. "max_yaw_accel_radps2"
+    value: float  # in the key's unit (rad/s², m/s², ...)
+    source: str  # e.g. "ATC_STR_ACC_MAX = 120 deg/s²"

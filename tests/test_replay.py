@@ -39,6 +39,9 @@ class Tee:
     def plan(self, now_s, start, points) -> None:
         self.recorder.plan(now_s, start, points)
 
+    def vehicle(self, vehicle) -> None:
+        self.recorder.vehicle(vehicle)
+
     def health(self, now_s, health) -> None:
         self.recorder.health(now_s, health)
 

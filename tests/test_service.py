@@ -4,6 +4,7 @@ No threads, no bus: ``ScriptedLink`` delivers whatever pose the test says at eac
 so every transition, timeout and command can be checked exactly.
 """
 
+import dataclasses
 import itertools
 import math
 import threading
@@ -21,7 +22,7 @@ from rover_driver.links.base import LinkBase, LinkSetup
 from rover_driver.links.pose_gate import PoseGate
 from rover_driver.service import ExitReason, Service, ServiceParams, Status, far_start
 from rover_driver.tracking import TrackingTrace
-from rover_driver.types import DriverState, Pose2D, Reference, Twist, WheelSpeeds
+from rover_driver.types import DriverState, Pose2D, Reference, Twist, VehicleLimit, WheelSpeeds
 
 RATE_HZ = 10.0
 FAST_VEHICLE = VehicleParams(
@@ -95,6 +96,7 @@ class Recorder:
         self.events: list[str] = []
         self.event_log: list[tuple[float, str, str]] = []  # (now_s, level, text)
         self.plans: list = []
+        self.vehicles: list = []
         self.healths: list = []
         self.health_times: list[float] = []
         self.closed = False
@@ -108,6 +110,9 @@ class Recorder:
 
     def plan(self, now_s, start, points) -> None:
         self.plans.append((start, points))
+
+    def vehicle(self, vehicle) -> None:
+        self.vehicles.append(vehicle)
 
     def health(self, now_s, health) -> None:
         self.healths.append(health)
@@ -919,3 +924,33 @@ def test_far_start_measures_the_distance_to_the_trajectory_start(pose_xy, limit_
     if refused:
         distance_m = math.hypot(pose_xy[0] - 3.0, pose_xy[1] - 1.0)
         assert why.startswith(f"the rover is {distance_m:.1f} m from the trajectory's start")
+
+
+def test_the_run_plans_with_the_vehicles_tighter_limits_from_its_first_period() -> None:
+    """Issue 28: a limit the vehicle reports as it opens (ArduPilot's ATC_*) tighter than
+    the config's is the one every command keeps, said once and recorded for the replay; a
+    looser one changes nothing."""
+
+    def off_the_line(now: float) -> Pose2D:  # 1 m off and 1 rad off: a turn to make
+        return Pose2D(now, 0.0, 1.0, 1.0)
+
+    service, link, recorder = _service(off_the_line, duration_s=1.0)
+    link.vehicle_limits = lambda: (  # type: ignore[method-assign]
+        VehicleLimit("max_yaw_rate_radps", 0.5, "ATC_STR_RAT_MAX = 28.65 deg/s"),
+        VehicleLimit("max_speed_mps", 20.0, "a looser one"),
+    )
+    service.run()
+    assert recorder.vehicles == [dataclasses.replace(FAST_VEHICLE, max_yaw_rate_radps=0.5)]
+    assert [e for e in recorder.events if "limited to" in e] == [
+        "yaw rate limited to 0.5 rad/s by ATC_STR_RAT_MAX = 28.65 deg/s "
+        "([vehicle] max_yaw_rate_radps = 10)"
+    ]
+    turns = [abs(command.omega) for _, command in link.sent]
+    assert max(turns) == pytest.approx(0.5)  # it wanted more (1 m off, heading 1 rad off)
+
+    service, link, recorder = _service(off_the_line, duration_s=1.0)
+    looser = (VehicleLimit("max_speed_mps", 20.0, "a looser one"),)
+    link.vehicle_limits = lambda: looser  # type: ignore[method-assign]
+    service.run()
+    assert recorder.vehicles == [] and not [e for e in recorder.events if "limited to" in e]
+    assert max(abs(command.omega) for _, command in link.sent) > 0.5

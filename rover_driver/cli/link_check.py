@@ -22,8 +22,10 @@ from rover_driver.app.config import check_link, load_config, vehicle_problem
 from rover_driver.app.links import configured_link, link_setup
 from rover_driver.cli.output import add_config_argument, config_path
 from rover_driver.console import stop_requests
+from rover_driver.control.kinematics import VehicleParams, within_limits
 from rover_driver.errors import LinkError, UsageError
 from rover_driver.links.mavlink import MavlinkLinkParams
+from rover_driver.types import VehicleLimit
 
 HELP = "connect to the configured vehicle, listen, and report poses, state and rejections"
 
@@ -38,6 +40,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--guided", action="store_true", help="MAVLink: switch to GUIDED")
     parser.add_argument("--arm", action="store_true", help="MAVLink: arm (after --guided)")
+
+
+def limit_lines(vehicle: VehicleParams, limits: tuple[VehicleLimit, ...]) -> list[str]:
+    """The vehicle's own bounds beside the config's: what a run will plan with."""
+    if not limits:
+        return []
+    _, tightened = within_limits(vehicle, limits)
+    lines = [
+        "vehicle limits: " + "; ".join(f"{x.source} → {x.key} ≤ {x.value:.3g}" for x in limits)
+    ]
+    lines += [f"a run plans with: {line}" for line in tightened] or [
+        "a run plans with the config's [vehicle] limits: all within the vehicle's"
+    ]
+    return lines
 
 
 def run(args: argparse.Namespace) -> int:
@@ -61,6 +77,8 @@ def run(args: argparse.Namespace) -> int:
             if args.guided or args.arm:  # the vehicle may still be booting: wait as run does
                 link.wait_until_ready(config.service.ready_timeout_s)
             for line in link.report():
+                print(line)
+            for line in limit_lines(config.vehicle, link.vehicle_limits()):
                 print(line)
             start = time.monotonic()
             poses_before = link.health().poses_received

@@ -7,17 +7,21 @@ numpy arrays)::
     ω_left  = (v − ω·b/2)/r        v = r·(ω_right + ω_left)/2
     ω_right = (v + ω·b/2)/r        ω = r·(ω_right − ω_left)/b
 
-The limits are applied by :class:`rover_driver.control.limiter.CommandLimiter`.
+The limits are applied by :class:`rover_driver.control.limiter.CommandLimiter`;
+:func:`within_limits` tightens them to what the vehicle itself says it does (ArduPilot's
+ATC_* parameters, :mod:`rover_driver.links.ardupilot_limits`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 from rover_driver.control.xp import Real
 from rover_driver.params import param
-from rover_driver.types import Twist, WheelSpeeds
+from rover_driver.types import Twist, VehicleLimit, WheelSpeeds
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,6 +54,38 @@ class VehicleParams:
         """The paper's ideal unicycle: geometry only, every limit infinite (offline use)."""
         inf = math.inf
         return cls(wheel_radius_m, track_width_m, inf, inf, inf, inf, inf, inf)
+
+
+#: the words for each limit a vehicle can tighten, in the lines that say so
+_LIMIT_NAMES = {
+    "max_speed_mps": "speed",
+    "max_yaw_rate_radps": "yaw rate",
+    "max_accel_mps2": "acceleration",
+    "max_decel_mps2": "deceleration",
+    "max_yaw_accel_radps2": "yaw acceleration",
+}
+
+
+def within_limits(
+    vehicle: VehicleParams, limits: Iterable[VehicleLimit]
+) -> tuple[VehicleParams, list[str]]:
+    """``vehicle`` with each limit the tighter of its own and the vehicle's, and one line for
+    each the vehicle tightened ("yaw acceleration limited to 2.09 rad/s² by ATC_STR_ACC_MAX =
+    120 deg/s² ([vehicle] max_yaw_accel_radps2 = 3)"); a looser bound changes nothing."""
+    units = {f.name: f.metadata.get("unit", "") for f in dataclasses.fields(VehicleParams)}
+    tighter: dict[str, float] = {}
+    lines: list[str] = []
+    for limit in limits:
+        if limit.key not in _LIMIT_NAMES:
+            raise ValueError(f"{limit.key!r} is not a limit a vehicle can tighten")
+        configured = float(getattr(vehicle, limit.key))
+        if limit.value < tighter.get(limit.key, configured):
+            tighter[limit.key] = limit.value
+            lines.append(
+                f"{_LIMIT_NAMES[limit.key]} limited to {limit.value:.3g} {units[limit.key]} by "
+                f"{limit.source} ([vehicle] {limit.key} = {configured:g})"
+            )
+    return dataclasses.replace(vehicle, **tighter), lines
 
 
 def wheel_speeds(

@@ -47,7 +47,7 @@ from typing import Any, ClassVar, Generic, Literal, Protocol, Self, TypeVar
 from rover_driver.errors import LinkError
 from rover_driver.links.pose_gate import REBASED, PoseGate
 from rover_driver.throttle import ThrottledLog
-from rover_driver.types import DriverState, Pose2D, Twist, WheelSpeeds
+from rover_driver.types import DriverState, Pose2D, Twist, VehicleLimit, WheelSpeeds
 
 log = logging.getLogger(__name__)
 _throttled = ThrottledLog(log)  # a transport that is gone fails every receive
@@ -320,6 +320,7 @@ class Link(Protocol):
     def send_status(self, state: DriverState) -> None: ...
     def describe(self) -> str: ...
     def report(self) -> list[str]: ...
+    def vehicle_limits(self) -> tuple[VehicleLimit, ...]: ...
     def problem(self) -> str: ...
     def disobedience(self) -> str: ...
     def readiness(self) -> str: ...
@@ -467,6 +468,11 @@ class LinkBase:
     def report(self) -> list[str]:
         """What the link learned of the vehicle while opening, as lines (``link-check``)."""
         return []
+
+    def vehicle_limits(self) -> tuple[VehicleLimit, ...]:
+        """The bounds the vehicle itself puts on what it does with a command, learned while
+        opening (ArduPilot's ATC_* parameters); none by default."""
+        return ()
 
     def problem(self) -> str:
         """Why the link (the transport) is unhealthy right now, or "" when it is healthy.

@@ -60,6 +60,7 @@ from typing import Any, ClassVar
 
 from rover_driver.control.angles import wrap_to_pi
 from rover_driver.errors import LinkError
+from rover_driver.links.ardupilot_limits import LIMIT_PARAMETERS, limits_from_parameters
 from rover_driver.links.base import Command, LinkBase, LinkSetup
 from rover_driver.links.contest import ContestWatch
 from rover_driver.links.mavlink import MavlinkLinkParams
@@ -73,7 +74,7 @@ from rover_driver.links.mavlink_adapter import (
 from rover_driver.links.signing import load_signing_key
 from rover_driver.links.statustext import StatustextJoiner
 from rover_driver.throttle import ThrottledLog
-from rover_driver.types import DriverState, Pose2D, Twist
+from rover_driver.types import DriverState, Pose2D, Twist, VehicleLimit
 
 log = logging.getLogger(__name__)
 #: the wait for the first heartbeat checks for a stop request this often (s)
@@ -154,6 +155,7 @@ class MavlinkLink(LinkBase):
         self._started_s = time.monotonic()
         self._readiness = ""
         self._prepared_once = False
+        self._limits: tuple[VehicleLimit, ...] = ()  # the vehicle's bounds, read on connect
         self._speed_mps: float | None = None  # |LOCAL_POSITION_NED velocity|
         self._throttled = ThrottledLog(log)
         self._open_interrupted = False
@@ -181,6 +183,8 @@ class MavlinkLink(LinkBase):
             self._wait_for_vehicle()
             self._request_heartbeat_rate()
             self._request_pose_streams()
+            if self.role != "pose":  # the bounds of a vehicle this link commands
+                self._limits = self._read_limits()
         except BaseException:
             self._receiver.stop()
             self._close()
@@ -474,6 +478,18 @@ class MavlinkLink(LinkBase):
             else:
                 raise LinkError(f"the vehicle refused to stream {name} even at {rates[-1]:g} Hz")
             log.info("streaming %s at %g Hz", name, rate)
+
+    def _read_limits(self) -> tuple[VehicleLimit, ...]:
+        """What the vehicle's ATC_* parameters bound (one read each; one it does not answer
+        bounds nothing)."""
+        values = {name: self.read_parameter(name) for name in LIMIT_PARAMETERS}
+        limits = limits_from_parameters(values)
+        for limit in limits:
+            log.info("the vehicle's %s bounds %s", limit.source, limit.key)
+        return limits
+
+    def vehicle_limits(self) -> tuple[VehicleLimit, ...]:
+        return self._limits
 
     def read_parameter(self, name: str) -> float | None:
         """A vehicle parameter (PARAM_REQUEST_READ, one attempt of ``command_timeout_s``),

@@ -31,7 +31,7 @@ from types import TracebackType
 from typing import Self
 
 from rover_driver.links.base import Command, LinkBase, LinkHealth, PoseSample
-from rover_driver.types import DriverState
+from rover_driver.types import DriverState, VehicleLimit
 
 
 class SplitLink:
@@ -72,6 +72,10 @@ class SplitLink:
 
     def report(self) -> list[str]:
         return [f"{name}: {line}" for name, link in self._halves() for line in link.report()]
+
+    def vehicle_limits(self) -> tuple[VehicleLimit, ...]:
+        """The actuator's: it is the one that executes the commands."""
+        return self.actuator.vehicle_limits()
 
     # --- opening and closing ---------------------------------------------------------------
 

@@ -57,9 +57,13 @@ class LogContents:
         return (self.last_ns - self.first_ns) * 1e-9
 
     def config(self) -> dict[str, Any]:
-        """The run's config as recorded (plain data, see ``config_as_dict``)."""
+        """The run's config as recorded (plain data, see ``config_as_dict``), with the
+        ``[vehicle]`` the run planned with when the vehicle's own limits tightened it."""
         text = self.metadata.get(topics.METADATA_RUN, {}).get("config", "{}")
         data: dict[str, Any] = json.loads(text)
+        applied = self.metadata.get(topics.METADATA_VEHICLE, {}).get("vehicle")
+        if applied is not None:
+            data["vehicle"] = json.loads(applied)
         return data
 
     def tracking_trace(self) -> TrackingTrace:

@@ -18,6 +18,7 @@ schema and payload on the same thread.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -45,6 +46,7 @@ from mcap_protobuf.schema import build_file_descriptor_set
 
 from rover_driver import __version__
 from rover_driver.control.cycle import ControlRow
+from rover_driver.control.kinematics import VehicleParams
 from rover_driver.links.base import LinkHealth
 from rover_driver.recording import topics
 from rover_driver.recording.params import RecordingParams
@@ -136,7 +138,12 @@ class _Wire(NamedTuple):
     record: Any  # a link's wire record (NamedTuple)
 
 
-_Item = _Period | _Event | _Plan | _Health | _Wire
+class _Metadata(NamedTuple):
+    name: str
+    values: dict[str, str]
+
+
+_Item = _Period | _Event | _Plan | _Health | _Wire | _Metadata
 
 
 class McapRecorder:
@@ -171,6 +178,7 @@ class McapRecorder:
             _Plan: self._write_plan,
             _Health: self._write_health,
             _Wire: self._write_wire,
+            _Metadata: self._write_metadata,
         }
         if path is not None:
             self._file = open_file_sink(
@@ -196,6 +204,12 @@ class McapRecorder:
 
     def event(self, now_s: float, text: str, level: str = "info") -> None:
         self._put(_Event(self._ns(now_s), level, text))
+
+    def vehicle(self, vehicle: VehicleParams) -> None:
+        """The ``[vehicle]`` the run plans with, when the vehicle's own limits tightened the
+        config's: the log's config reads as this, so a replay plans with the same."""
+        values = {"vehicle": json.dumps(dataclasses.asdict(vehicle), sort_keys=True)}
+        self._put(_Metadata(topics.METADATA_VEHICLE, values))
 
     def plan(self, now_s: float, start: Pose2D, points: list[tuple[float, float]]) -> None:
         self._put(_Plan(self._ns(now_s), start, points))
@@ -305,6 +319,10 @@ class McapRecorder:
 
     def _json(self, topic: str, log_ns: int, record: Any, data: bytes | None = None) -> None:
         self._add(topic, log_ns, data=as_json(record) if data is None else data, record=record)
+
+    def _write_metadata(self, item: _Metadata) -> None:
+        if self._file is not None:
+            self._file.metadata(item.name, item.values)
 
     def _write_event(self, item: _Event) -> None:
         message = Log(

@@ -25,6 +25,8 @@ WORLD_FRAME = "world"
 ROVER_FRAME = "rover"
 METADATA_RUN = "rover-driver"  # version, config source and the config as JSON
 METADATA_START = "start_pose"
+#: the [vehicle] the run planned with when the vehicle's own limits tightened the config's
+METADATA_VEHICLE = "vehicle_limits"
 
 #: the typed record behind each JSON topic (the links' wire topics are added per link kind)
 CONTROL_TITLE = "rover_driver.Control"

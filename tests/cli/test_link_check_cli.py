@@ -28,6 +28,16 @@ def test_link_check_reports_a_mavlink_vehicle(capsys, tmp_path: Path) -> None:
         in out
     )
     assert "x = 4.000 m" in out and "rejected: none" in out
+    # the vehicle's own bounds (the simulated Rover's defaults, as the real one's) beside
+    # the config's (the built-in [vehicle]: 3 rad/s, 6 rad/s², braking at 2 m/s²)
+    assert (
+        "vehicle limits: ATC_STR_RAT_MAX = 120 deg/s → max_yaw_rate_radps ≤ 2.09; "
+        "ATC_STR_ACC_MAX = 120 deg/s² → max_yaw_accel_radps2 ≤ 2.09; "
+        "ATC_ACCEL_MAX = 1 m/s² → max_accel_mps2 ≤ 1; "
+        "ATC_DECEL_MAX = 0 (ATC_ACCEL_MAX = 1 m/s²) → max_decel_mps2 ≤ 1"
+    ) in out
+    assert "a run plans with: yaw rate limited to 2.09 rad/s by ATC_STR_RAT_MAX" in out
+    assert "a run plans with: deceleration limited to 1 m/s² by ATC_DECEL_MAX = 0" in out
 
 
 def test_link_check_without_a_vehicle_is_exit_3_as_for_run(capsys) -> None:

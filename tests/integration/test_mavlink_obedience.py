@@ -42,6 +42,9 @@ class Rows:
     def plan(self, now_s, start, points) -> None:
         pass
 
+    def vehicle(self, vehicle) -> None:
+        pass
+
     def health(self, now_s, health) -> None:
         pass
 

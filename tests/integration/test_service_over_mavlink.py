@@ -1,7 +1,9 @@
 """``rover-driver run`` against the simulated ArduPilot-like rover in another process, in
 real time over UDP on 127.0.0.1. Each run is a few seconds; every process is bounded."""
 
+import itertools
 import json
+import math
 import os
 import signal
 import subprocess
@@ -10,9 +12,11 @@ import threading
 import time
 from pathlib import Path
 
+import pytest
 from rover_driver.app.config import load_config
 from rover_driver.app.stack import build_stack
 from rover_driver.cli import main
+from rover_driver.recording.reader import read_log
 from rover_driver.service import ExitReason
 from rover_driver.types import DriverState
 from sim_bridge.process import mavlink_sim
@@ -98,3 +102,33 @@ def test_sigterm_stops_the_rover_and_exits_zero(tmp_path: Path) -> None:
     assert "SIGTERM: stopping" in run_log.read_text()
     sim_summary = (tmp_path / "sim.log").read_text()
     assert "last setpoint v = 0.000 m/s, ω = 0.000 rad/s" in sim_summary, sim_summary
+
+
+def test_the_run_plans_with_the_vehicles_own_limits_and_a_replay_with_the_same(
+    tmp_path: Path, capsys
+) -> None:
+    """Issue 28: the shipped config asked 3 rad/s² of a vehicle whose ATC_STR_ACC_MAX is
+    120 °/s². The link reads the vehicle's ATC_* parameters; the run plans with the tighter
+    limits, says so, keeps every command within them, and its log replays bit for bit."""
+    turn_accel_radps2 = math.radians(60.0)  # the vehicle's ATC_STR_ACC_MAX = 60 °/s²
+    sim_args = ("--set", f"simulator.mavlink.turn_accel_max_radps2={turn_accel_radps2!r}")
+    with mavlink_sim(tmp_path / "sim.log", *sim_args) as sim:
+        argv = ["run", "--config", str(SIM_MAVLINK), "--quiet"]
+        for override in _overrides(sim.connect, f'recording.directory="{tmp_path}"'):
+            argv += ["--set", override]
+        assert main(argv) == 0
+    (log,) = tmp_path.glob("*.mcap")
+    contents = read_log(log)
+    said = [text for _, _, text in contents.logs if "limited to" in text]
+    assert said == [
+        "yaw acceleration limited to 1.05 rad/s² by ATC_STR_ACC_MAX = 60 deg/s² "
+        "([vehicle] max_yaw_accel_radps2 = 2)"
+    ]
+    assert contents.config()["vehicle"]["max_yaw_accel_radps2"] == pytest.approx(turn_accel_radps2)
+    rows = contents.control
+    steps = [abs(b.omega - a.omega) / b.loop_dt_s for a, b in itertools.pairwise(rows)]
+    assert max(steps) <= turn_accel_radps2 * (1 + 1e-9)
+    assert max(steps) > 0.9 * turn_accel_radps2  # the figure-eight's start does use it
+    capsys.readouterr()
+    assert main(["replay", str(log), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["identical"] is True
