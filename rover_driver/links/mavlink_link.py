@@ -481,8 +481,13 @@ class MavlinkLink(LinkBase):
 
     def _read_limits(self) -> tuple[VehicleLimit, ...]:
         """What the vehicle's ATC_* parameters bound (one read each; one it does not answer
-        bounds nothing)."""
-        values = {name: self.read_parameter(name) for name in LIMIT_PARAMETERS}
+        bounds nothing, and a vehicle that answers none is not asked five times)."""
+        values: dict[str, float | None] = {}
+        for name in LIMIT_PARAMETERS:
+            values[name] = self.read_parameter(name)
+            if not any(value is not None for value in values.values()):
+                log.info("the vehicle does not answer %s: planning with the config's limits", name)
+                return ()
         limits = limits_from_parameters(values)
         for limit in limits:
             log.info("the vehicle's %s bounds %s", limit.source, limit.key)

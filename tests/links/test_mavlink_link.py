@@ -278,6 +278,24 @@ def test_without_the_loop_rate_a_refused_rate_steps_down_to_the_next_common_one(
         assert link.stream_rates()["ATTITUDE"] == 40.0
         refusal = "Requested rate for message ID 32 too fast. Increase SCHED_LOOP_RATE"
         assert refusal in link.statustexts()
+        # its limits are not known (the run plans with the config's), asked once, not 5 times
+        assert link.vehicle_limits() == ()
+
+
+def test_the_link_reads_the_bounds_the_vehicle_puts_on_a_setpoint() -> None:
+    port = free_udp_port()
+    vehicle_params = MavlinkVehicleParams(boot_time_s=0.0, turn_accel_max_radps2=1.5)
+    vehicle = MavlinkSimVehicle(SimulatedRover(), f"udpout:127.0.0.1:{port}", vehicle_params)
+    with vehicle, RealTimeRunner(vehicle, step_s=0.002), MavlinkLink(_params(port)) as link:
+        limits = {limit.key: limit for limit in link.vehicle_limits()}
+    assert limits["max_yaw_accel_radps2"].value == pytest.approx(1.5, rel=1e-6)
+    assert limits["max_yaw_accel_radps2"].source == "ATC_STR_ACC_MAX = 85.9437 deg/s²"
+    assert sorted(limits) == [
+        "max_accel_mps2",
+        "max_decel_mps2",
+        "max_yaw_accel_radps2",
+        "max_yaw_rate_radps",
+    ]
 
 
 def test_a_tcp_connection_the_vehicle_closes_ends_once_and_prints_nothing(capsys) -> None:
