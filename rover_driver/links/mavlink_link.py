@@ -155,6 +155,8 @@ class MavlinkLink(LinkBase):
         self._started_s = time.monotonic()
         self._readiness = ""
         self._prepared_once = False
+        self._banner_bytes = 0
+        self._heard_mavlink = False
         self._limits: tuple[VehicleLimit, ...] = ()  # the vehicle's bounds, read on connect
         self._speed_mps: float | None = None  # |LOCAL_POSITION_NED velocity|
         self._throttled = ThrottledLog(log)
@@ -166,6 +168,8 @@ class MavlinkLink(LinkBase):
         p = self.params
         self._conn = MavlinkConnection(p.connect, p.baud, p.system_id, p.component_id)
         self._conn.on_sent(self._on_sent)
+        self._banner_bytes = 0  # what came before this connection's first MAVLink message
+        self._heard_mavlink = False
         if p.signing_key_file:
             self._conn.setup_signing(
                 load_signing_key(p.signing_key_file),
@@ -661,9 +665,19 @@ class MavlinkLink(LinkBase):
                 self._reject("unknown_message")
             elif "signature" in str(getattr(msg, "reason", "")):
                 self._reject("bad_signature")  # unsigned, wrong key, or replayed
+            elif not self._heard_mavlink:  # a text banner (SITL's first port), not an error
+                self._banner_bytes += len(getattr(msg, "data", b"") or b"")
             else:
                 self._reject("bad_data")
             return
+        if not self._heard_mavlink:
+            self._heard_mavlink = True
+            if self._banner_bytes:
+                log.info(
+                    "ignored %d bytes before the vehicle's first MAVLink message (a text "
+                    "banner, as SITL prints on its first port)",
+                    self._banner_bytes,
+                )
         p = self.params
         if msg.get_srcSystem() != p.target_system or msg.get_srcComponent() != p.target_component:
             self._reject("foreign_sender")

@@ -435,3 +435,25 @@ def test_a_listening_connection_on_a_held_udp_port_is_refused(scheme) -> None:
     finally:
         holder.close()
     refuse_a_held_udp_port(f"{scheme}:127.0.0.1:{port}")  # free again
+
+
+def test_a_text_banner_before_the_first_mavlink_message_is_not_a_rejection() -> None:
+    """Issue 28: every cold start counted `rejected 23 (bad_data 23)`, SITL's text banner on
+    its first port. What pymavlink's parser makes of bytes before this connection's first
+    MAVLink message is not counted; the same garbage after it is."""
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    mav.robust_parsing = True  # as the link's own parser: junk becomes BAD_DATA messages
+    link = MavlinkLink(MavlinkLinkParams(connect="udpin:127.0.0.1:14559"))
+    banner = mav.parse_buffer(b"Init ArduRover V4.8.0-dev (abcdef12)\r\nFree RAM: 65535\r\n")
+    assert banner and all(m.get_type() == "BAD_DATA" for m in banner)
+    for message in banner:
+        link._handle(message)
+    assert dict(link.health().rejected) == {}
+    heartbeat = mav.heartbeat_encode(
+        mavlink.MAV_TYPE_GROUND_ROVER, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 0
+    )
+    heartbeat.pack(mav)
+    link._handle(heartbeat)
+    for message in banner:
+        link._handle(message)
+    assert dict(link.health().rejected) == {"bad_data": len(banner)}
