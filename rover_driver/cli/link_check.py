@@ -1,11 +1,13 @@
 """``rover-driver link-check``: connect to the vehicle of a config and report what comes.
 
 Opens the ``[link]`` of the config (CAN, MAVLink or ODrive; both halves of a split link),
-listens for ``--duration`` seconds and
+waits for a first pose as a run does (up to ``[service] pose_wait_timeout_s``: a cold SITL
+has none for ~42 s), listens for ``--duration`` seconds and
 prints the vehicle's state, the stream rates it granted, how many poses arrived (and at
 what rate), the last pose, and every rejected frame or message by reason. It never sends a
 setpoint; it changes the vehicle's mode or arms it only when asked (``--guided``,
-``--arm``: ``[link.mavlink] set_guided`` / ``arm``), and then leaves it as
+``--arm``; the config's ``[link.mavlink] set_guided`` / ``arm`` are for runs and ignored
+here), and then leaves it as
 ``[link.mavlink] on_finish`` says when it ends, as a run does. SIGINT (Ctrl-C), SIGTERM
 and SIGHUP end the listening early with the same report. Exit 0 when poses arrived, 3
 (the vehicle is not there) otherwise.
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import threading
 import time
 
@@ -24,6 +27,7 @@ from rover_driver.cli.output import add_config_argument, config_path
 from rover_driver.console import stop_requests
 from rover_driver.control.kinematics import VehicleParams, within_limits
 from rover_driver.errors import LinkError, UsageError
+from rover_driver.links.base import Link
 from rover_driver.links.mavlink import MavlinkLinkParams
 from rover_driver.types import VehicleLimit
 
@@ -56,12 +60,28 @@ def limit_lines(vehicle: VehicleParams, limits: tuple[VehicleLimit, ...]) -> lis
     return lines
 
 
+def _wait_for_a_first_pose(link: Link, timeout_s: float, stopped: threading.Event) -> None:
+    """Wait up to ``timeout_s`` (``[service] pose_wait_timeout_s``) for a first pose, as a
+    run does, saying what the vehicle waits for meanwhile (a cold SITL has no position
+    estimate for ~42 s); a stop request ends the wait. Then the listening starts."""
+    deadline = time.monotonic() + timeout_s
+    said = ""
+    while link.latest_pose() is None and time.monotonic() < deadline and not stopped.is_set():
+        reason = link.readiness() or "the vehicle's first pose"
+        if reason != said:
+            print(f"waiting (up to {timeout_s:g} s) for {reason}", file=sys.stderr)
+            said = reason
+        stopped.wait(0.1)
+
+
 def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.duration) and 0.0 < args.duration <= 3600.0):
         raise UsageError(f"--duration must be within 0..3600 s, got {args.duration}")
+    # the vehicle's mode and arming are the flags' alone, whatever the config says for a run
+    # (issue 28: the shipped config's set_guided/arm = true armed a HOLD vehicle and left it)
     overrides = list(args.set)
-    overrides += ["link.mavlink.set_guided=true"] if args.guided else []
-    overrides += ["link.mavlink.arm=true"] if args.arm else []
+    overrides += [f"link.mavlink.set_guided={str(args.guided).lower()}"]
+    overrides += [f"link.mavlink.arm={str(args.arm).lower()}"]
     labels = {"link.mavlink.set_guided=true": "--guided", "link.mavlink.arm=true": "--arm"}
     config = load_config(config_path(args), overrides, labels)
     if (args.guided or args.arm) and config.link.kind != "mavlink":
@@ -80,10 +100,11 @@ def run(args: argparse.Namespace) -> int:
                 print(line)
             for line in limit_lines(config.vehicle, link.vehicle_limits()):
                 print(line)
-            start = time.monotonic()
-            poses_before = link.health().poses_received
             stopped = threading.Event()
             with stop_requests(stopped.set):  # Ctrl-C: report what came so far
+                _wait_for_a_first_pose(link, config.service.pose_wait_timeout_s, stopped)
+                start = time.monotonic()
+                poses_before = link.health().poses_received
                 stopped.wait(args.duration)
             health = link.health()
             elapsed = time.monotonic() - start

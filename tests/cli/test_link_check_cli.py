@@ -76,3 +76,36 @@ def test_a_udpin_port_another_process_holds_is_refused_naming_the_port(capsys) -
     err = capsys.readouterr().err
     assert f"UDP port {port} is already in use by another process" in err
     assert "Traceback" not in err
+
+
+def _link_check(port: int, *extra: str) -> list[str]:
+    return [
+        "link-check",
+        *("--set", "link.kind=mavlink"),
+        *("--set", f'link.mavlink.connect="udpin:127.0.0.1:{port}"'),
+        *extra,
+    ]
+
+
+def test_link_check_changes_nothing_on_the_vehicle_whatever_the_config_says_for_a_run(
+    capsys, tmp_path: Path
+) -> None:
+    """Issue 28: with the shipped config (set_guided / arm = true, for `run`) a plain
+    link-check took a disarmed vehicle to GUIDED, armed it, and left it so. Only --guided
+    and --arm change the vehicle."""
+    with mavlink_sim(tmp_path / "sim.log") as sim:
+        run_settings = ("--set", "link.mavlink.set_guided=true", "--set", "link.mavlink.arm=true")
+        assert main([*_link_check(sim.port, "--duration", "1.5"), *run_settings]) == 0
+    out = capsys.readouterr().out
+    assert "vehicle state: MANUAL disarmed" in out and "GUIDED" not in out
+
+
+def test_link_check_waits_for_the_first_pose_as_a_run_does(capsys, tmp_path: Path) -> None:
+    """A booting vehicle (the simulated ArduPilot's boot, scaled to 4 s: no position until
+    its EKF origin) exited 3 "no pose arrived in 3.0 s"; now link-check waits up to
+    [service] pose_wait_timeout_s for the first pose, then listens."""
+    with mavlink_sim(tmp_path / "sim.log", boot_time_s=4.0) as sim:
+        assert main(_link_check(sim.port, "--duration", "0.5")) == 0
+    captured = capsys.readouterr()
+    assert "waiting (up to 30 s) for the vehicle's first pose" in captured.err
+    assert "poses: " in captured.out and "last pose: t = " in captured.out
