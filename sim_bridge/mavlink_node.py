@@ -637,11 +637,16 @@ class MavlinkSimVehicle:
         return int(mavlink.MAV_RESULT_ACCEPTED)
 
     def _on_request_data_stream(self, msg: Any) -> None:
-        """The legacy stream request: a group's rate (MAV1_*), or every group's."""
+        """The legacy stream request: a group's rate (MAV1_*), or every group's. As on real
+        ArduPilot, it also sets the group's messages back to that rate, whatever interval
+        SET_MESSAGE_INTERVAL gave them (measured: MAVProxy's re-request at 4 Hz every 15 s
+        took a driver's 40 Hz pose stream to 4 Hz)."""
         rate_hz = float(msg.req_message_rate) if msg.start_stop else 0.0
-        for stream_id, (rate_param, _) in STREAM_GROUPS.items():
+        for stream_id, (rate_param, names) in STREAM_GROUPS.items():
             if msg.req_stream_id in (ALL_STREAMS, stream_id):
                 self.parameters[rate_param] = rate_hz
+                for name in names:
+                    self._intervals_s.pop(name, None)
 
     def _on_param_request_list(self, msg: Any) -> None:
         del msg

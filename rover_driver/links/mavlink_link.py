@@ -73,6 +73,7 @@ from rover_driver.links.mavlink_adapter import (
 )
 from rover_driver.links.signing import load_signing_key
 from rover_driver.links.statustext import StatustextJoiner
+from rover_driver.links.stream_watch import StreamWatch
 from rover_driver.throttle import ThrottledLog
 from rover_driver.types import DriverState, Pose2D, Twist, VehicleLimit
 
@@ -157,6 +158,7 @@ class MavlinkLink(LinkBase):
         self._prepared_once = False
         self._banner_bytes = 0
         self._heard_mavlink = False
+        self._streams = StreamWatch()  # the granted pose streams against their measured rates
         self._limits: tuple[VehicleLimit, ...] = ()  # the vehicle's bounds, read on connect
         self._speed_mps: float | None = None  # |LOCAL_POSITION_NED velocity|
         self._throttled = ThrottledLog(log)
@@ -170,6 +172,7 @@ class MavlinkLink(LinkBase):
         self._conn.on_sent(self._on_sent)
         self._banner_bytes = 0  # what came before this connection's first MAVLink message
         self._heard_mavlink = False
+        self._streams = StreamWatch()
         if p.signing_key_file:
             self._conn.setup_signing(
                 load_signing_key(p.signing_key_file),
@@ -252,6 +255,9 @@ class MavlinkLink(LinkBase):
             contested = self._contest.contested(now)
         if heartbeat is None:
             return "no vehicle heartbeat yet"
+        stream_problem = self._streams.problem()
+        if stream_problem:
+            return stream_problem
         age = now - heartbeat[0]
         if age > self.params.heartbeat_timeout_s:
             return f"vehicle heartbeat lost ({age:.1f} s old)"
@@ -477,6 +483,7 @@ class MavlinkLink(LinkBase):
             name = mavlink.mavlink_map[message_id].msgname
             for rate in rates:
                 if self._ask_interval(message_id, rate):
+                    self._streams.granted(name, rate, time.monotonic())
                     break
                 log.warning("vehicle refused %s at %g Hz", name, rate)
             else:
@@ -645,7 +652,41 @@ class MavlinkLink(LinkBase):
                 )
 
             self._send(send)
+            self._keep_streams()
             self._stop.wait(1.0)
+
+    def _keep_streams(self) -> None:
+        """Ask again for a pose stream that fell below half its granted rate (a ground
+        station set stream rates); fire and forget: the heartbeat thread never waits."""
+        p = self.params
+        for verdict in self._streams.check(time.monotonic()):
+            if verdict.give_up:
+                log.error("%s", self._streams.problem())
+                continue
+            self._throttled.warning(
+                f"{verdict.name} stream at {verdict.measured_hz:.1f} Hz, granted "
+                f"{verdict.granted_hz:g}: asking again (another ground station setting stream "
+                "rates?)"
+            )
+            message_id = getattr(mavlink, f"MAVLINK_MSG_ID_{verdict.name}")
+            interval_us = 1e6 / verdict.granted_hz
+
+            def ask(mav: Any, message: int = message_id, us: float = interval_us) -> None:
+                mav.command_long_send(
+                    p.target_system,
+                    p.target_component,
+                    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                    0,
+                    message,
+                    us,
+                    0,
+                    0,
+                    0,
+                    0,
+                    0,
+                )
+
+            self._send(ask)
 
     def _on_receive_error(self, exc: LinkError) -> None:
         self._set_failure(str(exc))
@@ -684,6 +725,7 @@ class MavlinkLink(LinkBase):
             return
         if self._failure:
             self._set_failure("")
+        self._streams.arrived(kind, time.monotonic())
         handler = self._HANDLERS.get(kind)
         if handler is not None:
             handler(self, msg)

@@ -457,3 +457,31 @@ def test_a_text_banner_before_the_first_mavlink_message_is_not_a_rejection() -> 
     for message in banner:
         link._handle(message)
     assert dict(link.health().rejected) == {"bad_data": len(banner)}
+
+
+def test_a_pose_stream_a_ground_station_turned_down_is_asked_for_again() -> None:
+    """Issue 28: MAVProxy's REQUEST_DATA_STREAM at 4 Hz took the 40 Hz pose stream to 4 Hz
+    (on real ArduPilot, and so on the simulated one) and the link never asked again. The
+    request is sent here as a ground station sends it, on the vehicle's link; the link sees
+    the rate fall within its next check (1 s) and asks again, and the stream comes back."""
+    port = free_udp_port()
+    vehicle = MavlinkSimVehicle(
+        SimulatedRover(), f"udpout:127.0.0.1:{port}", MavlinkVehicleParams(boot_time_s=0.0)
+    )
+
+    def pose_rate_hz(link: MavlinkLink, over_s: float = 0.5) -> float:
+        before = link.health().poses_received
+        time.sleep(over_s)
+        return (link.health().poses_received - before) / over_s
+
+    with vehicle, RealTimeRunner(vehicle, step_s=0.002), MavlinkLink(_params(port)) as link:
+        assert link.stream_rates()["LOCAL_POSITION_NED"] == 40.0
+        time.sleep(1.5)  # flowing at its rate: watched from now on
+        link._send(lambda mav: mav.request_data_stream_send(1, 1, 0, 4, 1))  # MAVProxy's
+        time.sleep(0.3)
+        assert pose_rate_hz(link) < 10.0  # the vehicle did turn it down
+        deadline, rate = time.monotonic() + 5.0, 0.0
+        while rate < 30.0 and time.monotonic() < deadline:
+            rate = pose_rate_hz(link)
+        assert rate >= 30.0  # back near 40 Hz
+        assert link.problem() == ""
