@@ -97,13 +97,13 @@ _EMERGENCY_ZERO_SPACING_S = 0.02
 _RECONNECT_JOIN_S = 2.0
 #: an identical 'link not ready' is said again at most this often while it waits (s)
 _OPEN_REPEAT_S = 10.0
-#: states in which a late period is not an overrun: nothing is being controlled yet
 #: how the log's events begin that end a run which never reached the vehicle (``info`` and
 #: ``report`` read a run's end from them, as from its last ``-> FINISHED`` transition)
 LINK_FAILED_EVENT = "link failed"
 STOPPED_WAITING_EVENT = "stopped while waiting for the vehicle"
 EMERGENCY_STOP_EVENT = "emergency stop"
 ENDING_EVENTS = (LINK_FAILED_EVENT, STOPPED_WAITING_EVENT, EMERGENCY_STOP_EVENT)
+#: states in which a late period is not an overrun: nothing is being controlled yet
 _NOT_YET_RUNNING = (DriverState.WAITING_FOR_LINK, DriverState.WAITING_FOR_POSE)
 
 
