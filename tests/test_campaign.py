@@ -340,7 +340,12 @@ def test_ctrl_c_stops_a_campaign_and_its_workers_with_one_line_and_keeps_the_tas
     kept = len(list(output.glob("tasks/*.csv")))
     assert process.returncode == 130
     assert 1 <= kept < total
-    assert err.splitlines() == [
+    lines = err.splitlines()
+    assert lines[-1] == (
         f"interrupted: {kept} of {total} tasks are kept in {output}; run the campaign again "
         "to resume"
-    ]
+    )
+    # no tracebacks, from the command or its workers (on a loaded machine Dask may still
+    # warn that its event loop was slow: a warning line, not a traceback)
+    assert not [line for line in lines if "Traceback" in line or "KeyboardInterrupt" in line]
+    assert len(lines) <= 3, lines

@@ -459,7 +459,7 @@ def test_a_text_banner_before_the_first_mavlink_message_is_not_a_rejection() -> 
     assert dict(link.health().rejected) == {"bad_data": len(banner)}
 
 
-def test_a_pose_stream_a_ground_station_turned_down_is_asked_for_again() -> None:
+def test_a_pose_stream_a_ground_station_turned_down_is_asked_for_again(caplog) -> None:
     """Issue 28: MAVProxy's REQUEST_DATA_STREAM at 4 Hz took the 40 Hz pose stream to 4 Hz
     (on real ArduPilot, and so on the simulated one) and the link never asked again. The
     request is sent here as a ground station sends it, on the vehicle's link; the link sees
@@ -477,11 +477,16 @@ def test_a_pose_stream_a_ground_station_turned_down_is_asked_for_again() -> None
     with vehicle, RealTimeRunner(vehicle, step_s=0.002), MavlinkLink(_params(port)) as link:
         assert link.stream_rates()["LOCAL_POSITION_NED"] == 40.0
         time.sleep(1.5)  # flowing at its rate: watched from now on
-        link._send(lambda mav: mav.request_data_stream_send(1, 1, 0, 4, 1))  # MAVProxy's
-        time.sleep(0.3)
-        assert pose_rate_hz(link) < 10.0  # the vehicle did turn it down
-        deadline, rate = time.monotonic() + 5.0, 0.0
-        while rate < 30.0 and time.monotonic() < deadline:
-            rate = pose_rate_hz(link)
+        with caplog.at_level("WARNING", logger="rover_driver.links.mavlink_link"):
+            link._send(lambda mav: mav.request_data_stream_send(1, 1, 0, 4, 1))  # MAVProxy's
+            deadline = time.monotonic() + 5.0
+            while "asking again" not in caplog.text and time.monotonic() < deadline:
+                time.sleep(0.05)
+            # (without the ask the stream stays at 4 Hz: the vehicle did turn it down)
+            assert "LOCAL_POSITION_NED stream at " in caplog.text
+            assert ", granted 40: asking again" in caplog.text
+            rate = 0.0
+            while rate < 30.0 and time.monotonic() < deadline:
+                rate = pose_rate_hz(link)
         assert rate >= 30.0  # back near 40 Hz
         assert link.problem() == ""
