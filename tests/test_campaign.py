@@ -309,7 +309,9 @@ def test_ctrl_c_stops_a_campaign_and_its_workers_with_one_line_and_keeps_the_tas
 ) -> None:
     """Issue 27: Ctrl-C on `campaign` printed 27–72 lines of Dask tracebacks (the terminal
     sends SIGINT to the whole process group: here, os.killpg on the command's own group).
-    Now: one line saying what is kept, exit 130, and a re-run resumes from it."""
+    Now the signal is a stop request the campaign's loop takes (a KeyboardInterrupt raised
+    inside Dask's client once left the command hung on close): "SIGINT: stopping", one line
+    saying what is kept, exit 130."""
     campaign = _campaign_file(
         tmp_path,
         CAMPAIGN.replace("task_rovers = 4", "task_rovers = 1")
@@ -347,5 +349,5 @@ def test_ctrl_c_stops_a_campaign_and_its_workers_with_one_line_and_keeps_the_tas
     )
     # no tracebacks, from the command or its workers (on a loaded machine Dask may still
     # warn that its event loop was slow: a warning line, not a traceback)
-    assert not [line for line in lines if "Traceback" in line or "KeyboardInterrupt" in line]
+    assert not [line for line in lines if "Traceback" in line or "KeyboardInterrupt" in line], err
     assert len(lines) <= 3, lines

@@ -41,6 +41,7 @@ import math
 import os
 import signal
 import threading
+import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -248,6 +249,8 @@ def run_task(config: Config, scenario: Scenario, rows: list[Row]) -> list[dict[s
     return gain_grid.evaluate(config, scenario, rows)
 
 
+#: how often the campaign's loop looks for a stop request while no task is ready (s)
+_STOP_POLL_S = 0.05
 #: Dask's logging says warnings and errors only; workers start from a forkserver (see
 #: _start_workers_deaf_to_ctrl_c)
 _DASK_CONFIG = {
@@ -286,8 +289,9 @@ def _ctrl_c_held() -> Iterator[list[int]]:
     pipes gone, distributed's exit hook asserting on a worker still starting). Where signals
     cannot be handled (not the main thread), nothing is held."""
     pressed: list[int] = []
-    if threading.current_thread() is not threading.main_thread():
-        yield pressed
+    main_thread = threading.current_thread() is threading.main_thread()
+    if not main_thread or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        yield pressed  # (a command's stop path has SIGINT: it only sets a flag)
         return
     previous = signal.signal(signal.SIGINT, lambda signum, frame: pressed.append(signum))
     try:
@@ -303,14 +307,33 @@ def _quiet_cancelled_tasks() -> None:
     logging.getLogger("distributed.worker.state_machine").setLevel(logging.ERROR)
 
 
+#: the loggers of the libraries that report a cluster closing under them
+_CLOSING_LOGGERS = ("distributed", "tornado", "asyncio")
+
+
+def _quiet_dask_closing() -> None:
+    """The campaign stops on purpose: while the cluster closes after it, what Dask, tornado
+    and asyncio say about the workers it stops (killed after Dask's 4 s grace, a heartbeat
+    to a scheduler already gone, with its traceback) is not news: the tasks done are on
+    disk. Here and, sent without waiting, on every worker. Dask logs some of these races at
+    CRITICAL (the scheduler's "Closed comm ... while trying to write" to the client that just
+    left): above it, nothing."""
+    for name in _CLOSING_LOGGERS:
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+
+
+async def _quiet_worker_closing() -> None:
+    """:func:`_quiet_dask_closing` on a worker (a coroutine: Dask runs it without waiting)."""
+    _quiet_dask_closing()
+
+
 @contextlib.contextmanager
 def _quiet_when_interrupted() -> Iterator[None]:
-    """A Ctrl-C stops the campaign on purpose: while the cluster closes after it, Dask's own
-    warnings about the workers it stops (killed after its 4 s grace) are not news."""
+    """A KeyboardInterrupt (a command without a stop path, e.g. ``report``): as a stop."""
     try:
         yield
     except KeyboardInterrupt:
-        logging.getLogger("distributed").setLevel(logging.ERROR)
+        _quiet_dask_closing()
         raise
 
 
@@ -365,6 +388,7 @@ class CampaignResult:
     failed: dict[str, str]  # task key → its error, after the retries
     directory: Path
     robust: list[dict[str, Any]]  # robustness(): per combination, most robust first
+    stopped: bool = False  # a stop request ended it early; the tasks done are on disk
 
 
 def run_campaign(
@@ -373,10 +397,13 @@ def run_campaign(
     client: Any,
     *,
     on_done: Callable[[int, int], None] | None = None,
+    stop: Callable[[], bool] | None = None,
 ) -> CampaignResult:
     """Run every task not on disk in ``directory`` yet on ``client``; write each as it
     finishes, then the combined table and the robustness table. ``on_done(done, total)``
-    is called after each task (progress)."""
+    is called after each task (progress). When ``stop()`` turns true (a stop request: the
+    command's signal path sets it, never an exception raised inside Dask) the tasks not
+    done are cancelled and the result says ``stopped``; those done stay on disk."""
     from distributed import as_completed  # noqa: PLC0415
 
     tasks_dir = directory / "tasks"
@@ -399,7 +426,17 @@ def run_campaign(
     }
     failed: dict[str, str] = {}
     finished = len(tasks) - len(todo)
-    for future in as_completed(futures):  # type: ignore[no-untyped-call]
+    pending = as_completed(futures)  # type: ignore[no-untyped-call]
+    while not pending.is_empty():  # type: ignore[no-untyped-call]
+        if stop is not None and stop():
+            _quiet_dask_closing()
+            client.run(_quiet_worker_closing, wait=False)
+            client.cancel(list(futures))
+            return CampaignResult(len(tasks), len(todo), [], failed, directory, [], stopped=True)
+        if not pending.has_ready():  # type: ignore[no-untyped-call]
+            time.sleep(_STOP_POLL_S)
+            continue
+        future = next(pending)
         task = futures[future]
         try:
             task_rows = future.result()

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -20,7 +21,7 @@ from typing import Any
 from rover_driver.app import gain_grid
 from rover_driver.app.campaign import BASELINE, load_campaign, open_client, plan, run_campaign
 from rover_driver.cli.output import ProgressBar
-from rover_driver.console import INTERRUPTED_EXIT
+from rover_driver.console import INTERRUPTED_EXIT, stop_requests
 from rover_driver.errors import RoverError, UsageError
 
 HELP = "run a gain grid over scenarios and seeds on a Dask cluster; resumable"
@@ -60,11 +61,13 @@ def run(args: argparse.Namespace) -> int:
     def progress(done: int, total: int) -> None:
         bar.fraction(done / total, f"{done}/{total} tasks")
 
-    try:
-        with open_client(args.scheduler, args.workers) as client:
-            result = run_campaign(campaign, args.output, client, on_done=progress)
-    except KeyboardInterrupt:  # the cluster is closed: say what is kept, no tracebacks
-        bar.finish()
+    stopped = threading.Event()
+    # SIGINT/SIGTERM/SIGHUP only set a flag that the loop takes: a KeyboardInterrupt raised
+    # inside Dask's client could leave it holding a lock and the close waiting for ever
+    with stop_requests(stopped.set), open_client(args.scheduler, args.workers) as client:
+        result = run_campaign(campaign, args.output, client, on_done=progress, stop=stopped.is_set)
+    bar.finish()
+    if result.stopped:  # the cluster is closed: say what is kept
         kept = len(list((args.output / "tasks").glob("*.csv")))
         print(
             f"interrupted: {kept} of {len(tasks)} tasks are kept in {args.output}; run the "
@@ -72,7 +75,6 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return INTERRUPTED_EXIT
-    bar.finish()
     wall_s = time.perf_counter() - started
     if result.failed:
         for key, error in sorted(result.failed.items()):
