@@ -8,7 +8,6 @@ deterministic.
 
 from __future__ import annotations
 
-import threading
 import time
 from typing import Protocol
 
@@ -19,23 +18,37 @@ class Clock(Protocol):
     def interrupt(self) -> None: ...
 
 
+#: the longest a sleep goes without looking for an interrupt (s)
+_WAKE_SLICE_S = 0.02
+
+
 class MonotonicClock:
-    """``time.monotonic``; a sleep returns early when :meth:`interrupt` is called."""
+    """``time.monotonic``; a sleep returns early (within ``_WAKE_SLICE_S``) when
+    :meth:`interrupt` is called.
+
+    :meth:`interrupt` only sets a flag: it runs in a signal handler (a stop request), which
+    Python runs on the main thread between any two bytecodes, so it must take no lock the
+    main thread may hold. It used ``threading.Event.set``, whose lock the main thread holds
+    inside ``Event.wait`` around its sleep: a SIGHUP that landed there left ``run`` blocked
+    for ever, the vehicle without setpoints (seen once in CI; a signal every millisecond
+    reproduces it at once). A sleep is ``time.sleep`` in slices that look at the flag."""
 
     def __init__(self) -> None:
-        self._wake = threading.Event()
+        self._interrupted = False
 
     def now(self) -> float:
         return time.monotonic()
 
     def sleep_until(self, deadline_s: float) -> None:
-        remaining = deadline_s - time.monotonic()
-        if remaining > 0.0:
-            self._wake.wait(remaining)
-            self._wake.clear()
+        while not self._interrupted:
+            remaining = deadline_s - time.monotonic()
+            if remaining <= 0.0:
+                break
+            time.sleep(min(remaining, _WAKE_SLICE_S))
+        self._interrupted = False  # one interrupt wakes one sleep
 
     def interrupt(self) -> None:
-        self._wake.set()
+        self._interrupted = True
 
 
 class LockStepClock:
