@@ -493,12 +493,12 @@ class MavlinkLink(LinkBase):
     def _read_limits(self) -> tuple[VehicleLimit, ...]:
         """What the vehicle's ATC_* parameters bound (one read each; one it does not answer
         bounds nothing, and a vehicle that answers none is not asked five times)."""
-        values: dict[str, float | None] = {}
-        for name in LIMIT_PARAMETERS:
-            values[name] = self.read_parameter(name)
-            if not any(value is not None for value in values.values()):
-                log.info("the vehicle does not answer %s: planning with the config's limits", name)
-                return ()
+        first, *others = LIMIT_PARAMETERS
+        values = {first: self.read_parameter(first)}
+        if values[first] is None:
+            log.info("the vehicle does not answer %s: planning with the config's limits", first)
+            return ()
+        values.update((name, self.read_parameter(name)) for name in others)
         limits = limits_from_parameters(values)
         for limit in limits:
             log.info("the vehicle's %s bounds %s", limit.source, limit.key)
