@@ -297,7 +297,8 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
                 d_hat = np.where(entering, 0.0, d_hat)
                 d_rate = np.where(entering, 0.0, d_rate)
             fallback = np.minimum(
-                fallback_gain_scale(heading_gain, monitor.measured_time_s(), np), 1.0 - 1e-12
+                fallback_gain_scale(heading_gain, *monitor.measured_response_s(), np),
+                1.0 - 1e-12,
             )
             gain_scale = np.where(mismatch, fallback, np.where(was, 1.0, gain_scale))
         ux, uy, utheta = mx, my, meas  # the pose the controller uses

@@ -230,7 +230,9 @@ class ControlCycle:
         if self._gain_scale == 1.0 and observer is not None:  # entering
             observer.estimate_radps = observer.rate_radps2 = 0.0
         self._gain_scale = min(
-            fallback_gain_scale(self._controller.heading_gain, monitor.measured.time_s),
+            fallback_gain_scale(
+                self._controller.heading_gain, monitor.measured.delay_s, monitor.measured.lag_s
+            ),
             1.0 - 1e-12,
         )
 

@@ -37,9 +37,10 @@ Without excitation (a steady command: every candidate predicts the same) the ver
 stands; it starts *unknown*. While a mismatch lasts the cycle (:mod:`rover_driver.control.
 cycle`) freezes the heading observer (and drops the estimate it wound up), reports it ("the
 rover responds slower than configured: measured delay ≈ d s, lag ≈ τ s") and keeps the
-heading loop's gain below ``HEADING_RESPONSE_RATIO`` / T (:func:`fallback_gain_scale`),
-T = d + τ, and with it the position loop's (:func:`~rover_driver.control.double_loop.
-cascade_position_scale`).
+heading loop's gain below ``HEADING_RESPONSE_RATIO`` / T, T = d + τ, and below half the
+critical gain of the measured response (:func:`fallback_gain_scale`; without that half, a
+rover whose dead time dominates kept a limit cycle), and with it the position loop's
+(:func:`~rover_driver.control.double_loop.cascade_position_scale`).
 :class:`DivergenceWatch` turns a tracking error that keeps growing into a failsafe. Pure:
 times come in.
 """
@@ -75,6 +76,9 @@ LAGS_S = (0.0, 0.05, 0.1, 0.15, 0.2, 0.3, 0.45)
 #: of ringing against its lag and dead time (2 measured best over the envelope, 1 and 0.7
 #: reduced the gain more than the lag asked)
 HEADING_RESPONSE_RATIO = 2.0
+#: ... and below the critical gain of the measured response (dead time, lag) over this: a
+#: gain margin of 2 (6 dB), as a servo loop is tuned
+HEADING_GAIN_MARGIN = 2.0
 
 
 #: the monitor's verdicts: no evidence yet, the configured model confirmed, a mismatch
@@ -144,7 +148,7 @@ class ResponseMonitor:
     """The monitor (see the module doc) of ``rovers`` rovers at once, all measured at the
     same times (the batch simulator's); :meth:`update` once per pose. The cycle's one rover
     reads :attr:`mismatch`, :attr:`confirmed` and :attr:`measured`; the batch the arrays
-    ``mismatches``, ``verdicts`` and :meth:`measured_time_s`."""
+    ``mismatches``, ``verdicts`` and :meth:`measured_response_s`."""
 
     def __init__(self, configured_delay_s: float, rovers: int = 1) -> None:
         self._delays, self._lags = candidate_grid(configured_delay_s)
@@ -187,10 +191,11 @@ class ResponseMonitor:
         i = int(self._shown[0])
         return Response(float(self._delays[i]), float(self._lags[i]))
 
-    def measured_time_s(self) -> Array:
-        """T = d + τ of each rover's measured response."""
-        time_s: Array = self._delays[self._shown] + self._lags[self._shown]
-        return time_s
+    def measured_response_s(self) -> tuple[Array, Array]:
+        """(d, τ) of each rover's measured response."""
+        delays: Array = self._delays[self._shown]
+        lags: Array = self._lags[self._shown]
+        return delays, lags
 
     def update(self, theta_meas: Any, t_meas_s: float, history: CommandHistory) -> bool:
         """Take the heading ``theta_meas`` (one per rover) measured at local time
@@ -275,16 +280,60 @@ class ResponseMonitor:
         )
 
 
-def fallback_gain_scale(heading_gain: Real, response_time_s: Real, xp: Any = SCALAR) -> Real:
-    """The factor (≤ 1) on k3 and η3 that keeps the heading loop's linear gain K = k3 + η3/φ
-    below ``HEADING_RESPONSE_RATIO`` / T, for one rover (floats) or many (``xp=numpy``)."""
+def critical_heading_gain(delay_s: Real, lag_s: Real, xp: Any = SCALAR) -> Real:
+    """The gain K at which the heading loop θ̇ = K·(θ_d − θ) behind dead time d and a
+    first-order lag τ starts to oscillate (its gain margin 1): the open loop
+    K·e^{−sd} / (s·(τs + 1)) reaches −180° at ω_c, ω_c·d + atan(ω_c·τ) = π/2, where its gain
+    is K / (ω_c·√(1 + (ω_c·τ)²)); so K_c = ω_c·√(1 + (ω_c·τ)²) (∞ without dead time: a
+    lag alone never turns the phase that far). ω_c by bisection on (0, π/(2d)], where the
+    left side grows from 0 past π/2; ``_BISECTIONS`` halvings. For one rover (floats) or
+    many (``xp=numpy``)."""
     if xp is SCALAR:
-        if response_time_s <= 0.0 or heading_gain <= 0.0:
-            return 1.0
-        return min(1.0, HEADING_RESPONSE_RATIO / response_time_s / heading_gain)
+        if delay_s <= 0.0:
+            return math.inf
+        low, high = 0.0, 0.5 * math.pi / delay_s
+        for _ in range(_BISECTIONS):
+            mid = 0.5 * (low + high)
+            if mid * delay_s + math.atan(mid * lag_s) < 0.5 * math.pi:
+                low = mid
+            else:
+                high = mid
+        omega = 0.5 * (low + high)
+        return omega * math.sqrt(1.0 + (omega * lag_s) ** 2)
+    d = np.asarray(delay_s, dtype=float)
+    tau = np.asarray(lag_s, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
-        scale = np.minimum(1.0, HEADING_RESPONSE_RATIO / response_time_s / heading_gain)
-    return np.where((response_time_s > 0.0) & (heading_gain > 0.0), scale, 1.0)
+        low, high = np.zeros_like(d), np.where(d > 0.0, 0.5 * math.pi / d, 1.0)
+        for _ in range(_BISECTIONS):
+            mid = 0.5 * (low + high)
+            below = mid * d + np.arctan(mid * tau) < 0.5 * math.pi
+            low, high = np.where(below, mid, low), np.where(below, high, mid)
+        omega = 0.5 * (low + high)
+        return np.where(d > 0.0, omega * np.sqrt(1.0 + (omega * tau) ** 2), np.inf)
+
+
+#: halvings of the bisection for ω_c: (π/2d)·2⁻⁴⁰, far below any meaning
+_BISECTIONS = 40
+
+
+def fallback_gain_scale(heading_gain: Real, delay_s: Real, lag_s: Real, xp: Any = SCALAR) -> Real:
+    """The factor (≤ 1) on k3 and η3 that keeps the heading loop's linear gain K = k3 + η3/φ
+    below ``HEADING_RESPONSE_RATIO`` / T (T = d + τ, the measured response time) and below
+    the critical gain of the measured response over ``HEADING_GAIN_MARGIN``, for one rover
+    (floats) or many (``xp=numpy``). The first bounds a lagging rover; the second a rover
+    whose dead time dominates, where K = 2/T is already at its critical gain (d 0.12 s,
+    τ 0.1 s: K_c = 9.6 against 2/T = 9.1; a pure 0.12 s delay: 13.1 against 16.7)."""
+    time_s = delay_s + lag_s
+    critical = critical_heading_gain(delay_s, lag_s, xp)
+    if xp is SCALAR:
+        if time_s <= 0.0 or heading_gain <= 0.0:
+            return 1.0
+        allowed = min(HEADING_RESPONSE_RATIO / time_s, critical / HEADING_GAIN_MARGIN)
+        return min(1.0, allowed / heading_gain)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        allowed = np.minimum(HEADING_RESPONSE_RATIO / time_s, critical / HEADING_GAIN_MARGIN)
+        scale = np.minimum(1.0, allowed / heading_gain)
+    return np.where((time_s > 0.0) & (heading_gain > 0.0), scale, 1.0)
 
 
 #: the divergence watch compares the error with its value this long before (s)

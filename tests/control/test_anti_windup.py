@@ -22,6 +22,7 @@ from rover_driver.control.response_monitor import (
     DivergenceWatch,
     Response,
     ResponseMonitor,
+    critical_heading_gain,
     fallback_gain_scale,
 )
 from rover_driver.control.trajectories import Circle
@@ -95,13 +96,37 @@ def test_the_divergence_watch_needs_the_error_above_the_bound_and_growing_for_it
 
 
 def test_the_fallback_keeps_the_heading_gain_below_two_over_the_response_time() -> None:
-    # the default K = k3 + η3/φ = 5 + 0.25/0.1 = 7.5 1/s; T = 0.1 + 0.3 s → K ≤ 2/0.4 = 5:
-    # × 2/3; T = 0.2 s → K ≤ 10 > 7.5: unchanged; no response time: unchanged
-    assert fallback_gain_scale(7.5, Response(0.1, 0.3).time_s) == pytest.approx(2.0 / 3.0)
-    assert fallback_gain_scale(7.5, 0.2) == 1.0
-    assert fallback_gain_scale(7.5, 0.0) == 1.0
-    scales = fallback_gain_scale(np.array([7.5, 7.5, 7.5]), np.array([0.4, 0.2, 0.0]), np)
+    # the default K = k3 + η3/φ = 5 + 0.25/0.1 = 7.5 1/s; d 0.1 s, τ 0.3 s: T = 0.4 s → K ≤
+    # 2/0.4 = 5 (half its critical gain, 10.5/2, is higher): × 2/3; no dead time and
+    # τ 0.2 s → K ≤ 10 > 7.5: unchanged; no response time: unchanged
+    assert fallback_gain_scale(7.5, 0.1, 0.3) == pytest.approx(2.0 / 3.0)
+    assert fallback_gain_scale(7.5, 0.0, 0.2) == 1.0
+    assert fallback_gain_scale(7.5, 0.0, 0.0) == 1.0
+    scales = fallback_gain_scale(
+        np.array([7.5, 7.5, 7.5]), np.array([0.1, 0.0, 0.0]), np.array([0.3, 0.2, 0.0]), np
+    )
     assert list(scales) == [pytest.approx(2.0 / 3.0), 1.0, 1.0]
+
+
+def test_a_pure_dead_time_oscillates_from_its_quarter_period_gain() -> None:
+    # K·e^{−sd}/s turns −180° at ω = π/(2d), where its gain is K/ω: K_c = π/(2d); a lag
+    # alone never reaches −180°; with both the bisection solves ω·d + atan(ω·τ) = π/2
+    assert critical_heading_gain(0.04, 0.0) == pytest.approx(math.pi / 0.08)
+    assert critical_heading_gain(0.0, 0.2) == math.inf
+    k_c = critical_heading_gain(0.12, 0.1)
+    assert k_c == pytest.approx(9.63, abs=0.01)
+    omega = 7.6488  # its crossing: 7.6488·0.12 + atan(0.76488) = 0.9179 + 0.6528 = π/2
+    assert k_c == pytest.approx(omega * math.sqrt(1.0 + (omega * 0.1) ** 2), abs=0.01)
+    many = critical_heading_gain(np.array([0.04, 0.0, 0.12]), np.array([0.0, 0.2, 0.1]), np)
+    assert list(many) == [pytest.approx(math.pi / 0.08), math.inf, pytest.approx(k_c)]
+
+
+def test_the_fallback_keeps_a_dead_time_rovers_gain_at_half_its_critical_gain() -> None:
+    # d 0.12 s, τ 0.1 s: 2/T = 9.1 is at the critical gain 9.63 (the slow ArduPilot turn
+    # loop of tests/integration/test_lagging_rovers.py kept a limit cycle there);
+    # 9.63/2 = 4.81 → × 4.81/7.5 = 0.642; a pure 0.12 s delay: 13.09/2 = 6.54 → × 0.873
+    assert fallback_gain_scale(7.5, 0.12, 0.1) == pytest.approx(9.6296 / 2 / 7.5, rel=1e-3)
+    assert fallback_gain_scale(7.5, 0.12, 0.0) == pytest.approx(math.pi / 0.24 / 2 / 7.5)
 
 
 def test_the_fallback_keeps_the_position_gains_a_third_of_the_heading_gain() -> None:
