@@ -105,6 +105,8 @@ EMERGENCY_STOP_EVENT = "emergency stop"
 ENDING_EVENTS = (LINK_FAILED_EVENT, STOPPED_WAITING_EVENT, EMERGENCY_STOP_EVENT)
 #: states in which a late period is not an overrun: nothing is being controlled yet
 _NOT_YET_RUNNING = (DriverState.WAITING_FOR_LINK, DriverState.WAITING_FOR_POSE)
+#: the status line's name for WAITING_FOR_POSE while the vehicle is not ready
+WAITING_FOR_VEHICLE = "WAITING_FOR_VEHICLE"
 
 
 def _doubling_s(attempt: int, *, first_s: float, cap_s: float) -> float:
@@ -314,6 +316,16 @@ class Status:
     failsafes: int = 0
     waiting_for: str = ""  # WAITING_FOR_POSE: what for (e.g. the vehicle's arming refusal)
     mismatch: str = ""  # the mismatch monitor's report while the rover departs from the config
+    vehicle_ready: bool = True  # WAITING_FOR_POSE: False while the link says it is not
+
+    @property
+    def state_name(self) -> str:
+        """The state as the line shows it: WAITING_FOR_POSE is WAITING_FOR_VEHICLE while
+        the vehicle is not ready (poses may arrive: ArduPilot not yet GUIDED and armed).
+        The state itself, in the log and on the wire, stays WAITING_FOR_POSE."""
+        if self.state is DriverState.WAITING_FOR_POSE and not self.vehicle_ready:
+            return WAITING_FOR_VEHICLE
+        return self.state.name
 
     def line(self) -> str:
         t = "-" if self.trajectory_t is None else f"{self.trajectory_t:7.2f}"
@@ -321,7 +333,7 @@ class Status:
         age = "-" if self.pose_age_s is None else f"{self.pose_age_s * 1000:.0f} ms"
         rate = "-" if self.loop_rate_hz is None else f"{self.loop_rate_hz:.1f} Hz"
         line = (
-            f"{self.state.name:<16} t {t}/{self.duration_s:g} s  error {err}  pose age {age}  "
+            f"{self.state_name:<16} t {t}/{self.duration_s:g} s  error {err}  pose age {age}  "
             f"loop {rate}  overruns {self.overruns}  failsafes {self.failsafes}  "
             f"rejected {self._rejected_text()}"
         )
@@ -407,6 +419,7 @@ class Service:
         self._last_failsafe_reason = ""
         self._repeat_failsafe = False
         self._waiting_for = ""  # what the first pose is waiting on (logged once)
+        self._vehicle_not_ready = False  # ... and whether the link says the vehicle is not ready
         self._mismatch = False  # the mismatch monitor's last verdict seen
 
     # --- control ------------------------------------------------------------------------
@@ -685,6 +698,7 @@ class Service:
 
     def _await_first_pose(self, now: float, sample: PoseSample | None, waiting_for: str) -> None:
         not_ready = self.link.readiness()
+        self._vehicle_not_ready = bool(not_ready)
         if sample is not None and not not_ready:
             self._start_tracking(sample)
             return
@@ -943,4 +957,5 @@ class Service:
             failsafes=stats.failsafes,
             waiting_for=self._waiting_for if self._state is DriverState.WAITING_FOR_POSE else "",
             mismatch=self._cycle.mismatch_report or "",
+            vehicle_ready=not self._vehicle_not_ready,
         )

@@ -48,6 +48,7 @@ class ScriptedLink(LinkBase):
         self.statuses: list[DriverState] = []
         self.unhealthy_between = (math.inf, math.inf)
         self.disobeying_between = (math.inf, math.inf)
+        self.not_ready_until = -math.inf  # the vehicle says it is not ready before this
         self.open_failures = 0
         self._clock_obj = clock
 
@@ -72,6 +73,10 @@ class ScriptedLink(LinkBase):
     def _disobedience(self, now: float) -> str:
         start, end = self.disobeying_between
         return "vehicle in HOLD, not GUIDED" if start <= now < end else ""
+
+    def _readiness_now(self) -> str:
+        ready = self._clock_obj.now() >= self.not_ready_until
+        return "" if ready else "vehicle in HOLD: asking for GUIDED"
 
     def deliver(self, now: float) -> None:
         pose = self.pose_at(now)
@@ -630,6 +635,41 @@ def test_the_status_line_shows_failsafes_and_the_commonest_rejections() -> None:
     assert status.line().endswith(
         "overruns 0  failsafes 1  rejected 15 (clock_skew 10, bad_checksum 2, teleport 2)"
     )
+
+
+def test_the_status_line_names_the_wait_for_the_vehicle_apart_from_the_wait_for_a_pose() -> None:
+    def waiting(vehicle_ready: bool) -> str:
+        return Status(
+            DriverState.WAITING_FOR_POSE,
+            trajectory_t=None,
+            duration_s=20.0,
+            position_error_m=None,
+            pose_age_s=0.004,
+            loop_rate_hz=50.0,
+            overruns=0,
+            waiting_for="vehicle in HOLD: asking for GUIDED",
+            vehicle_ready=vehicle_ready,
+        ).line()
+
+    assert waiting(vehicle_ready=False).startswith("WAITING_FOR_VEHICLE t -/20 s  error -")
+    assert waiting(vehicle_ready=False).endswith("  waiting: vehicle in HOLD: asking for GUIDED")
+    assert waiting(vehicle_ready=True).startswith("WAITING_FOR_POSE t -/20 s  error -")
+
+
+def test_poses_arriving_before_the_vehicle_is_ready_show_waiting_for_vehicle_then_tracking() -> (
+    None
+):
+    # the vehicle streams its pose from the start but takes 2.5 s to be GUIDED and armed:
+    # the line names that wait; the state (log, wire) stays WAITING_FOR_POSE throughout
+    service, link, _ = _service(on_the_line)
+    link.not_ready_until = 2.5
+    statuses: list[Status] = []
+    service.on_status = statuses.append
+    service.run()
+    names = [status.state_name for status in statuses]
+    assert names[:3] == ["WAITING_FOR_VEHICLE"] * 3 and "TRACKING" in names
+    assert all(status.state is not DriverState.IDLE for status in statuses)
+    assert "WAITING_FOR_VEHICLE" not in {state.name for state in link.statuses}
 
 
 class FloodLink(ScriptedLink):
