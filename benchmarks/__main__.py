@@ -6,6 +6,7 @@ import time
 
 from benchmarks import (
     ardupilot_calibration,
+    ardupilot_closed_loop,
     batch,
     campaign_scaling,
     can_loop,
@@ -43,6 +44,7 @@ BENCHMARKS = (
     batch,
     campaign_scaling,
     ardupilot_calibration,
+    ardupilot_closed_loop,
     live_view,
 )
 

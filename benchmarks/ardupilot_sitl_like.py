@@ -3,8 +3,9 @@ simulated ArduPilot Rover (``sim-bridge mavlink`` in its own process, real time,
 127.0.0.1), for the figures
 the real SITL was measured with:
 
-* tracking RMS for t > 10 s of the circle and the figure-eight (real SITL: 0.027 m and
-  0.056 m; the ideal simulated vehicle: 0.0096 m and 0.0061 m);
+* tracking RMS for t > 10 s of the circle and the figure-eight, in real time (the
+  comparison with the real runs is :mod:`benchmarks.ardupilot_closed_loop`, in virtual
+  time with their timing);
 * the time from start to TRACKING with the boot simulation on (the recorded 42 s boot);
 * the loop rate while the vehicle is gone (it dies 3 s into a run; reconnect attempts
   follow, off the loop).

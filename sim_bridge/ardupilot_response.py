@@ -13,11 +13,14 @@ real ArduPilot Rover 4.8 (skid-steer SITL) in ``../shared/data/ardupilot-rover-s
   deceleration limit of 0 means "same as the acceleration"); "accelerating" is the
   magnitude growing, as in ArduPilot's ``AR_AttitudeControl``;
 * the lag is first order for speed and second order for turn rate, each with a
-  steady-state gain. The defaults are ``summary.md``'s model forms re-fitted through this
-  vehicle's own 50 Hz loop (which adds the 0–20 ms wait for the next loop that the fits
-  had in their dead time): speed 40 ms (whole loops), gain 1.02, τ 0.14 s; turn rate
-  40 ms, gain 1.002, ωn 37 rad/s, ζ 0.20 — the smallest worst-case error over the eight
-  recorded sequences (``python -m benchmarks.ardupilot_calibration`` prints the table);
+  steady-state gain. Speed: ``summary.md``'s estimate fit re-fitted through this vehicle's
+  own 50 Hz loop (which adds the 0–20 ms wait for the next loop that the fits had in their
+  dead time): 40 ms (whole loops), gain 1.02, τ 0.14 s. Turn rate: the *truth* fit of
+  sequence c (dead time 1 ms, ωn 36.8 rad/s, ζ 0.14, gain 1.002), because it moves the
+  heading, and ATTITUDE's heading follows the truth; the reported yaw rate lags it
+  (:mod:`sim_bridge.ardupilot_estimate`, which also holds the reported position's lag).
+  ``python -m benchmarks.ardupilot_calibration`` prints the open-loop table,
+  ``python -m benchmarks.ardupilot_closed_loop`` the closed-loop one;
 * the command itself is first clamped to WP_SPEED and ATC_STR_RAT_MAX (deg/s).
 """
 
@@ -35,8 +38,9 @@ __all__ = ["ChannelResponse", "GuidedResponse", "Limits", "ResponseParams"]
 
 @dataclass(frozen=True, slots=True)
 class ResponseParams:
-    """``[simulator.mavlink.response]``: the fitted dynamics (defaults: the recording's fits,
-    the vehicle loop's own 0–20 ms sampling of the setpoint taken out of the dead time)."""
+    """``[simulator.mavlink.response]``: the fitted dynamics and the estimate's lags
+    (defaults: the recording's fits, the vehicle loop's own 0–20 ms sampling of the setpoint
+    taken out of the dead time)."""
 
     speed_delay_s: float = param(
         0.040, unit="s", ge=0.0, le=2.0, description="speed: dead time after the vehicle loop"
@@ -56,14 +60,28 @@ class ResponseParams:
         1.0, ge=0.01, le=10.0, description="speed: second-order damping ratio ζ"
     )
     turn_delay_s: float = param(
-        0.040, unit="s", ge=0.0, le=2.0, description="turn rate: dead time after the vehicle loop"
+        0.0, unit="s", ge=0.0, le=2.0, description="turn rate: dead time after the vehicle loop"
     )
     turn_gain: float = param(1.002, gt=0.0, le=10.0, description="turn rate: steady-state gain")
     turn_natural_frequency_radps: float = param(
-        37.0, unit="rad/s", gt=0.0, le=1000.0, description="turn rate: second-order ωn"
+        36.8, unit="rad/s", gt=0.0, le=1000.0, description="turn rate: second-order ωn"
     )
     turn_damping: float = param(
-        0.20, ge=0.01, le=10.0, description="turn rate: second-order damping ratio ζ"
+        0.14, ge=0.01, le=10.0, description="turn rate: second-order damping ratio ζ"
+    )
+    turn_rate_lag_s: float = param(
+        0.04,
+        unit="s",
+        ge=0.0,
+        le=1.0,
+        description="ATTITUDE yawspeed reported this late against the heading's rate",
+    )
+    heading_offset_rad: float = param(
+        0.018,
+        unit="rad",
+        ge=-0.5,
+        le=0.5,
+        description="ATTITUDE yaw reported this much above the heading the rover drives",
     )
 
 

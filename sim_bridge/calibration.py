@@ -21,7 +21,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from rover_driver.control.kinematics import body_twist
 from rover_driver.links.mavlink_adapter import ROVER_MODES
 from rover_driver.types import Pose2D, Twist
 
@@ -121,11 +120,8 @@ def replay(
         if sending:
             vehicle.apply_setpoint(command)
         vehicle.advance(SETPOINT_PERIOD_S)  # one vehicle loop (or one ideal plant step)
-        rover = vehicle.rover
-        v, omega = body_twist(
-            rover.wheels.left, rover.wheels.right, plant.wheel_radius_m, plant.track_width_m
-        )
-        rows[k] = (t0 + loop_phase_s + rover.state.t, rover.state.x, rover.state.y, v, omega)
+        pose, v, omega = vehicle.reported_motion()
+        rows[k] = (t0 + loop_phase_s + pose.t, pose.x, pose.y, v, omega)
     return Response(*rows.T)
 
 

@@ -7,7 +7,8 @@ vehicle for tests that want one. What it does, as ArduPilot does it:
 * **a vehicle loop** at SCHED_LOOP_RATE (50 Hz): each loop takes the latest setpoint, runs
   the speed and turn-rate controllers' fitted response
   (:mod:`sim_bridge.ardupilot_response`: dead time, ATC_ACCEL_MAX / ATC_STR_ACC_MAX slew
-  limits, lag) and moves the plant; streams go out from the loop, so a 40 Hz stream comes
+  limits, lag) and moves the plant; the pose it reports lags as the EKF's does
+  (:mod:`sim_bridge.ardupilot_estimate`); streams go out from the loop, so a 40 Hz stream comes
   20/20/20/40 ms apart; an interval under 1.25 loop periods is refused (COMMAND_ACK DENIED
   and "Requested rate for message ID 32 too fast. Increase SCHED_LOOP_RATE");
 * **a boot** (:mod:`sim_bridge.ardupilot_boot`, scaled to ``boot_time_s``): silent, then
@@ -51,14 +52,16 @@ import time
 from collections.abc import Callable
 from typing import Any, ClassVar
 
+from rover_driver.control.angles import wrap_to_pi
 from rover_driver.control.kinematics import body_twist, twist_to_wheels
 from rover_driver.errors import LinkError
 from rover_driver.links.base import ReceiveLoop
 from rover_driver.links.mavlink_adapter import ROVER_MODES, MavlinkConnection, mavlink
 from rover_driver.links.signing import load_signing_key
-from rover_driver.types import Twist
+from rover_driver.types import Pose2D, Twist
 
 from sim_bridge.ardupilot_boot import BootTimeline
+from sim_bridge.ardupilot_estimate import ReportedMotion
 from sim_bridge.ardupilot_params import (
     ALL_STREAMS,
     STREAM_GROUPS,
@@ -140,6 +143,12 @@ class MavlinkSimVehicle:
         instant = p.ideal or lockstep_dt_s is not None
         self.boot = BootTimeline(0.0 if instant else p.boot_time_s)
         self.response = GuidedResponse(p.response)
+        response = p.response  # what the EKF makes of the motion (an ideal vehicle: exact)
+        self.estimate = (
+            ReportedMotion(0.0, 0.0)
+            if p.ideal
+            else ReportedMotion(response.heading_offset_rad, response.turn_rate_lag_s)
+        )
         self.mode = ROVER_MODES[p.initial_mode]
         if not self.boot.initialised(rover.state.t):
             self.mode = INITIALISING_MODE
@@ -240,7 +249,12 @@ class MavlinkSimVehicle:
             self.rover.command(
                 twist_to_wheels(self.reported, geometry.wheel_radius_m, geometry.track_width_m)
             )
-            self.rover.advance(dt)
+            state = self.rover.advance(dt)
+            wheels = self.rover.wheels
+            _, omega = body_twist(
+                wheels.left, wheels.right, geometry.wheel_radius_m, geometry.track_width_m
+            )
+            self.estimate.record(state.t, omega)
 
     def _moving_allowed(self) -> bool:
         return self.mode == _GUIDED and self.armed and not self.guided_timed_out
@@ -407,15 +421,11 @@ class MavlinkSimVehicle:
         if 0.0 <= start <= t < start + self.params.pose_dropout_s:
             return
         with self._lock:
-            pose = self.rover.measure()
-            wheels = self.rover.wheels
+            pose, v, omega = self.reported_motion()
             t_ms = self._time_boot_ms()
             t_us = round(t * 1e6)
             has_position = self.boot.has_position(t)
-        geometry = self.rover.params
-        v, omega = body_twist(
-            wheels.left, wheels.right, geometry.wheel_radius_m, geometry.track_width_m
-        )
+        x, y = pose.x, pose.y
         vn, ve = v * math.cos(pose.theta), v * math.sin(pose.theta)
         half = 0.5 * pose.theta
         unknown_covariance = [math.nan] + [0.0] * 20
@@ -423,11 +433,11 @@ class MavlinkSimVehicle:
             if name in _NEEDS_POSITION and not has_position:
                 continue
             if name == "LOCAL_POSITION_NED":
-                self._send("local_position_ned", t_ms, pose.x, pose.y, 0.0, vn, ve, 0.0)
+                self._send("local_position_ned", t_ms, x, y, 0.0, vn, ve, 0.0)
             elif name == "ATTITUDE":
                 self._send("attitude", t_ms, 0.0, 0.0, pose.theta, 0.0, 0.0, omega)
             elif name == "GLOBAL_POSITION_INT":
-                lat, lon = self._lat_lon_e7(pose.x, pose.y)
+                lat, lon = self._lat_lon_e7(x, y)
                 alt_mm = round(self.params.home_alt_m * 1000.0)
                 heading_cdeg = round(math.degrees(pose.theta) * 100.0) % 36000
                 vn_cm, ve_cm = round(vn * 100.0), round(ve * 100.0)
@@ -442,8 +452,8 @@ class MavlinkSimVehicle:
                     t_us,
                     mavlink.MAV_FRAME_LOCAL_NED,
                     mavlink.MAV_FRAME_BODY_FRD,
-                    pose.x,
-                    pose.y,
+                    x,
+                    y,
                     0.0,
                     [math.cos(half), 0.0, 0.0, math.sin(half)],
                     v,
@@ -458,6 +468,20 @@ class MavlinkSimVehicle:
                     mavlink.MAV_ESTIMATOR_TYPE_NAIVE,
                     100,
                 )
+
+    def reported_motion(self) -> tuple[Pose2D, float, float]:
+        """The pose, forward speed and yaw rate as the streams report them now: the
+        heading off and the yaw rate late as the EKF's (:mod:`sim_bridge.ardupilot_estimate`)."""
+        with self._lock:
+            pose = self.rover.measure()  # (noisy if configured)
+            wheels = self.rover.wheels
+        geometry = self.rover.params
+        v, omega = body_twist(
+            wheels.left, wheels.right, geometry.wheel_radius_m, geometry.track_width_m
+        )
+        estimate = self.estimate
+        reported = Pose2D(pose.t, pose.x, pose.y, wrap_to_pi(estimate.heading(pose.theta)))
+        return reported, v, estimate.turn_rate(pose.t, omega)
 
     def _lat_lon_e7(self, north_m: float, east_m: float) -> tuple[int, int]:
         """LOCAL_NED metres from home as 1e-7 degrees, with ArduPilot's flat-earth scaling."""

@@ -74,18 +74,21 @@ SLOW_TURN_LOOP = (
     "simulator.mavlink.response.turn_damping=0.7",
     "simulator.mavlink.response.turn_delay_s=0.08",
 )
+#: the vehicle reports its heading and yaw rate as they are (no EKF offset or lag)
+EXACT_ESTIMATE = (
+    "simulator.mavlink.response.heading_offset_rad=0",
+    "simulator.mavlink.response.turn_rate_lag_s=0",
+)
 
 
-def test_the_default_tracks_an_autopilot_whose_turn_loop_is_slower_than_configured(
-    tmp_path: Path,
-) -> None:
+def _slow_turn_loop(tmp_path: Path, *estimate: str) -> TrackingTrace:
     # the service's configs/sim-mavlink.toml controller and limits, the suite's circle
     # (3 m radius at 1 m/s), lock-step over MAVLink on 127.0.0.1 (the issue-24 main: 0.76 m)
     config = load_config(ROOT / "configs" / "sim-mavlink.toml")
     circle = Circle(center_x_m=0.0, center_y_m=3.0, radius_m=3.0, speed_mps=1.0)
     setup = SimulationSetup(circle, 30.0, 50.0, config.controller, config.vehicle)
     sim_args = ["--lockstep", "0.02", "--set", "simulator.plant.max_wheel_speed_radps=300"]
-    for knob in SLOW_TURN_LOOP:
+    for knob in (*SLOW_TURN_LOOP, *estimate):
         sim_args += ["--set", knob]
     with mavlink_sim(tmp_path / "sim.log", *sim_args) as sim:
         params = MavlinkLinkParams(
@@ -94,7 +97,27 @@ def test_the_default_tracks_an_autopilot_whose_turn_loop_is_slower_than_configur
         with MavlinkLink(params) as link:
             trace = simulate_over_link(setup, link, None, timeout_s=5.0)
     assert len(trace.t) == 1501
-    assert _rms_after(trace) < 0.02  # measured 2.6 mm
     assert all(
         math.isfinite(w) and abs(w) <= config.vehicle.max_yaw_rate_radps for w in trace.omega
     )
+    return trace
+
+
+def test_the_default_tracks_an_autopilot_whose_turn_loop_is_slower_than_configured(
+    tmp_path: Path,
+) -> None:
+    trace = _slow_turn_loop(tmp_path, *EXACT_ESTIMATE)
+    assert _rms_after(trace) < 0.02  # measured 2.5 mm
+
+
+def test_the_slow_turn_loop_holds_with_the_ekfs_heading_offset_too(tmp_path: Path) -> None:
+    # the vehicle reports its heading 1° off and its yaw rate 40 ms late, as ArduPilot's
+    # EKF does. Before the fallback kept its gain at half the measured response's critical
+    # gain (2/T alone: 9.1 against a critical 9.6), 1 mrad of offset was enough to start a
+    # limit cycle at 1.9 m RMS. Now: a steady offset from the heading's 1° (measured 22.5 mm,
+    # its spread 1.1 mm) and no oscillation
+    trace = _slow_turn_loop(tmp_path)
+    error = trace.position_error_m[trace.t > 10.0]
+    assert _rms_after(trace) < 0.03
+    assert float(np.std(error)) < 0.005
+    assert float(np.sqrt(np.mean(np.diff(trace.omega[trace.t > 10.0]) ** 2))) < 0.005

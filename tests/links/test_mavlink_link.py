@@ -108,7 +108,8 @@ def test_poses_carry_the_vehicles_values_and_its_time(tmp_path: Path) -> None:
         first = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
         second = link.wait_for_pose(first.t, TIMEOUT_S).pose
         third = link.wait_for_pose(second.t, TIMEOUT_S).pose
-        assert (first.x, first.y, first.theta) == pytest.approx((1.5, -2.0, 0.5), abs=1e-6)
+        # the heading as ArduPilot's EKF reports it: 0.018 rad above the one it drives
+        assert (first.x, first.y, first.theta) == pytest.approx((1.5, -2.0, 0.518), abs=1e-6)
         # 50 Hz of vehicle time: the poses sit on its 20 ms grid. The slot keeps only the
         # newest pose, so a stalled test thread may see a later one: a whole number of steps
         steps = (third.t - second.t) / 0.02
@@ -122,7 +123,8 @@ def test_odometry_is_a_pose_source_too(tmp_path: Path) -> None:
         MavlinkLink(_params(sim.port, pose_source="odometry")) as link,
     ):
         pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
-        assert (pose.x, pose.y, pose.theta) == pytest.approx((1.5, -2.0, 0.5), abs=1e-6)
+        # (the EKF's heading, 0.018 rad above the driven one, in the quaternion too)
+        assert (pose.x, pose.y, pose.theta) == pytest.approx((1.5, -2.0, 0.518), abs=1e-6)
         assert link.stream_rates() == {"HEARTBEAT": 10.0, "ODOMETRY": 40.0}
 
 
@@ -411,7 +413,8 @@ def test_as_the_pose_link_it_never_asks_for_guided_or_arming_nor_judges_the_mode
     setup = LinkSetup(role="pose")
     with vehicle, RealTimeRunner(vehicle, step_s=0.002), MavlinkLink(params, setup) as link:
         pose = link.wait_for_pose(-math.inf, TIMEOUT_S).pose
-        assert (pose.x, pose.y, pose.theta) == pytest.approx((1.5, -2.0, 0.5), abs=1e-6)
+        # (its estimate's heading: 0.018 rad above the plant's, as ArduPilot's EKF)
+        assert (pose.x, pose.y, pose.theta) == pytest.approx((1.5, -2.0, 0.518), abs=1e-6)
         assert link.readiness() == "" and link.disobedience() == ""
         assert link.vehicle_mode() == ("MANUAL", False)
         assert link.stream_rates()["LOCAL_POSITION_NED"] == 25.0
