@@ -73,6 +73,7 @@ from rover_driver.links.mavlink_adapter import (
 )
 from rover_driver.links.signing import load_signing_key
 from rover_driver.links.statustext import StatustextJoiner
+from rover_driver.links.stream_watch import CHECK_S as STREAM_CHECK_S
 from rover_driver.links.stream_watch import StreamWatch
 from rover_driver.throttle import ThrottledLog
 from rover_driver.types import DriverState, Pose2D, Twist, VehicleLimit
@@ -643,17 +644,26 @@ class MavlinkLink(LinkBase):
             self.wire_tap("tx", MavlinkRecord.of(msg))
 
     def _heartbeat_loop(self) -> None:
+        """Our HEARTBEAT once a second; the stream watch asked every ``STREAM_CHECK_S``."""
+        last_heartbeat_s = -math.inf
         while not self._stop.is_set():
-            state = _DRIVER_TO_MAV_STATE[self._driver_state]
+            now_s = time.monotonic()
+            if now_s - last_heartbeat_s >= 1.0:
+                last_heartbeat_s = now_s
+                state = _DRIVER_TO_MAV_STATE[self._driver_state]
 
-            def send(mav: Any, status: int = state) -> None:
-                mav.heartbeat_send(
-                    mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, status
-                )
+                def send(mav: Any, status: int = state) -> None:
+                    mav.heartbeat_send(
+                        mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                        mavlink.MAV_AUTOPILOT_INVALID,
+                        0,
+                        0,
+                        status,
+                    )
 
-            self._send(send)
+                self._send(send)
             self._keep_streams()
-            self._stop.wait(1.0)
+            self._stop.wait(STREAM_CHECK_S)
 
     def _keep_streams(self) -> None:
         """Ask again for a pose stream that fell below half its granted rate (a ground
@@ -663,11 +673,7 @@ class MavlinkLink(LinkBase):
             if verdict.give_up:
                 log.error("%s", self._streams.problem())
                 continue
-            self._throttled.warning(
-                f"{verdict.name} stream at {verdict.measured_hz:.1f} Hz, granted "
-                f"{verdict.granted_hz:g}: asking again (another ground station setting stream "
-                "rates?)"
-            )
+            self._throttled.warning(verdict.text())
             message_id = getattr(mavlink, f"MAVLINK_MSG_ID_{verdict.name}")
             interval_us = 1e6 / verdict.granted_hz
 

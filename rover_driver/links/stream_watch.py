@@ -5,12 +5,16 @@ stream at 4 Hz every 15 s (REQUEST_DATA_STREAM), QGroundControl and Mission Plan
 their own. On real ArduPilot that overrides the interval the link asked for: measured, the
 40 Hz pose stream fell to 4 Hz, 17 stale-pose failsafes followed and the trajectory never
 started, while the link still said 40 Hz granted. :class:`StreamWatch` is the policy the
-link asks once a second (pure: times come in):
+link asks every ``CHECK_S`` (pure: times come in):
 
 * a stream whose rate over the last ``window_s`` fell below ``low_ratio`` of what was
-  granted is asked for again (the caller sends SET_MESSAGE_INTERVAL), at once the first
-  time, then after 1, 2, 4, 8 s (the backoff: a GCS that keeps re-requesting is not
-  fought every second);
+  granted, or that has been silent for ``gap_periods`` of its granted periods, is asked for
+  again (the caller sends SET_MESSAGE_INTERVAL), at once the first time, then after 1, 2,
+  4, 8 s (the backoff: a GCS that keeps re-requesting is not fought every second). The
+  silence catches a GCS's re-request within a few periods: at 4 Hz the next pose comes
+  250 ms later, past the service's 0.2 s pose timeout, so waiting for the rate over a
+  whole window cost a stale-pose failsafe at every MAVProxy re-request (measured: 3 in a
+  35 s run, each resumed);
 * after ``max_asks`` asks that did not hold, it gives up with the reason, which the link
   reports as its problem (the service's failsafe and reconnect take it from there);
 * a stream back at its rate starts afresh;
@@ -25,6 +29,8 @@ from dataclasses import dataclass
 
 #: the waits between the asks for one stream (s); the last repeats
 BACKOFF_S = (0.0, 1.0, 2.0, 4.0, 8.0)
+#: how often the link asks the watch (s)
+CHECK_S = 0.025
 
 
 @dataclass(frozen=True)
@@ -33,6 +39,19 @@ class StreamVerdict:
     measured_hz: float
     granted_hz: float
     give_up: bool  # False: ask again now; True: the asks did not hold
+    silent_s: float = 0.0  # > 0: asked for its silence (the rate over the window may be fine)
+
+    def text(self) -> str:
+        """What the link says as it asks again."""
+        how = (
+            f"silent {self.silent_s * 1000:.0f} ms"
+            if self.silent_s > 0.0
+            else f"at {self.measured_hz:.1f} Hz"
+        )
+        return (
+            f"{self.name} stream {how}, granted {self.granted_hz:g} Hz: asking again (another "
+            "ground station setting stream rates?)"
+        )
 
 
 class _Stream:
@@ -47,10 +66,17 @@ class _Stream:
 
 
 class StreamWatch:
-    def __init__(self, window_s: float = 1.0, low_ratio: float = 0.5, max_asks: int = 5) -> None:
+    def __init__(
+        self,
+        window_s: float = 1.0,
+        low_ratio: float = 0.5,
+        max_asks: int = 5,
+        gap_periods: float = 3.0,
+    ) -> None:
         self.window_s = window_s
         self.low_ratio = low_ratio
         self.max_asks = max_asks
+        self.gap_periods = gap_periods
         self._streams: dict[str, _Stream] = {}
 
     def granted(self, name: str, rate_hz: float, now_s: float) -> None:
@@ -78,7 +104,9 @@ class StreamWatch:
             measured_hz = self.rate_hz(name, now_s)
             if now_s - stream.since_s < self.window_s:
                 continue
-            if measured_hz >= self.low_ratio * stream.granted_hz:
+            silent_s = now_s - stream.arrivals[-1] if stream.arrivals else self.window_s
+            gap = stream.flowed and silent_s > self.gap_periods / stream.granted_hz
+            if measured_hz >= self.low_ratio * stream.granted_hz and not gap:
                 stream.asks, stream.next_ask_s, stream.given_up = 0, now_s, False
                 stream.flowed = True
                 continue
@@ -90,7 +118,8 @@ class StreamWatch:
                 continue
             stream.asks += 1
             stream.next_ask_s = now_s + BACKOFF_S[min(stream.asks, len(BACKOFF_S) - 1)]
-            verdicts.append(StreamVerdict(name, measured_hz, stream.granted_hz, False))
+            silent = silent_s if gap else 0.0
+            verdicts.append(StreamVerdict(name, measured_hz, stream.granted_hz, False, silent))
         return verdicts
 
     def problem(self) -> str:

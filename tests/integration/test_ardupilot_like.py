@@ -246,3 +246,47 @@ def test_link_check_with_guided_and_arm_leaves_the_vehicle_as_on_finish_says(
     assert main(argv) == 0
     assert (vehicle.mode, vehicle.armed) == (ROVER_MODES[mode], armed)
     assert f"vehicle left as on_finish = {policy} says" in capsys.readouterr().out
+
+
+def test_a_run_through_a_ground_station_that_keeps_re_requesting_streams_holds_tracking(
+    vehicle_on_udp, caplog
+) -> None:
+    """Issue 28: routed through MAVProxy (which re-requests every stream at 4 Hz every 15
+    s), the driver's 40 Hz poses fell to 4 Hz: 17 stale-pose failsafes, the trajectory never
+    started, exit 4. Here a ground station sends MAVProxy's REQUEST_DATA_STREAM on the
+    vehicle's link every 7 s of a 20 s run (twice MAVProxy's pace); the link hears each
+    stream go silent and asks again before a pose is 0.2 s old: no failsafe, and the circle
+    tracked as without it (measured: RMS 9 mm over a 35 s run through three re-requests;
+    3 failsafes before the link watched the silence)."""
+    _, port = vehicle_on_udp(boot_time_s=0.0)
+    config = _config(
+        port, "trajectory.duration_s=20", "service.pose_timeout_s=0.2", 'trajectory.name="circle"'
+    )
+    stop = threading.Event()
+    requests = []
+
+    with build_stack(config, keep_trace=True) as stack:
+        link = stack.service.link
+
+        def ground_station() -> None:
+            start = time.monotonic()
+            while not stop.wait(0.05):
+                if time.monotonic() - start >= 3.0 + 7.0 * len(requests):
+                    link._send(lambda mav: mav.request_data_stream_send(1, 1, 0, 4, 1))
+                    requests.append(time.monotonic() - start)
+
+        gcs = threading.Thread(target=ground_station, name="fake gcs", daemon=True)
+        with caplog.at_level("WARNING", logger="rover_driver.links.mavlink_link"):
+            gcs.start()
+            try:
+                result = stack.service.run()
+            finally:
+                stop.set()
+                gcs.join(2.0)
+    assert len(requests) >= 3
+    assert result.reason is ExitReason.FINISHED and result.stats.failsafes == 0
+    assert caplog.text.count("LOCAL_POSITION_NED stream silent") >= 3
+    trace = result.trace
+    assert trace is not None
+    error = trace.position_error_m[trace.t > 10.0]
+    assert float(error.max()) < 0.05

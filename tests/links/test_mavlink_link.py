@@ -486,8 +486,8 @@ def test_a_pose_stream_a_ground_station_turned_down_is_asked_for_again(caplog) -
             while "asking again" not in caplog.text and time.monotonic() < deadline:
                 time.sleep(0.05)
             # (without the ask the stream stays at 4 Hz: the vehicle did turn it down)
-            assert "LOCAL_POSITION_NED stream at " in caplog.text
-            assert ", granted 40: asking again" in caplog.text
+            assert "LOCAL_POSITION_NED stream " in caplog.text
+            assert ", granted 40 Hz: asking again" in caplog.text
             rate = 0.0
             while rate < 30.0 and time.monotonic() < deadline:
                 rate = pose_rate_hz(link)
