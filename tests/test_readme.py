@@ -88,7 +88,7 @@ QUOTED_MESSAGES = (
     "is already in use by another process (another rover-driver, or its service?)",
     "this user may not open the device",
     "setpoints need about ",
-    "the rover responds slower than configured: measured delay",
+    "than configured: measured delay",  # (the rover responds slower, or faster, ...)
     "and growing: the rover cannot follow the reference",
     "more than [trajectory] max_start_distance_m = ",
     "which this install does not have: pip install 'rover-driver[",

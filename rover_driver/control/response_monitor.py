@@ -272,8 +272,10 @@ class ResponseMonitor:
 
     def report(self) -> str:
         m = self.measured
+        faster = m.time_s < self.configured.delay_s  # (the configured delay overestimates it)
         return (
-            f"the rover responds slower than configured: measured delay ≈ {m.delay_s:.2f} s, "
+            f"the rover responds {'faster' if faster else 'slower'} than configured: measured "
+            f"delay ≈ {m.delay_s:.2f} s, "
             f"lag ≈ {m.lag_s:.2f} s (configured actuator_delay_s = {self.configured.delay_s:g} "
             f"s, no lag) — set [controller] actuator_delay_s to about {m.delay_s + m.lag_s:.2f} "
             "s, their sum (docs/your-rover.md)"
@@ -303,13 +305,14 @@ def critical_heading_gain(delay_s: Real, lag_s: Real, xp: Any = SCALAR) -> Real:
     d = np.asarray(delay_s, dtype=float)
     tau = np.asarray(lag_s, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
-        low, high = np.zeros_like(d), np.where(d > 0.0, 0.5 * math.pi / d, 1.0)
+        lows: Array = np.zeros_like(d)
+        highs: Array = np.where(d > 0.0, 0.5 * math.pi / d, 1.0)
         for _ in range(_BISECTIONS):
-            mid = 0.5 * (low + high)
-            below = mid * d + np.arctan(mid * tau) < 0.5 * math.pi
-            low, high = np.where(below, mid, low), np.where(below, high, mid)
-        omega = 0.5 * (low + high)
-        return np.where(d > 0.0, omega * np.sqrt(1.0 + (omega * tau) ** 2), np.inf)
+            mids = 0.5 * (lows + highs)
+            below = mids * d + np.arctan(mids * tau) < 0.5 * math.pi
+            lows, highs = np.where(below, mids, lows), np.where(below, highs, mids)
+        omegas = 0.5 * (lows + highs)
+        return np.where(d > 0.0, omegas * np.sqrt(1.0 + (omegas * tau) ** 2), np.inf)
 
 
 #: halvings of the bisection for ω_c: (π/2d)·2⁻⁴⁰, far below any meaning

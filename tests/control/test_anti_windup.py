@@ -20,7 +20,6 @@ from rover_driver.control.observer import HeadingDisturbanceObserver
 from rover_driver.control.prediction import CommandHistory
 from rover_driver.control.response_monitor import (
     DivergenceWatch,
-    Response,
     ResponseMonitor,
     critical_heading_gain,
     fallback_gain_scale,
@@ -167,7 +166,31 @@ def test_the_monitor_measures_the_lag_of_a_rover_that_lags() -> None:
     assert mismatch
     assert monitor.measured.lag_s == pytest.approx(0.15)
     assert monitor.measured.delay_s == 0.0
-    assert "measured delay ≈ 0.00 s, lag ≈ 0.15 s" in monitor.report()
+    assert monitor.report().startswith(
+        "the rover responds slower than configured: measured delay ≈ 0.00 s, lag ≈ 0.15 s"
+    )
+
+
+def test_a_rover_quicker_than_configured_is_reported_as_faster() -> None:
+    """Configured 0.07 s (the ArduPilot config's), a rover that turns at once: the measured
+    response (no delay, no lag) is called faster, not slower (the real SITL runs' heading
+    reads like that to the monitor: their turn loop's dead time is ~1 ms, see
+    ``sim_bridge/ardupilot_estimate.py``)."""
+    monitor = ResponseMonitor(configured_delay_s=0.07)
+    history = CommandHistory()
+    theta, mismatch = 0.0, False
+    for k in range(300):  # 6 s at 50 Hz, the turn rate the command says at once
+        t = k * 0.02
+        omega = 0.5 if int(t / 0.76) % 2 == 0 else -0.5
+        history.append(t, 0.0, omega)
+        mismatch = monitor.update(theta, t, history)
+        theta += omega * 0.02
+    assert mismatch
+    assert monitor.measured.delay_s == 0.0 and monitor.measured.lag_s == 0.0
+    assert monitor.report().startswith(
+        "the rover responds faster than configured: measured delay ≈ 0.00 s, lag ≈ 0.00 s "
+        "(configured actuator_delay_s = 0.07 s, no lag)"
+    )
 
 
 def test_the_monitor_sees_no_mismatch_on_a_rover_that_matches_its_config() -> None:
