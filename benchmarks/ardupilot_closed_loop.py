@@ -48,11 +48,10 @@ from rover_driver.app.config import load_config
 from rover_driver.cli.simulate import setup_from_config
 from rover_driver.control.angles import wrap_to_pi
 from rover_driver.control.cycle import ControlCycle
-from rover_driver.links.mavlink_adapter import ROVER_MODES
 from rover_driver.types import Pose2D, Twist
+from sim_bridge.calibration import guided_vehicle
 from sim_bridge.config import MavlinkVehicleParams
 from sim_bridge.mavlink_node import MavlinkSimVehicle
-from sim_bridge.plant import PlantParams, SimulatedRover
 
 from benchmarks.ardupilot_runs import (
     ROOT,
@@ -81,16 +80,6 @@ WARM_UP_S = 1.0
 # --- the simulated vehicle, stepped in virtual time ---------------------------------------
 
 
-def _vehicle(start: Pose2D, params: MavlinkVehicleParams | None) -> MavlinkSimVehicle:
-    base = params or MavlinkVehicleParams()
-    plant = PlantParams(max_wheel_speed_radps=1000.0)  # the autopilot's limits only
-    vehicle = MavlinkSimVehicle(
-        SimulatedRover(plant, start), "", dataclasses.replace(base, boot_time_s=0.0)
-    )
-    vehicle.mode, vehicle.armed = ROVER_MODES["GUIDED"], True  # as when tracking starts
-    return vehicle
-
-
 def closed_loop(
     run: Run, params: MavlinkVehicleParams | None = None, config: Path = CONFIG
 ) -> tuple[float, np.ndarray]:
@@ -100,7 +89,7 @@ def closed_loop(
     setup = setup_from_config(cfg, vehicle_limits=True)
     period_ms = round(1000.0 / cfg.service.rate_hz)
     cycle = ControlCycle(setup.trajectory, cfg.controller, cfg.vehicle, period_ms / 1000.0)
-    vehicle = _vehicle(Pose2D(0.0, *run.start), params)
+    vehicle = guided_vehicle(Pose2D(0.0, *run.start), params)
     in_flight: deque[tuple[int, Pose2D]] = deque()
     setpoints: deque[tuple[int, Twist]] = deque()
     pose: Pose2D | None = None
@@ -153,7 +142,7 @@ def replay(
     moving = np.nonzero(np.abs(setpoints[:, 1]) + np.abs(setpoints[:, 2]) > 0.0)[0][0]
     start_s = float(setpoints[moving, 0])
     loop_s = VEHICLE_LOOP_MS / 1000.0
-    vehicle = _vehicle(Pose2D(0.0, *poses[0, 1:4]), params)
+    vehicle = guided_vehicle(Pose2D(0.0, *poses[0, 1:4]), params)
     now = start_s - WARM_UP_S
     next_setpoint = int(np.searchsorted(setpoints[:, 0], now))
     window_end = start_s
@@ -276,8 +265,12 @@ class Result:
         return self.recorded_rms_m / self.run.real_rms_m
 
 
-def measure(runs: Sequence[Run]) -> list[Result]:
-    recorded = recorded_driver_loops(runs)
+def measure(
+    runs: Sequence[Run], recorded: Sequence[tuple[float, float]] | None = None
+) -> list[Result]:
+    """Every figure of the table; ``recorded``: :func:`recorded_driver_loops` of ``runs``
+    when the caller has them already (it costs a child process)."""
+    recorded = recorded_driver_loops(runs) if recorded is None else recorded
     today = closed_loops(runs)
     return [
         Result(

@@ -419,7 +419,6 @@ class Service:
         self._last_failsafe_reason = ""
         self._repeat_failsafe = False
         self._waiting_for = ""  # what the first pose is waiting on (logged once)
-        self._vehicle_not_ready = False  # ... and whether the link says the vehicle is not ready
         self._mismatch = False  # the mismatch monitor's last verdict seen
 
     # --- control ------------------------------------------------------------------------
@@ -698,7 +697,6 @@ class Service:
 
     def _await_first_pose(self, now: float, sample: PoseSample | None, waiting_for: str) -> None:
         not_ready = self.link.readiness()
-        self._vehicle_not_ready = bool(not_ready)
         if sample is not None and not not_ready:
             self._start_tracking(sample)
             return
@@ -957,5 +955,6 @@ class Service:
             failsafes=stats.failsafes,
             waiting_for=self._waiting_for if self._state is DriverState.WAITING_FOR_POSE else "",
             mismatch=self._cycle.mismatch_report or "",
-            vehicle_ready=not self._vehicle_not_ready,
+            vehicle_ready=self._state is not DriverState.WAITING_FOR_POSE
+            or not self.link.readiness(),
         )

@@ -18,7 +18,7 @@ real ArduPilot Rover 4.8 (skid-steer SITL) in ``../shared/data/ardupilot-rover-s
   dead time): 40 ms (whole loops), gain 1.02, τ 0.14 s. Turn rate: the *truth* fit of
   sequence c (dead time 1 ms, ωn 36.8 rad/s, ζ 0.14, gain 1.002), because it moves the
   heading, and ATTITUDE's heading follows the truth; the reported yaw rate lags it
-  (:mod:`sim_bridge.ardupilot_estimate`, which also holds the reported position's lag).
+  (:mod:`sim_bridge.ardupilot_estimate`, with the reported heading's offset).
   ``python -m benchmarks.ardupilot_calibration`` prints the open-loop table,
   ``python -m benchmarks.ardupilot_closed_loop`` the closed-loop one;
 * the command itself is first clamped to WP_SPEED and ATC_STR_RAT_MAX (deg/s).

@@ -28,7 +28,15 @@ from sim_bridge.config import MavlinkVehicleParams
 from sim_bridge.mavlink_node import MavlinkSimVehicle
 from sim_bridge.plant import PlantParams, SimulatedRover
 
-__all__ = ["Comparison", "RecordedSequence", "compare", "exercised", "load_sequence", "replay"]
+__all__ = [
+    "Comparison",
+    "RecordedSequence",
+    "compare",
+    "exercised",
+    "guided_vehicle",
+    "load_sequence",
+    "replay",
+]
 
 #: the recording client's setpoint period
 SETPOINT_PERIOD_S = 0.02
@@ -96,6 +104,18 @@ class Response:
     turn_rate: np.ndarray
 
 
+def guided_vehicle(start: Pose2D, params: MavlinkVehicleParams | None = None) -> MavlinkSimVehicle:
+    """The simulated vehicle with no connection, booted, GUIDED and armed (as during a
+    recording), at ``start``: the plant limited by the autopilot's limits only."""
+    base = params or MavlinkVehicleParams()
+    plant = PlantParams(max_wheel_speed_radps=1000.0)
+    vehicle = MavlinkSimVehicle(
+        SimulatedRover(plant, start), "", dataclasses.replace(base, boot_time_s=0.0)
+    )
+    vehicle.mode, vehicle.armed = ROVER_MODES["GUIDED"], True
+    return vehicle
+
+
 def replay(
     sequence: RecordedSequence,
     params: MavlinkVehicleParams | None = None,
@@ -105,12 +125,8 @@ def replay(
     """The simulated vehicle's reported response to the recorded setpoints. Its loop runs
     ``loop_phase_s`` after each setpoint of the 50 Hz grid (the real one reads MAVLink once
     per 20 ms loop, at an unknown phase; 10 ms is the mean)."""
-    base = params or MavlinkVehicleParams()
-    params = dataclasses.replace(base, boot_time_s=0.0)
     start = Pose2D(0.0, float(sequence.x[0]), float(sequence.y[0]), float(sequence.yaw[0]))
-    plant = PlantParams(max_wheel_speed_radps=1000.0)  # the autopilot's limits only
-    vehicle = MavlinkSimVehicle(SimulatedRover(plant, start), "", params)
-    vehicle.mode, vehicle.armed = ROVER_MODES["GUIDED"], True  # as during the recording
+    vehicle = guided_vehicle(start, params)
     t0 = float(sequence.command_t[0])
     t_end = float(sequence.t[-1]) + SETPOINT_PERIOD_S
     steps = math.ceil((t_end - t0) / SETPOINT_PERIOD_S)

@@ -7,8 +7,8 @@ vehicle for tests that want one. What it does, as ArduPilot does it:
 * **a vehicle loop** at SCHED_LOOP_RATE (50 Hz): each loop takes the latest setpoint, runs
   the speed and turn-rate controllers' fitted response
   (:mod:`sim_bridge.ardupilot_response`: dead time, ATC_ACCEL_MAX / ATC_STR_ACC_MAX slew
-  limits, lag) and moves the plant; the pose it reports lags as the EKF's does
-  (:mod:`sim_bridge.ardupilot_estimate`); streams go out from the loop, so a 40 Hz stream comes
+  limits, lag) and moves the plant; it reports the heading and yaw rate as ArduPilot's EKF
+  does (:mod:`sim_bridge.ardupilot_estimate`); streams go out from the loop, so a 40 Hz stream comes
   20/20/20/40 ms apart; an interval under 1.25 loop periods is refused (COMMAND_ACK DENIED
   and "Requested rate for message ID 32 too fast. Increase SCHED_LOOP_RATE");
 * **a boot** (:mod:`sim_bridge.ardupilot_boot`, scaled to ``boot_time_s``): silent, then
@@ -250,11 +250,7 @@ class MavlinkSimVehicle:
                 twist_to_wheels(self.reported, geometry.wheel_radius_m, geometry.track_width_m)
             )
             state = self.rover.advance(dt)
-            wheels = self.rover.wheels
-            _, omega = body_twist(
-                wheels.left, wheels.right, geometry.wheel_radius_m, geometry.track_width_m
-            )
-            self.estimate.record(state.t, omega)
+            self.estimate.record(state.t, self._wheel_twist()[1])
 
     def _moving_allowed(self) -> bool:
         return self.mode == _GUIDED and self.armed and not self.guided_timed_out
@@ -425,7 +421,6 @@ class MavlinkSimVehicle:
             t_ms = self._time_boot_ms()
             t_us = round(t * 1e6)
             has_position = self.boot.has_position(t)
-        x, y = pose.x, pose.y
         vn, ve = v * math.cos(pose.theta), v * math.sin(pose.theta)
         half = 0.5 * pose.theta
         unknown_covariance = [math.nan] + [0.0] * 20
@@ -433,11 +428,11 @@ class MavlinkSimVehicle:
             if name in _NEEDS_POSITION and not has_position:
                 continue
             if name == "LOCAL_POSITION_NED":
-                self._send("local_position_ned", t_ms, x, y, 0.0, vn, ve, 0.0)
+                self._send("local_position_ned", t_ms, pose.x, pose.y, 0.0, vn, ve, 0.0)
             elif name == "ATTITUDE":
                 self._send("attitude", t_ms, 0.0, 0.0, pose.theta, 0.0, 0.0, omega)
             elif name == "GLOBAL_POSITION_INT":
-                lat, lon = self._lat_lon_e7(x, y)
+                lat, lon = self._lat_lon_e7(pose.x, pose.y)
                 alt_mm = round(self.params.home_alt_m * 1000.0)
                 heading_cdeg = round(math.degrees(pose.theta) * 100.0) % 36000
                 vn_cm, ve_cm = round(vn * 100.0), round(ve * 100.0)
@@ -452,8 +447,8 @@ class MavlinkSimVehicle:
                     t_us,
                     mavlink.MAV_FRAME_LOCAL_NED,
                     mavlink.MAV_FRAME_BODY_FRD,
-                    x,
-                    y,
+                    pose.x,
+                    pose.y,
                     0.0,
                     [math.cos(half), 0.0, 0.0, math.sin(half)],
                     v,
@@ -474,14 +469,17 @@ class MavlinkSimVehicle:
         heading off and the yaw rate late as the EKF's (:mod:`sim_bridge.ardupilot_estimate`)."""
         with self._lock:
             pose = self.rover.measure()  # (noisy if configured)
-            wheels = self.rover.wheels
-        geometry = self.rover.params
-        v, omega = body_twist(
-            wheels.left, wheels.right, geometry.wheel_radius_m, geometry.track_width_m
-        )
+            v, omega = self._wheel_twist()
         estimate = self.estimate
         reported = Pose2D(pose.t, pose.x, pose.y, wrap_to_pi(estimate.heading(pose.theta)))
         return reported, v, estimate.turn_rate(pose.t, omega)
+
+    def _wheel_twist(self) -> tuple[float, float]:
+        """(v, ω) the wheels make now (after the plant's own limits)."""
+        wheels, geometry = self.rover.wheels, self.rover.params
+        return body_twist(
+            wheels.left, wheels.right, geometry.wheel_radius_m, geometry.track_width_m
+        )
 
     def _lat_lon_e7(self, north_m: float, east_m: float) -> tuple[int, int]:
         """LOCAL_NED metres from home as 1e-7 degrees, with ArduPilot's flat-earth scaling."""

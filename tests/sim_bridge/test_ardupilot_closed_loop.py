@@ -132,8 +132,8 @@ def test_todays_driver_tracks_the_three_runs_on_the_simulated_vehicle() -> None:
 
 
 @needs_history
-def test_the_docs_table_is_what_the_benchmark_measures() -> None:
-    measured = bench.table(bench.measure(list(RUNS.values())))
+def test_the_docs_table_is_what_the_benchmark_measures(recorded_loops) -> None:
+    measured = bench.table(bench.measure(list(RUNS.values()), list(recorded_loops.values())))
     text = bench.DOCS.read_text()
     assert bench.with_table(text, measured) == text, (
         "run: python -m benchmarks.ardupilot_closed_loop --write-docs"
