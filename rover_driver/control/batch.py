@@ -34,6 +34,7 @@ from rover_driver.control.double_loop import (
     ThetaDDotSource,
     bounded_heading_gains,
     cascade_position_scale,
+    turn_accel_gain_scale,
 )
 from rover_driver.control.drivetrain import Drivetrain, DrivetrainParams
 from rover_driver.control.kinematics import VehicleParams, wheel_speeds
@@ -205,6 +206,18 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
             k3, eta3, gains.boundary_layer_rad, base.heading_gain_bound, dt, np
         )
     two_accel = 2.0 * vehicle.max_yaw_accel_radps2 if full and base.stopping_bound else math.inf
+    k1_run, k2_run = gains.k1, gains.k2
+    if two_accel < math.inf:  # the loops within what the turn limit can stop (the cycle's)
+        scale = turn_accel_gain_scale(
+            k3 + eta3 / gains.boundary_layer_rad, vehicle.max_yaw_accel_radps2, np
+        )
+        reduced = scale < 1.0
+        k3, eta3 = np.where(reduced, k3 * scale, k3), np.where(reduced, eta3 * scale, eta3)
+        cascade = cascade_position_scale(
+            k3 + eta3 / gains.boundary_layer_rad, np.maximum(k1_run, k2_run), np
+        )
+        k1_run = np.where(reduced, k1_run * cascade, k1_run)
+        k2_run = np.where(reduced, k2_run * cascade, k2_run)
     compensate = full and base.pose_age_compensation
     half = 0.5 * dt if compensate and base.half_step_lead else 0.0
     observe = full and base.disturbance_observer_radps > 0.0
@@ -367,7 +380,7 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
         # --- controller --------------------------------------------------------------
         x_e = px - cref.x
         y_e = py - cref.y
-        k1, k2 = gains.k1, gains.k2
+        k1, k2 = k1_run, k2_run
         if monitor is not None:  # the fallback slows both loops of the cascade
             fallen = gain_scale != 1.0
             cascade = cascade_position_scale(gain_scale * heading_gain, np.maximum(k1, k2), np)

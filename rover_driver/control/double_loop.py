@@ -206,7 +206,9 @@ class ControllerParams:
         True,
         description="full mode: the heading feedback is at most √(2·a·|θ_e|), a the "
         "vehicle's max_yaw_accel_radps2 (ArduPilot's sqrt_controller): a turn it can stop "
-        "in time instead of a limit cycle against the acceleration limit",
+        "in time instead of a limit cycle against the acceleration limit; and both loops' "
+        "gains within it: the heading gain at most √(2a / 0.4 rad), the position gains a third "
+        "of that",
     )
     reset_after_s: float = param(
         0.5,
@@ -313,6 +315,23 @@ def bounded_heading_gains(
     return xp.where(over, k3 * (most / gain), k3), xp.where(over, eta3 * (most / gain), eta3)
 
 
+#: behind a turn-acceleration limit a the heading loop stays linear — its demand K·θ_e
+#: within the stopping bound √(2a·|θ_e|) the limit can still stop — up to this heading
+#: error (rad): K ≤ √(2a / this). A loop that asks more turns at the limit's pace whatever
+#: it asks and overshoots: the figure-eight behind a configured 1 rad/s² ran 0.81 m RMS
+#: (stopping bound alone) and tracks at 0.4 mm (Kanayama 0.9) with it
+TURN_ACCEL_LINEAR_RAD = 0.4
+
+
+def turn_accel_gain_scale(heading_gain: Real, max_yaw_accel_radps2: float, xp: Any = SCALAR) -> Real:
+    """The factor (≤ 1) on k3 and η3 that keeps the heading loop's linear gain K within
+    √(2a / ``TURN_ACCEL_LINEAR_RAD``), a the turn-acceleration limit (inf: 1), floats or
+    arrays with ``xp=numpy``."""
+    most = math.sqrt(2.0 * max_yaw_accel_radps2 / TURN_ACCEL_LINEAR_RAD)
+    ratio = most / heading_gain
+    return xp.where(ratio < 1.0, ratio, 1.0)
+
+
 #: in the mismatch fallback the position loop's gains k1, k2 stay at most the (reduced)
 #: heading gain K / this: a cascade's inner loop must be several times faster than its
 #: outer one. With only the heading loop slowed to the rover, k1 = k2 = 2 swung θd faster
@@ -348,6 +367,12 @@ class DoubleLoopController:
         self._k1, self._k2 = p.k1, p.k2
         self._k3, self._eta3 = heading_gains(p, period_s)
         self._phi = p.boundary_layer_rad
+        if self._two_accel < math.inf:  # the loops within what the turn limit can stop
+            scale = turn_accel_gain_scale(self.heading_gain, max_yaw_accel_radps2)
+            if scale < 1.0:
+                self._k3, self._eta3 = self._k3 * scale, self._eta3 * scale
+                cascade = cascade_position_scale(self.heading_gain, max(self._k1, self._k2))
+                self._k1, self._k2 = self._k1 * cascade, self._k2 * cascade
         self._project = p.project_speed_on_heading
         self._hold_radius_sq = p.hold_radius_m * p.hold_radius_m
         self._reset_after_s = p.reset_after_s

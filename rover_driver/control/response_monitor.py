@@ -31,7 +31,14 @@ against ``MISMATCH_RMS_RAD``², each sustained ``SUSTAIN_S`` before the verdict 
   is the rover's measured response;
 * *match*: no candidate beats the configured model and it beats the median candidate
   (there was excitation: the commands changed enough to tell the models apart);
-* in a mismatch, *match* again once the configured model beats the one measured.
+* in a mismatch, *match* again once the configured model beats the one measured;
+* the measured candidate moves to a slower best only if that beats it by the same margin
+  (in closed loop, once the gain is cut for the measured response, a slower candidate fits
+  about as well: without this a 0.3 s lag walked up to 0.45 s and the aperiodic's RMS went
+  from 44 to 76 mm);
+* samples longer than ``SPARSE_SAMPLE_S`` (poses sparser than 10 Hz) need proportionally
+  more: each turns further, and so does whatever the models leave out (at 5 Hz under the
+  suite's heading disturbance an ideal rover read as a 0.45 s lag).
 
 Without excitation (a steady command: every candidate predicts the same) the verdict
 stands; it starts *unknown*. While a mismatch lasts the cycle (:mod:`rover_driver.control.
@@ -66,6 +73,8 @@ SAMPLE_S = 0.05
 WINDOW_S = 0.6
 #: one model must beat another by this much RMS per sample (rad) to count as evidence
 MISMATCH_RMS_RAD = 0.008
+#: ... per sample up to this long (s); longer samples (sparse poses) need more in proportion
+SPARSE_SAMPLE_S = 0.1
 #: ... for this long (s) before the verdict changes
 SUSTAIN_S = 0.5
 #: the candidate responses: dead times and first-order lags (s)
@@ -252,9 +261,22 @@ class ResponseMonitor:
         best = np.argmin(misfit, axis=1)
         excess = np.maximum(configured - misfit[rows, best], 0.0)
         self.excess_rms_rad = np.sqrt(excess)
-        threshold = MISMATCH_RMS_RAD * MISMATCH_RMS_RAD
+        # a longer sample turns further, and so does any rate the models leave out: evidence
+        # per sample scales with its length once poses come sparser than SPARSE_SAMPLE_S
+        spread = max(1.0, self._s_aa / self._samples / (SPARSE_SAMPLE_S * SPARSE_SAMPLE_S))
+        threshold = MISMATCH_RMS_RAD * MISMATCH_RMS_RAD * spread
         differs = excess > threshold
-        self._measured_index = np.where(differs, best, self._measured_index)
+        # a slower best replaces the measured one only if it beats it as clearly: in closed
+        # loop a slower candidate fits about as well once the gain is cut for the measured
+        # one, and would walk the estimate up the grid (a 0.3 s lag read as 0.45 s)
+        current = misfit[rows, self._measured_index]
+        times = self._delays + self._lags
+        better = (
+            (self._measured_index == 0)
+            | (times[best] <= times[self._measured_index])
+            | (current - misfit[rows, best] > threshold)
+        )
+        self._measured_index = np.where(differs & better, best, self._measured_index)
         over = misfit[rows, self._measured_index] - configured > threshold
         excited = np.median(misfit, axis=1) - configured > threshold
         new = np.where(

@@ -237,3 +237,45 @@ def test_the_envelopes_quick_subset_has_no_runaway() -> None:
     combined = "lag 0.1 + dead 0.05 + accel 1 + yaw 3"
     for label in ("figure_eight", "figure_eight, disturbed"):
         assert verdicts[(combined, label)] in ("win", "close")
+
+
+def _rows_of_a_cell(scenario: Scenario) -> tuple[list, object]:
+    """The default's control rows over one envelope cell, and its result."""
+    law = default_law(scenario)
+    rows: list = []
+    track = law._cycle.track  # type: ignore[attr-defined]
+
+    def recorded(*args: object, **kwargs: object) -> object:
+        row = track(*args, **kwargs)
+        rows.append(row)
+        return row
+
+    law._cycle.track = recorded  # type: ignore[attr-defined]
+    return rows, run_cell(scenario, law)
+
+
+def test_the_monitor_does_not_walk_a_lag_up_its_grid_in_closed_loop() -> None:
+    """A 0.3 s lag on the disturbed aperiodic: once the fallback cuts the gain for 0.3 s, a
+    0.45 s candidate fits about as well; it used to replace the measured one (RMS 76 mm,
+    Kanayama 55). A slower best now needs to beat the measured one by the evidence
+    threshold: measured 0.3 s from t = 10 s on, and the default beats Kanayama (44 mm)."""
+    scenario = envelope.scenario_of(
+        "aperiodic", True, envelope.Condition("lag", DrivetrainParams(time_constant_s=0.3))
+    )
+    rows, result = _rows_of_a_cell(scenario)
+    measured = {(r.response_delay_s, r.response_lag_s) for r in rows if r.t > 10.0}
+    assert measured == {(0.0, 0.3)}
+    assert result.rms_m < run_cell(scenario, envelope.kanayama_law(scenario)).rms_m
+
+
+def test_sparse_poses_under_a_disturbance_are_no_evidence_of_a_mismatch() -> None:
+    """An ideal rover seen at 5 Hz under the suite's heading disturbance: each 0.2 s sample
+    turns 4× a 0.05 s one's, and so does what the models leave out of the disturbance; it
+    read as a 0.45 s lag at 6.2 s (RMS 8.1 mm, with the hysteresis 75 mm). The evidence
+    threshold now grows with the sample length beyond 0.1 s: never a mismatch, 3.5 mm."""
+    scenario = envelope.scenario_of(
+        "aperiodic", True, envelope.Condition("poses 5 Hz", pose_rate_hz=5.0)
+    )
+    rows, result = _rows_of_a_cell(scenario)
+    assert not any(r.mismatch for r in rows)
+    assert result.rms_m < 0.005
