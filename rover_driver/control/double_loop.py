@@ -323,7 +323,9 @@ def bounded_heading_gains(
 TURN_ACCEL_LINEAR_RAD = 0.4
 
 
-def turn_accel_gain_scale(heading_gain: Real, max_yaw_accel_radps2: float, xp: Any = SCALAR) -> Real:
+def turn_accel_gain_scale(
+    heading_gain: Real, max_yaw_accel_radps2: float, xp: Any = SCALAR
+) -> Real:
     """The factor (≤ 1) on k3 and η3 that keeps the heading loop's linear gain K within
     √(2a / ``TURN_ACCEL_LINEAR_RAD``), a the turn-acceleration limit (inf: 1), floats or
     arrays with ``xp=numpy``."""

@@ -331,7 +331,9 @@ def test_the_turn_acceleration_limit_bounds_both_loops_gains() -> None:
     controller = DoubleLoopController(params, max_yaw_accel_radps2=2.0)
     assert controller.heading_gain == pytest.approx(math.sqrt(10.0))
     # at rest at the origin, the reference at rest 1 m ahead: x_e = −1, u1 = k1·1
-    out = controller.step(Pose2D(0.0, 0.0, 0.0, 0.0), Reference(0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0), 0.02)
+    out = controller.step(
+        Pose2D(0.0, 0.0, 0.0, 0.0), Reference(0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0), 0.02
+    )
     assert out.u1 == pytest.approx(math.sqrt(10.0) / 3.0)
     # no limit (inf), or the stopping bound off: the gains as configured
     assert DoubleLoopController(params).heading_gain == pytest.approx(8.0)
