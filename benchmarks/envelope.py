@@ -16,8 +16,9 @@ Verdicts, for t > 10 s (the suite's metrics):
   the reference. There the default must stay below 0.2 m, and is a *win* (≤ Kanayama, or
   within ``TIE_M``), a *close* (≤ 1.5× Kanayama or within 1 mm) or a *loss*;
 * *beyond* — Kanayama does not follow: the reference is beyond the rover, or beyond the
-  classical law. There the default either *tracks* (below 0.2 m) or its run ends in the
-  divergence failsafe (``row.diverging``): never a *runaway*.
+  classical law. There the default either *tracks* (below 0.2 m), *recovers* (above it,
+  but following within 0.2 m over the run's last 5 s: it caught up late), or its run ends
+  in the divergence failsafe (``row.diverging``): never a *runaway* (none of these).
 """
 
 from __future__ import annotations
@@ -143,7 +144,9 @@ def verdict(ours: CellResult, baseline: CellResult) -> str:
     if not baseline.rms_m < FOLLOWABLE_M:
         if ours.failsafe:
             return "failsafe"
-        return "tracks" if ours.rms_m < FOLLOWABLE_M else "runaway"
+        if ours.rms_m < FOLLOWABLE_M:
+            return "tracks"
+        return "recovers" if ours.tail_max_m < FOLLOWABLE_M else "runaway"
     if ours.diverged or ours.failsafe or not ours.rms_m < FOLLOWABLE_M:
         return "loss"
     if ours.rms_m <= baseline.rms_m + TIE_M:
@@ -187,9 +190,13 @@ def _mm(result: CellResult) -> str:
     return f"{result.rms_m * 1000:.1f}"
 
 
+FOLLOWABLE_VERDICTS = ("win", "close", "loss")
+BEYOND_VERDICTS = ("tracks", "recovers", "failsafe", "runaway")
+
+
 def counts(results: Sequence[tuple[CellResult, CellResult]]) -> dict[str, int]:
     verdicts = [verdict(a, b) for a, b in results]
-    return {k: verdicts.count(k) for k in ("win", "close", "loss", "tracks", "failsafe", "runaway")}
+    return {k: verdicts.count(k) for k in (*FOLLOWABLE_VERDICTS, *BEYOND_VERDICTS)}
 
 
 def rows(results: Sequence[tuple[CellResult, CellResult]]) -> list[Row]:
@@ -207,10 +214,7 @@ def rows(results: Sequence[tuple[CellResult, CellResult]]) -> list[Row]:
             "%",
         )
     )
-    out += [
-        Row("envelope", f"beyond the rover: {k}", tally[k], "cells")
-        for k in ("tracks", "failsafe", "runaway")
-    ]
+    out += [Row("envelope", f"beyond the rover: {k}", tally[k], "cells") for k in BEYOND_VERDICTS]
     return out
 
 
@@ -229,6 +233,7 @@ def plot(
         "close": "#9ccc65",
         "loss": "#c62828",
         "tracks": "#1565c0",
+        "recovers": "#64b5f6",
         "failsafe": "#90a4ae",
         "runaway": "#000000",
     }
@@ -265,7 +270,7 @@ def plot(
         list(colours),
         loc="upper center",
         bbox_to_anchor=(0.5, -0.03),
-        ncol=6,
+        ncol=7,
         fontsize=8,
         frameon=False,
     )

@@ -295,6 +295,10 @@ def kanayama_law(scenario: Scenario) -> Law:
 # --- the simulation ------------------------------------------------------------------------
 
 
+#: a cell's tail: its last this long (s)
+TAIL_S = 5.0
+
+
 @dataclass
 class CellResult:
     rms_m: float
@@ -306,6 +310,8 @@ class CellResult:
     chatter: bool
     #: the law stopped the run (the driver's divergence failsafe) at this time (s)
     failsafe_s: float | None = None
+    #: the largest error over the last ``TAIL_S`` of the run (m): where it ended up
+    tail_max_m: float = math.inf
 
     @property
     def failsafe(self) -> bool:
@@ -471,6 +477,7 @@ def run_cell(scenario: Scenario, law: Law, seed: int = 0) -> CellResult:  # noqa
         diverged=rms > DIVERGED_RMS_M,
         chatter=reversal_share > CHATTER_SHARE and not scenario.noisy,
         failsafe_s=failsafe_s,
+        tail_max_m=float(np.max(e[-max(1, round(TAIL_S * scenario.rate_hz)) :])),
     )
 
 

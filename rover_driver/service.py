@@ -684,7 +684,7 @@ class Service:
         assert row.x is not None and row.y is not None
         assert row.x_ref is not None and row.y_ref is not None
         error_m = math.hypot(row.x - row.x_ref, row.y - row.y_ref)
-        reason = (
+        reason = self._cycle.divergence_reason or (
             f"tracking error {error_m:.2f} m and growing: the rover cannot follow the "
             "reference (slower, or more limited, than [vehicle] and [controller] say)"
         )

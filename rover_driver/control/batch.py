@@ -205,26 +205,20 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
         k3, eta3 = bounded_heading_gains(
             k3, eta3, gains.boundary_layer_rad, base.heading_gain_bound, dt, np
         )
-    two_accel = 2.0 * vehicle.max_yaw_accel_radps2 if full and base.stopping_bound else math.inf
-    k1_run, k2_run = gains.k1, gains.k2
-    if two_accel < math.inf:  # the loops within what the turn limit can stop (the cycle's)
-        scale = turn_accel_gain_scale(
-            k3 + eta3 / gains.boundary_layer_rad, vehicle.max_yaw_accel_radps2, np
-        )
-        reduced = scale < 1.0
-        k3, eta3 = np.where(reduced, k3 * scale, k3), np.where(reduced, eta3 * scale, eta3)
-        cascade = cascade_position_scale(
-            k3 + eta3 / gains.boundary_layer_rad, np.maximum(k1_run, k2_run), np
-        )
-        k1_run = np.where(reduced, k1_run * cascade, k1_run)
-        k2_run = np.where(reduced, k2_run * cascade, k2_run)
     compensate = full and base.pose_age_compensation
     half = 0.5 * dt if compensate and base.half_step_lead else 0.0
     observe = full and base.disturbance_observer_radps > 0.0
     d_bound = min(vehicle.max_yaw_rate_radps, base.disturbance_bound_radps)
     limited_before = np.zeros(n, dtype=bool)  # the last command was cut by a limit
     # the mismatch monitor and its fallback (the cycle's)
-    monitor = ResponseMonitor(0.0, n) if full and base.response_monitor else None
+    monitor = (
+        ResponseMonitor(0.0, n, disturbance_bound_radps=d_bound)
+        if full and base.response_monitor
+        else None
+    )
+    stopping = full and base.stopping_bound
+    yaw_accel = np.full(n, vehicle.max_yaw_accel_radps2)  # the limiter's: a measured ramp's
+    ramped_exactly = np.zeros(n, dtype=bool)  # ... at the configured delay: d̂ learns
     gain_scale = np.ones(n)
     heading_gain = k3 + eta3 / gains.boundary_layer_rad
     # the pose filter: the estimate (x̂, ŷ, θ̂) and its time
@@ -309,8 +303,30 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
                 entering = mismatch & (gain_scale == 1.0)
                 d_hat = np.where(entering, 0.0, d_hat)
                 d_rate = np.where(entering, 0.0, d_rate)
+            # a measured ramp: the limiter's and the stopping bound's turn acceleration
+            configured = vehicle.max_yaw_accel_radps2
+            accel = np.where(
+                mismatch, np.minimum(configured, monitor.measured_ramps_radps2()), configured
+            )
+            ramped = accel < configured
+            measured_delay_s, measured_lag_s = monitor.measured_response_s()
+            ramped_exactly = ramped & (measured_delay_s == 0.0) & (measured_lag_s == 0.0)
+            reset = (accel != yaw_accel) & ramped  # from the turn rate the rover has
+            if np.any(reset):
+                rate = monitor.measured_rates_radps()
+                rv = np.clip(last_v, -vehicle.max_speed_mps, vehicle.max_speed_mps)
+                rw = np.clip(rate, -vehicle.max_yaw_rate_radps, vehicle.max_yaw_rate_radps)
+                fastest_reset = (np.abs(rv) + np.abs(rw * half_track)) / r
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    shrink = np.where(fastest_reset > w_max, w_max / fastest_reset, 1.0)
+                last_v = np.where(reset, rv * shrink, last_v)
+                last_omega = np.where(reset, rw * shrink, last_omega)
+            yaw_accel = accel
             fallback = np.minimum(
-                fallback_gain_scale(heading_gain, *monitor.measured_response_s(), np),
+                np.minimum(
+                    fallback_gain_scale(heading_gain, *monitor.measured_response_s(), np),
+                    turn_accel_gain_scale(heading_gain, accel, np),
+                ),
                 1.0 - 1e-12,
             )
             gain_scale = np.where(mismatch, fallback, np.where(was, 1.0, gain_scale))
@@ -343,7 +359,7 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
             else:
                 frozen = limited_before | (np.abs(turn_change(history, measured_s)) > STEADY_RADPS)
                 if monitor is not None:
-                    frozen = frozen | monitor.mismatches
+                    frozen = frozen | (monitor.mismatches & ~ramped_exactly)
                 theta_hat, d_new, rate_new = heading_observer_step(
                     theta_hat,
                     d_hat,
@@ -380,7 +396,7 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
         # --- controller --------------------------------------------------------------
         x_e = px - cref.x
         y_e = py - cref.y
-        k1, k2 = k1_run, k2_run
+        k1, k2 = gains.k1, gains.k2
         if monitor is not None:  # the fallback slows both loops of the cascade
             fallen = gain_scale != 1.0
             cascade = cascade_position_scale(gain_scale * heading_gain, np.maximum(k1, k2), np)
@@ -432,14 +448,17 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
         k3_now = np.where(gain_scale != 1.0, k3 * gain_scale, k3)  # the fallback's gain
         eta3_now = np.where(gain_scale != 1.0, eta3 * gain_scale, eta3)
         omega = theta_d_dot - k3_now * s3 - eta3_now * sat
-        if two_accel < math.inf:  # the stopping bound
+        if stopping:  # the stopping bound, with the turn acceleration the limiter has
+            two_accel = 2.0 * yaw_accel
             feedback = k3_now * s3 + eta3_now * sat
-            bound = np.sqrt(two_accel * np.abs(s3))
-            omega = np.where(
-                feedback * feedback > two_accel * np.abs(s3),
-                theta_d_dot - np.copysign(bound, s3),
-                omega,
-            )
+            with np.errstate(invalid="ignore"):  # inf·0: no bound (the comparison is False)
+                reach = two_accel * np.abs(s3)
+                bound = np.sqrt(reach)
+                omega = np.where(
+                    np.isfinite(two_accel) & (feedback * feedback > reach),
+                    theta_d_dot - np.copysign(bound, s3),
+                    omega,
+                )
         omega = omega - bias
         theta_prev, theta_d_prev = theta, theta_d
         if speed_observer is not None:  # v/ĝ is sent (the cycle's)
@@ -457,7 +476,7 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
             * dt
         )
         new_v = _step_towards(last_v, tv, v_step)
-        new_w = _step_towards(last_omega, tw, np.full(n, vehicle.max_yaw_accel_radps2 * dt))
+        new_w = _step_towards(last_omega, tw, yaw_accel * dt)
         left, right = wheel_speeds(new_v, new_w, r, track)
         within = w_max * (1.0 + WHEEL_LIMIT_ROUNDING)
         broken = (np.abs(left) > within) | (np.abs(right) > within)

@@ -30,6 +30,7 @@ run; the divergence watch sees the position error.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import NamedTuple
 
@@ -38,6 +39,7 @@ from rover_driver.control.double_loop import (
     ControlOutput,
     DoubleLoopController,
     HeadingMode,
+    turn_accel_gain_scale,
 )
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.limiter import CommandLimiter, LimitedCommand
@@ -50,12 +52,14 @@ from rover_driver.control.observer import (
 from rover_driver.control.pose_filter import PoseFilter
 from rover_driver.control.prediction import CommandHistory
 from rover_driver.control.response_monitor import (
+    FOLLOW_WINDOW_S,
     DivergenceWatch,
+    FollowWatch,
     ResponseMonitor,
     fallback_gain_scale,
 )
 from rover_driver.control.trajectories import Trajectory
-from rover_driver.types import Pose2D, Reference
+from rover_driver.types import Pose2D, Reference, Twist
 
 
 class ControlRow(NamedTuple):
@@ -110,6 +114,7 @@ class ControlRow(NamedTuple):
     mismatch: bool | None = None  # the rover's turn response departs from the configured
     response_delay_s: float | None = None  # the measured response: dead time, s
     response_lag_s: float | None = None  # and first-order lag, s
+    response_ramp_radps2: float | None = None  # or turn-acceleration limit, rad/s² (None: none)
     diverging: bool | None = None  # the error keeps growing above divergence_error_m
 
     @property
@@ -154,6 +159,7 @@ class ControlCycle:
         self.trajectory = trajectory
         self.period_s = period_s
         self._controller = DoubleLoopController(controller, period_s, vehicle.max_yaw_accel_radps2)
+        self._vehicle = vehicle
         self._limiter = CommandLimiter(vehicle)
         self._last_pose_t: float | None = None
         full = controller.mode == HeadingMode.FULL.value
@@ -178,11 +184,19 @@ class ControlCycle:
             else None
         )
         self._monitor = (
-            ResponseMonitor(controller.actuator_delay_s)
+            ResponseMonitor(
+                controller.actuator_delay_s,
+                disturbance_bound_radps=min(
+                    vehicle.max_yaw_rate_radps, controller.disturbance_bound_radps
+                ),
+            )
             if full and controller.response_monitor
             else None
         )
         self._divergence = DivergenceWatch(controller.divergence_error_m if full else 0.0)
+        self._follow = FollowWatch(
+            controller.follow_error_m if full and self._monitor is not None else 0.0
+        )
         self._pose_filter = (
             PoseFilter(
                 controller.pose_filter_s, controller.heading_filter_s, controller.reset_after_s
@@ -191,6 +205,8 @@ class ControlCycle:
             else None
         )
         self._gain_scale = 1.0
+        self._ramped = False  # the fallback ramps the turn as the rover was measured to
+        self._ramped_exactly = False  # ... after the configured delay
         self._saturated = False  # the last command was cut by a limit
 
     def restart(self, trajectory: Trajectory | None = None) -> None:
@@ -208,8 +224,20 @@ class ControlCycle:
             self._monitor.reset()
             self._fall_back(mismatch=False)
         self._divergence.reset()
+        self._follow.reset()
         if self._pose_filter is not None:
             self._pose_filter.reset()
+
+    @property
+    def divergence_reason(self) -> str | None:
+        """Why the last row was ``diverging``: the error grew, or the fallback did not follow."""
+        if self._follow.stalled:
+            return (
+                f"tracking error {self._follow.mean_m:.2f} m on average over "
+                f"{FOLLOW_WINDOW_S:g} s in the mismatch fallback and not shrinking: the rover "
+                "cannot follow the reference even slowed down"
+            )
+        return None  # a growing error: the caller words it (it has the error now)
 
     @property
     def mismatch_report(self) -> str | None:
@@ -219,20 +247,39 @@ class ControlCycle:
 
     def _fall_back(self, mismatch: bool) -> None:
         """Enter, adjust or leave the mismatch fallback: the heading gain below the measured
-        response time (and the controller keeps the position gains below it); the heading
-        observer's estimate, which the lagging rover wound up, dropped as it starts (it
-        stays frozen while the mismatch lasts)."""
+        response time (and the controller keeps the position gains below it); behind a
+        measured turn ramp, the limiter's and the stopping bound's turn acceleration lowered
+        to it and the gains within it, as if configured (the ramp then starts from the turn
+        rate the rover has, not the one last sent); the heading observer's estimate, which
+        the lagging rover wound up, dropped as it starts (it stays frozen while the
+        mismatch lasts)."""
         monitor, observer = self._monitor, self._observer
         assert monitor is not None
+        measured = monitor.measured
+        configured = self._vehicle.max_yaw_accel_radps2
+        accel = min(configured, measured.ramp_radps2) if mismatch else configured
+        limiter = self._limiter
+        # the commands, ramped as the rover ramps, are then what it does, unless it was also
+        # measured late: only then may the heading observer learn
+        self._ramped = accel < configured
+        self._ramped_exactly = (
+            self._ramped and measured.delay_s == monitor.configured.delay_s and measured.lag_s == 0
+        )
+        if accel != limiter.params.max_yaw_accel_radps2:
+            limiter.params = dataclasses.replace(self._vehicle, max_yaw_accel_radps2=accel)
+            self._controller.set_yaw_accel(accel)
+            if self._ramped:
+                rate = float(monitor.measured_rates_radps()[0])
+                limiter.reset(Twist(limiter.last.v, rate))
         if not mismatch:
             self._gain_scale = 1.0
             return
         if self._gain_scale == 1.0 and observer is not None:  # entering
             observer.estimate_radps = observer.rate_radps2 = 0.0
+        heading_gain = self._controller.heading_gain
         self._gain_scale = min(
-            fallback_gain_scale(
-                self._controller.heading_gain, monitor.measured.delay_s, monitor.measured.lag_s
-            ),
+            fallback_gain_scale(heading_gain, measured.delay_s, measured.lag_s),
+            turn_accel_gain_scale(heading_gain, accel),
             1.0 - 1e-12,
         )
 
@@ -274,7 +321,7 @@ class ControlCycle:
             frozen = (
                 self._saturated
                 or not turn_steady(self._history, sent_s)
-                or (monitor is not None and monitor.mismatch)
+                or (monitor is not None and monitor.mismatch and not self._ramped_exactly)
             )
             bias = self._observer.update(used.theta, sent_s, self._history, frozen)
         if self._speed_observer is not None:  # on the filtered pose: less noise in ĝ
@@ -305,6 +352,8 @@ class ControlCycle:
         speed_scale = None if self._speed_observer is None else scale
         error_m = math.hypot(pose.x - reference.x, pose.y - reference.y)
         diverging = self._divergence.update(t, error_m) if self._divergence.error_m else None
+        if self._follow.error_m and monitor is not None:
+            diverging = self._follow.update(t, error_m, monitor.mismatch) or diverging
         row = _row(
             t,
             state,
@@ -327,6 +376,7 @@ class ControlCycle:
             mismatch=monitor.mismatch,
             response_delay_s=measured.delay_s,
             response_lag_s=measured.lag_s,
+            response_ramp_radps2=measured.ramp_radps2 if measured.ramp_radps2 < math.inf else None,
             diverging=diverging,
         )
 

@@ -183,6 +183,15 @@ class ControllerParams:
         description="full mode: a position error that was above this 3 s ago and has grown "
         "by 25 % since is a failsafe (the rover cannot follow); 0: off",
     )
+    follow_error_m: float = param(
+        0.2,
+        unit="m",
+        ge=0.0,
+        le=1000.0,
+        description="full mode, with response_monitor: a mismatch fallback whose mean "
+        "position error over its last 10 s is above this and not shrinking is a failsafe "
+        "(the rover cannot follow even in the fallback); 0: off",
+    )
     pose_age_compensation: bool = param(
         True,
         description="full mode: propagate each pose over its age with the commands sent, "
@@ -206,9 +215,7 @@ class ControllerParams:
         True,
         description="full mode: the heading feedback is at most √(2·a·|θ_e|), a the "
         "vehicle's max_yaw_accel_radps2 (ArduPilot's sqrt_controller): a turn it can stop "
-        "in time instead of a limit cycle against the acceleration limit; and both loops' "
-        "gains within it: the heading gain at most √(2a / 0.4 rad), the position gains a third "
-        "of that",
+        "in time instead of a limit cycle against the acceleration limit",
     )
     reset_after_s: float = param(
         0.5,
@@ -241,6 +248,7 @@ class ControllerParams:
             half_step_lead=False,
             response_monitor=False,
             divergence_error_m=0.0,
+            follow_error_m=0.0,
             pose_filter_s=0.0,
         )
         return dataclasses.replace(base, **changes)  # type: ignore[arg-type]
@@ -323,13 +331,11 @@ def bounded_heading_gains(
 TURN_ACCEL_LINEAR_RAD = 0.4
 
 
-def turn_accel_gain_scale(
-    heading_gain: Real, max_yaw_accel_radps2: float, xp: Any = SCALAR
-) -> Real:
+def turn_accel_gain_scale(heading_gain: Real, max_yaw_accel_radps2: Real, xp: Any = SCALAR) -> Real:
     """The factor (≤ 1) on k3 and η3 that keeps the heading loop's linear gain K within
     √(2a / ``TURN_ACCEL_LINEAR_RAD``), a the turn-acceleration limit (inf: 1), floats or
     arrays with ``xp=numpy``."""
-    most = math.sqrt(2.0 * max_yaw_accel_radps2 / TURN_ACCEL_LINEAR_RAD)
+    most = xp.sqrt(2.0 * max_yaw_accel_radps2 / TURN_ACCEL_LINEAR_RAD)
     ratio = most / heading_gain
     return xp.where(ratio < 1.0, ratio, 1.0)
 
@@ -363,18 +369,13 @@ class DoubleLoopController:
         self.params = params or ControllerParams()
         p = self.params
         full = p.mode == HeadingMode.FULL.value
-        self._two_accel = 2.0 * max_yaw_accel_radps2 if full and p.stopping_bound else math.inf
+        self._stopping = full and p.stopping_bound
+        self._two_accel = 2.0 * max_yaw_accel_radps2 if self._stopping else math.inf
         self._mode = HeadingMode(p.mode)
         self._analytic = ThetaDDotSource(p.theta_d_dot_source) is ThetaDDotSource.ANALYTIC
         self._k1, self._k2 = p.k1, p.k2
         self._k3, self._eta3 = heading_gains(p, period_s)
         self._phi = p.boundary_layer_rad
-        if self._two_accel < math.inf:  # the loops within what the turn limit can stop
-            scale = turn_accel_gain_scale(self.heading_gain, max_yaw_accel_radps2)
-            if scale < 1.0:
-                self._k3, self._eta3 = self._k3 * scale, self._eta3 * scale
-                cascade = cascade_position_scale(self.heading_gain, max(self._k1, self._k2))
-                self._k1, self._k2 = self._k1 * cascade, self._k2 * cascade
         self._project = p.project_speed_on_heading
         self._hold_radius_sq = p.hold_radius_m * p.hold_radius_m
         self._reset_after_s = p.reset_after_s
@@ -394,6 +395,13 @@ class DoubleLoopController:
         self._differentiator.reset()
         self._theta_d: float | None = None
         self._theta: float | None = None
+
+    def set_yaw_accel(self, max_yaw_accel_radps2: float) -> None:
+        """The turn acceleration the stopping bound assumes from now on (the mismatch
+        fallback lowers it to a ramp it measured); the gains stay (the fallback scales them
+        itself); no effect with the bound off."""
+        if self._stopping:
+            self._two_accel = 2.0 * max_yaw_accel_radps2
 
     @property
     def heading_gain(self) -> float:

@@ -55,6 +55,7 @@ times come in.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -66,6 +67,8 @@ from rover_driver.control.prediction import CommandHistory
 from rover_driver.control.xp import SCALAR, Real
 
 Array = npt.NDArray[np.float64]
+Index = npt.NDArray[np.intp]
+Mask = npt.NDArray[np.bool_]
 
 #: the monitor compares heading changes over intervals at least this long (s)
 SAMPLE_S = 0.05
@@ -80,6 +83,19 @@ SUSTAIN_S = 0.5
 #: the candidate responses: dead times and first-order lags (s)
 DELAYS_S = (0.0, 0.04, 0.08, 0.12)
 LAGS_S = (0.0, 0.05, 0.1, 0.15, 0.2, 0.3, 0.45)
+#: ... and turn-acceleration limits (rad/s², after the dead time, no lag): a drivetrain that
+#: ramps its turn rate (ArduPilot's ATC_STR_ACC_MAX, ODrive's vel_ramp_rate), steps of √2
+RAMPS_RADPS2 = (0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0)
+#: a ramp replaces a lag only if it explains the heading this many times better (RMS, over
+#: the evidence threshold) than the best lag: a rover that lags and whose wheel rims ramp
+#: (the lagging CAN rover accelerating after its start) reads as a ramp by 2.6×, and the
+#: ramp fallback then spiralled down (the limiter's ramp behind the lag read as an ever
+#: slower ramp); a turn ramp alone (the envelope's 1 rad/s²) by 3.9–4.2×
+RAMP_EVIDENCE = 3.0
+#: ... and only if it explains the heading itself within this fraction of the evidence
+#: threshold (RMS): a turn ramp alone fits within 0.002 rad, the lagging CAN rover's rim
+#: ramp (shared with the speed as it accelerates) no better than 0.0045
+RAMP_FIT = 0.5
 #: the fallback keeps the heading loop's linear gain below this / T (T the measured
 #: response time, s): the loop then crosses over near the actuator's own bandwidth instead
 #: of ringing against its lag and dead time (2 measured best over the envelope, 1 and 0.7
@@ -96,10 +112,12 @@ UNKNOWN, MATCH, MISMATCH = "unknown", "match", "mismatch"
 
 @dataclass(frozen=True, slots=True)
 class Response:
-    """A response model of the turn rate: dead time, then a first-order lag (s)."""
+    """A response model of the turn rate: dead time, then a first-order lag (s) or a
+    turn-acceleration limit (rad/s², inf: none)."""
 
     delay_s: float
     lag_s: float
+    ramp_radps2: float = math.inf
 
     @property
     def time_s(self) -> float:
@@ -107,46 +125,78 @@ class Response:
         return self.delay_s + self.lag_s
 
 
-def candidate_grid(configured_delay_s: float) -> tuple[Array, Array]:
-    """(delays, lags) of every candidate, the configured model (its delay, no lag) first."""
-    delays = [configured_delay_s] + [d for d in DELAYS_S for _ in LAGS_S]
-    lags = [0.0] + [lag for _ in DELAYS_S for lag in LAGS_S]
-    return np.asarray(delays), np.asarray(lags)
+def candidate_grid(configured_delay_s: float) -> tuple[Array, Array, Array]:
+    """(delays, lags, ramps) of every candidate: the configured model (its delay, no lag,
+    no ramp) first, then every dead time × turn ramp (none first) × lag."""
+    grid = [(d, lag, a) for d in DELAYS_S for a in (math.inf, *RAMPS_RADPS2) for lag in LAGS_S]
+    delays, lags, ramps = zip(*[(configured_delay_s, 0.0, math.inf), *grid], strict=True)
+    return np.asarray(delays), np.asarray(lags), np.asarray(ramps)
 
 
-def lagged_turns(
-    lagged: Array, omega: Array, duration_s: float, lags: Array
-) -> tuple[Array, Array]:
-    """(∫ response dt, the response at the end) of first-order lags ``lags`` (0: none)
-    from the responses ``lagged`` towards a command ``omega`` held ``duration_s``: exact."""
-    with np.errstate(divide="ignore"):
-        decay = np.exp(-duration_s / lags)  # exp(−∞) = 0 for τ = 0: the command at once
-    change = (lagged - omega) * (1.0 - decay)
-    return omega * duration_s + change * lags, lagged - change
+def response_turns(
+    slewed: Array, lagged: Array, omega: Array, duration_s: float, ramps: Array, lags: Array
+) -> tuple[Array, Array, Array]:
+    """(∫ response dt, the ramp's state and the response at the end) of candidates that
+    ramp towards a command ``omega`` held ``duration_s`` at most ``ramps`` (rad/s², inf: at
+    once) from ``slewed``, behind first-order lags ``lags`` (s, 0: none) from ``lagged``:
+    exact. The ramp moves δ = ±min(|ω − s|, a·D) in t_r = |δ|/a, then holds; the lag's
+    response to a straight ramp u = s + (δ/t_r)·t is y = u − (δ/t_r)·τ + (y₀ − s +
+    (δ/t_r)·τ)·e^{−t/τ}, to a level u the exponential approach."""
+    gap = omega - slewed
+    rise = np.minimum(np.abs(gap), ramps * duration_s)
+    ramp_s = rise / ramps  # 0 where there is no ramp (a = inf)
+    delta = np.copysign(rise, gap)
+    level = slewed + delta
+    ramping = ramp_s > 0.0
+    lagging = lags > 0.0
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        # the ramp phase, [0, t_r)
+        k_tau = np.where(ramping & lagging, delta * lags / ramp_s, 0.0)  # (δ/t_r)·τ
+        decay_r = np.where(lagging, np.exp(-ramp_s / lags), 0.0)
+        start = lagged - slewed + k_tau
+        ramp_lagged = slewed + delta - k_tau + start * decay_r
+        ramp_turn = np.where(
+            lagging,
+            slewed * ramp_s + 0.5 * delta * ramp_s - delta * lags + start * lags * (1.0 - decay_r),
+            (slewed + 0.5 * delta) * ramp_s,
+        )
+        after_ramp = np.where(ramping, np.where(lagging, ramp_lagged, level), lagged)
+        turn = np.where(ramping, ramp_turn, 0.0)
+        # the level phase, [t_r, D)
+        hold_s = duration_s - ramp_s
+        decay_h = np.where(lagging, np.exp(-hold_s / lags), 0.0)
+        change = (after_ramp - level) * (1.0 - decay_h)
+        turn = turn + level * hold_s + np.where(lagging, change * lags, 0.0)
+        end = np.where(lagging, after_ramp - change, level)
+    return turn, level, end
 
 
 def predicted_turns(
     history: CommandHistory,
     from_s: float,
     to_s: float,
-    delays: Array,
-    lags: Array,
-    lagged: Array,
-) -> tuple[Array, Array]:
-    """(Δθ of each rover's candidates over [from_s, to_s), the lag states at to_s), shape
-    (rovers, candidates): each candidate's delayed command through its lag, exact per held
-    command (a float, or one per rover), from the lag states ``lagged`` at from_s."""
+    response: tuple[Array, Array, Array],
+    states: tuple[Array, Array],
+) -> tuple[Array, tuple[Array, Array]]:
+    """(Δθ of each rover's candidates over [from_s, to_s), their (ramp, response) states at
+    to_s), shape (rovers, candidates): each candidate's delayed command through its ramp
+    and lag (``response`` = (delays, lags, ramps)), exact per held command (a float, or one
+    per rover), from the ``states`` at from_s."""
+    delays, lags, ramps = response
+    slewed, lagged = states
     turns = np.zeros_like(lagged)
-    state = lagged.copy()
+    slewed, lagged = slewed.copy(), lagged.copy()
     for delay in np.unique(delays):
         which = delays == delay
-        f, tau = state[:, which], lags[which]
-        turned = np.zeros_like(f)
+        s, y, a, tau = slewed[:, which], lagged[:, which], ramps[which], lags[which]
+        turned = np.zeros_like(y)
         for duration, _, omega in history.segments(from_s - delay, to_s - delay):
-            part, f = lagged_turns(f, np.asarray(omega, dtype=float)[..., None], duration, tau)
+            part, s, y = response_turns(
+                s, y, np.asarray(omega, dtype=float)[..., None], duration, a, tau
+            )
             turned += part
-        turns[:, which], state[:, which] = turned, f
-    return turns, state
+        turns[:, which], slewed[:, which], lagged[:, which] = turned, s, y
+    return turns, (slewed, lagged)
 
 
 _UNKNOWN, _MATCH, _MISMATCH = 0, 1, 2  # the verdicts as the arrays hold them
@@ -159,15 +209,22 @@ class ResponseMonitor:
     reads :attr:`mismatch`, :attr:`confirmed` and :attr:`measured`; the batch the arrays
     ``mismatches``, ``verdicts`` and :meth:`measured_response_s`."""
 
-    def __init__(self, configured_delay_s: float, rovers: int = 1) -> None:
-        self._delays, self._lags = candidate_grid(configured_delay_s)
+    def __init__(
+        self,
+        configured_delay_s: float,
+        rovers: int = 1,
+        disturbance_bound_radps: float = math.inf,
+    ) -> None:
+        self._delays, self._lags, self._ramps = candidate_grid(configured_delay_s)
+        self.disturbance_bound_radps = disturbance_bound_radps
         self.configured = Response(configured_delay_s, 0.0)
         self.rovers = rovers
         self.reset()
 
     def reset(self) -> None:
         shape = (self.rovers, len(self._lags))
-        self._lagged = np.zeros(shape)
+        self._lagged = np.zeros(shape)  # each candidate's turn rate (its lag's output)
+        self._slewed = np.zeros(shape)  # ... and its ramp's state (the lag's input)
         self._s_rr = np.zeros(shape)
         self._s_ra = np.zeros(shape)  # Σ r·a, a = Δ: a constant disturbance
         self._s_rb = np.zeros(shape)  # Σ r·b, b = Δ·(t − now): one that drifts linearly
@@ -198,13 +255,23 @@ class ResponseMonitor:
     def measured(self) -> Response:
         """The response measured (the configured one unless the best beats it)."""
         i = int(self._shown[0])
-        return Response(float(self._delays[i]), float(self._lags[i]))
+        return Response(float(self._delays[i]), float(self._lags[i]), float(self._ramps[i]))
 
     def measured_response_s(self) -> tuple[Array, Array]:
         """(d, τ) of each rover's measured response."""
         delays: Array = self._delays[self._shown]
         lags: Array = self._lags[self._shown]
         return delays, lags
+
+    def measured_ramps_radps2(self) -> Array:
+        """Each rover's measured turn-acceleration limit (rad/s², inf: none measured)."""
+        ramps: Array = self._ramps[self._shown]
+        return ramps
+
+    def measured_rates_radps(self) -> Array:
+        """Each rover's turn rate at the last pose as its measured response has it (rad/s)."""
+        rates: Array = self._lagged[np.arange(self.rovers), self._shown]
+        return rates
 
     def update(self, theta_meas: Any, t_meas_s: float, history: CommandHistory) -> bool:
         """Take the heading ``theta_meas`` (one per rover) measured at local time
@@ -219,8 +286,12 @@ class ResponseMonitor:
             return self.mismatch
         if t_meas_s - start[0] < SAMPLE_S:
             return self.mismatch
-        turns, self._lagged = predicted_turns(
-            history, start[0], t_meas_s, self._delays, self._lags, self._lagged
+        turns, (self._slewed, self._lagged) = predicted_turns(
+            history,
+            start[0],
+            t_meas_s,
+            (self._delays, self._lags, self._ramps),
+            (self._slewed, self._lagged),
         )
         self._start = (t_meas_s, theta)
         residual = wrap_to_pi(theta - start[1], np)[:, None] - turns
@@ -242,15 +313,20 @@ class ResponseMonitor:
         self._s_ab = forget * self._s_ab + a * b
         self._s_bb = forget * self._s_bb + b * b
         self._samples = forget * self._samples + 1.0
-        det = self._s_aa * self._s_bb - self._s_ab * self._s_ab
-        if det > 1e-18 * self._s_aa * self._s_bb:  # the disturbance c + c'·(t − now)
-            fitted = (
-                self._s_bb * self._s_ra * self._s_ra
-                - 2.0 * self._s_ab * self._s_ra * self._s_rb
-                + self._s_aa * self._s_rb * self._s_rb
-            ) / det
+        s_aa, s_ab, s_bb, s_ra, s_rb = self._s_aa, self._s_ab, self._s_bb, self._s_ra, self._s_rb
+        bound = self.disturbance_bound_radps
+        det = s_aa * s_bb - s_ab * s_ab
+        if det > 1e-18 * s_aa * s_bb:  # the disturbance c + c'·(t − now), |c| ≤ bound
+            c = np.clip((s_bb * s_ra - s_ab * s_rb) / det, -bound, bound)
+            drift = (s_rb - s_ab * c) / s_bb  # the best drift for that c
         else:  # one sample so far: only the constant
-            fitted = self._s_ra * self._s_ra / self._s_aa
+            c, drift = np.clip(s_ra / s_aa, -bound, bound), np.zeros_like(s_ra)
+        fitted = (
+            2.0 * (c * s_ra + drift * s_rb)
+            - c * c * s_aa
+            - 2.0 * c * drift * s_ab
+            - drift * drift * s_bb
+        )
         misfit: Array = (self._s_rr - fitted) / self._samples
         return misfit
 
@@ -258,22 +334,21 @@ class ResponseMonitor:
         """The verdicts after the misfits (the module doc's rules), rover by rover."""
         rows = np.arange(self.rovers)
         configured = misfit[:, 0]
-        best = np.argmin(misfit, axis=1)
-        excess = np.maximum(configured - misfit[rows, best], 0.0)
-        self.excess_rms_rad = np.sqrt(excess)
         # a longer sample turns further, and so does any rate the models leave out: evidence
         # per sample scales with its length once poses come sparser than SPARSE_SAMPLE_S
         spread = max(1.0, self._s_aa / self._samples / (SPARSE_SAMPLE_S * SPARSE_SAMPLE_S))
         threshold = MISMATCH_RMS_RAD * MISMATCH_RMS_RAD * spread
+        best = self._best(misfit, threshold)
+        excess = np.maximum(configured - misfit[rows, best], 0.0)
+        self.excess_rms_rad = np.sqrt(excess)
         differs = excess > threshold
         # a slower best replaces the measured one only if it beats it as clearly: in closed
         # loop a slower candidate fits about as well once the gain is cut for the measured
         # one, and would walk the estimate up the grid (a 0.3 s lag read as 0.45 s)
         current = misfit[rows, self._measured_index]
-        times = self._delays + self._lags
         better = (
             (self._measured_index == 0)
-            | (times[best] <= times[self._measured_index])
+            | self._no_slower(best, self._measured_index)
             | (current - misfit[rows, best] > threshold)
         )
         self._measured_index = np.where(differs & better, best, self._measured_index)
@@ -292,8 +367,44 @@ class ResponseMonitor:
         self.mismatches = self.verdicts == _MISMATCH
         self._shown = np.where(self.mismatches | differs, self._measured_index, 0)
 
+    def _best(self, misfit: Array, threshold: float) -> Index:
+        """Each rover's best candidate of the kind it has (without a ramp, or with one; the
+        configured model has none). A ramp is taken only if it beats the best without by
+        ``RAMP_EVIDENCE`` × the evidence and itself fits within ``RAMP_FIT`` of it; once
+        taken it stays while it fits about as well (within the evidence). A rover that lags
+        and ramps fits either about as well, and each change of kind moves the limiter, the
+        gains and the heading observer."""
+        rows = np.arange(self.rovers)
+        ramp = np.isfinite(self._ramps)
+        best_lag = np.argmin(np.where(ramp, np.inf, misfit), axis=1)
+        best_ramp = np.argmin(np.where(ramp, misfit, np.inf), axis=1)
+        lag_fit, ramp_fit = misfit[rows, best_lag], misfit[rows, best_ramp]
+        ramping = ramp[self._measured_index]
+        lead = lag_fit - ramp_fit  # how much better the best ramp fits
+        clear = RAMP_EVIDENCE * RAMP_EVIDENCE * threshold
+        explains = ramp_fit < RAMP_FIT * RAMP_FIT * threshold
+        to_ramp = np.where(ramping, lead >= -threshold, (lead > clear) & explains)
+        best: Index = np.where(to_ramp, best_ramp, best_lag)
+        return best
+
+    def _no_slower(self, new: Index, old: Index) -> Mask:
+        """Candidates ``new`` of the same kind as ``old`` (both without a ramp, or both with
+        one) and no slower: d + τ no longer, the ramp no lower."""
+        time_s, a = self._delays + self._lags, self._ramps
+        same_kind = np.isfinite(a[new]) == np.isfinite(a[old])
+        no_slower: Mask = same_kind & (time_s[new] <= time_s[old]) & (a[new] >= a[old])
+        return no_slower
+
     def report(self) -> str:
         m = self.measured
+        if m.ramp_radps2 < math.inf:
+            behind = f", behind a lag ≈ {m.lag_s:.2f} s" if m.lag_s > 0.0 else ""
+            return (
+                "the rover turns slower than configured: its turn rate ramps at ≈ "
+                f"{m.ramp_radps2:.1f} rad/s² after a dead time ≈ {m.delay_s:.2f} s{behind} "
+                f"(configured actuator_delay_s = {self.configured.delay_s:g} s, no ramp) — the "
+                "fallback turns within it and slows both loops to it (docs/your-rover.md)"
+            )
         faster = m.time_s < self.configured.delay_s  # (the configured delay overestimates it)
         return (
             f"the rover responds {'faster' if faster else 'slower'} than configured: measured "
@@ -399,3 +510,49 @@ class DivergenceWatch:
             and error_m > DIVERGENCE_GROWTH * then_m
         )
         return self.diverging
+
+
+#: the follow watch averages the error over this long (s) ...
+FOLLOW_WINDOW_S = 10.0
+
+
+class FollowWatch:
+    """A fallback that does not follow: while the mismatch monitor's fallback runs, a mean
+    position error over the last ``FOLLOW_WINDOW_S`` above ``error_m`` whose second half is
+    no smaller than its first (not converging) is a failsafe, as a growing one is
+    (:class:`DivergenceWatch`). Behind the worst drivetrain of the envelope the ramp
+    fallback keeps the error bounded, 0.35–0.54 m RMS, oscillating: no growth to see, and
+    the rover never follows. A rover the fallback brings back (a far start, a transient)
+    shrinks its error and is left alone. ``error_m = 0``: off. Pure: times come in."""
+
+    def __init__(self, error_m: float) -> None:
+        self.error_m = error_m
+        self.reset()
+
+    def reset(self) -> None:
+        self._errors: deque[tuple[float, float]] = deque()  # (t, error) in the fallback
+        self.stalled = False
+        self.mean_m = 0.0
+
+    def update(self, t_s: float, error_m: float, in_fallback: bool) -> bool:
+        """True once the fallback has not followed for a whole window (it stays True)."""
+        if self.stalled or self.error_m <= 0.0:
+            return self.stalled
+        errors = self._errors
+        if not in_fallback or not (math.isfinite(t_s) and math.isfinite(error_m)):
+            errors.clear()  # the window starts with the fallback
+            return False
+        if errors and t_s <= errors[-1][0]:
+            errors.clear()
+        errors.append((t_s, error_m))
+        while t_s - errors[0][0] > FOLLOW_WINDOW_S:
+            errors.popleft()
+        if t_s - errors[0][0] < FOLLOW_WINDOW_S:
+            return False
+        middle_s = t_s - 0.5 * FOLLOW_WINDOW_S
+        first = [e for t, e in errors if t < middle_s]
+        second = [e for t, e in errors if t >= middle_s]
+        self.mean_m = (sum(first) + sum(second)) / len(errors)
+        shrinking = sum(second) / len(second) < sum(first) / len(first)
+        self.stalled = self.mean_m > self.error_m and not shrinking
+        return self.stalled

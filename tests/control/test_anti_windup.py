@@ -20,9 +20,12 @@ from rover_driver.control.observer import HeadingDisturbanceObserver
 from rover_driver.control.prediction import CommandHistory
 from rover_driver.control.response_monitor import (
     DivergenceWatch,
+    FollowWatch,
+    Response,
     ResponseMonitor,
     critical_heading_gain,
     fallback_gain_scale,
+    response_turns,
 )
 from rover_driver.control.trajectories import Circle
 from rover_driver.types import Pose2D, Reference, Twist
@@ -217,11 +220,10 @@ def test_the_default_tracks_the_issues_lagging_ramping_rover(trajectory: str) ->
 
 
 def test_the_envelopes_quick_subset_has_no_runaway() -> None:
-    """Where the reference is beyond the rover (Kanayama diverges) the default tracks or
-    ends in the divergence failsafe; nowhere does it run away. (Worked from the full
-    envelope: on these 30 cells the issue's rover and the pure delay are won or close, the
-    worst drivetrain ends in failsafes, and the figure-eight behind a 1 rad/s² yaw limit
-    is a known loss — docs/controller.md, "Rovers the config does not describe".)"""
+    """Where the reference is beyond the rover (Kanayama diverges) the default tracks,
+    recovers or ends in a failsafe; nowhere does it run away. (Worked from the full
+    envelope: on these 30 cells the issue's rover, the pure delay and the yaw ramp are won
+    or close, the worst drivetrain ends in failsafes.)"""
     cells, results = envelope.quick_envelope()
     tally = envelope.counts(results)
     assert tally["runaway"] == 0
@@ -233,6 +235,10 @@ def test_the_envelopes_quick_subset_has_no_runaway() -> None:
     for label in ("aperiodic", "circle", "figure_eight"):
         assert verdicts[("lag 0.15 s + accel 1", label)] in ("win", "close")
         assert verdicts[("dead 0.1 s", label)] in ("win", "close")
+    # the figure-eight behind a 1 rad/s² yaw ramp: a ±3 rad/s limit cycle (0.8–1.4 m)
+    # until the fallback measured the ramp and turned within it
+    for label in ("figure_eight", "figure_eight, disturbed"):
+        assert verdicts[("yaw accel 1 rad/s²", label)] == "win"
     # the figure-eight ran away here while the fallback slowed only the heading loop
     combined = "lag 0.1 + dead 0.05 + accel 1 + yaw 3"
     for label in ("figure_eight", "figure_eight, disturbed"):
@@ -279,3 +285,95 @@ def test_sparse_poses_under_a_disturbance_are_no_evidence_of_a_mismatch() -> Non
     rows, result = _rows_of_a_cell(scenario)
     assert not any(r.mismatch for r in rows)
     assert result.rms_m < 0.005
+
+
+def test_a_ramp_then_lag_response_has_the_worked_values() -> None:
+    """From rest towards 2 rad/s held 1 s behind a 1 rad/s² ramp: the ramp reaches 1 rad/s;
+    without a lag the rover turned ∫t dt = 0.5 rad; behind a 0.5 s lag it follows
+    y = t − 0.5 + 0.5·e^{−2t}: y(1) = 0.5 + 0.5·e^{−2} = 0.567668 rad/s and
+    ∫y = 0.25·(1 − e^{−2}) = 0.216166 rad. No ramp (a = inf), no lag: the command at once."""
+    zero = np.zeros((1, 3))
+    turn, slewed, rate = response_turns(
+        zero,
+        zero,
+        np.full((1, 1), 2.0),
+        1.0,
+        np.array([1.0, 1.0, math.inf]),
+        np.array([0.0, 0.5, 0.0]),
+    )
+    np.testing.assert_allclose(turn[0], [0.5, 0.25 * (1.0 - math.exp(-2.0)), 2.0])
+    np.testing.assert_allclose(slewed[0], [1.0, 1.0, 2.0])
+    np.testing.assert_allclose(rate[0], [1.0, 0.5 + 0.5 * math.exp(-2.0), 2.0])
+
+
+def test_the_monitor_measures_the_ramp_of_a_rover_that_ramps_its_turn() -> None:
+    """A 1 rad/s² turn ramp under a ±2 rad/s square wave of 3 s halves: the rover's turn
+    rate ramps the whole time (each 4 rad/s step would take 4 s), which no lag explains
+    (the best, 0.45 s, misses by 0.05–0.09 rad per sample); the monitor finds the 1 rad/s²
+    ramp, no dead time, no lag. (A ±1 rad/s wave reaches each step in 2 s: a 0.45 s lag
+    then fits within 3.6× the evidence, and the monitor keeps to the lag.)"""
+    monitor = ResponseMonitor(configured_delay_s=0.0, disturbance_bound_radps=0.5)
+    drivetrain = Drivetrain(DrivetrainParams(yaw_accel_radps2=1.0))
+    history = CommandHistory()
+    theta, dt = 0.0, 0.005
+    mismatch, held = False, Twist(0.0, 0.0)
+    for k in range(2000):  # 10 s
+        t = k * dt
+        if k % 4 == 0:  # 50 Hz commands and poses
+            held = Twist(0.0, 2.0 if int(t / 3.0) % 2 == 0 else -2.0)
+            history.append(t, held.v, held.omega)
+            mismatch = monitor.update(theta, t, history)
+        theta += drivetrain.step(t, held.v, held.omega, dt)[1] * dt
+    assert mismatch
+    assert monitor.measured == Response(0.0, 0.0, 1.0)
+    assert monitor.report().startswith(
+        "the rover turns slower than configured: its turn rate ramps at ≈ 1.0 rad/s² after a "
+        "dead time ≈ 0.00 s (configured actuator_delay_s = 0 s, no ramp)"
+    )
+
+
+def test_the_ramp_fallback_turns_within_the_measured_ramp() -> None:
+    """The envelope's figure-eight behind an untold 1 rad/s² yaw ramp: the fallback ramps the
+    limiter's and the stopping bound's turn at 1 rad/s², the heading gain within
+    √(2·1/0.4) = 2.236 (7.5 × 0.29814) and the heading observer learning (the commands,
+    ramped as the rover ramps, are what it does): 0.4 mm (Kanayama 0.9; before, 1.36 m)."""
+    scenario = envelope.scenario_of(
+        "figure_eight", False, envelope.Condition("yaw", DrivetrainParams(yaw_accel_radps2=1.0))
+    )
+    law = default_law(scenario)
+    result = run_cell(scenario, law)
+    cycle = law._cycle  # type: ignore[attr-defined]
+    assert cycle._limiter.params.max_yaw_accel_radps2 == 1.0
+    assert cycle._gain_scale * cycle._controller.heading_gain == pytest.approx(math.sqrt(5.0))
+    assert cycle._ramped_exactly
+    assert result.rms_m < 0.001 and not result.failsafe
+
+
+def test_the_follow_watch_stops_a_fallback_that_does_not_follow() -> None:
+    """A whole 10 s window in the fallback at a mean error above 0.2 m and not shrinking is
+    a failsafe; one that shrinks (a far start coming in), or outside the fallback, is not."""
+    watch = FollowWatch(0.2)
+    stalled = [watch.update(0.1 * k, 0.5, True) for k in range(101)]  # 0.5 m for 10 s
+    assert not any(stalled[:100]) and stalled[100] and watch.mean_m == pytest.approx(0.5)
+    coming_in = FollowWatch(0.2)
+    assert not any(coming_in.update(0.1 * k, 2.0 - 0.015 * k, True) for k in range(200))
+    outside = FollowWatch(0.2)
+    assert not any(outside.update(0.1 * k, 0.5, k % 50 != 0) for k in range(200))
+    assert not FollowWatch(0.0).update(20.0, 5.0, True)  # off
+
+
+def test_a_fallback_that_cannot_follow_ends_in_the_follow_failsafe() -> None:
+    """The worst drivetrain of the envelope on the circle: the fallback keeps the error
+    bounded (0.35 m RMS, no growth for the divergence watch); the follow watch stops it."""
+    condition = envelope.Condition(
+        "worst",
+        DrivetrainParams(
+            time_constant_s=0.3, dead_time_s=0.1, accel_mps2=0.3, yaw_accel_radps2=1.0
+        ),
+    )
+    scenario = envelope.scenario_of("circle", False, condition)
+    law = default_law(scenario)
+    result = run_cell(scenario, law)
+    assert result.failsafe
+    reason = law._cycle.divergence_reason  # type: ignore[attr-defined]
+    assert reason is not None and "in the mismatch fallback and not shrinking" in reason

@@ -227,10 +227,13 @@ LAGGING = [
     DrivetrainParams(time_constant_s=0.15, accel_mps2=1.0),
     DrivetrainParams(dead_time_s=0.1, yaw_accel_radps2=2.0),
     DrivetrainParams(time_constant_s=0.3, speed_gain=0.8, turn_gain=1.2),
+    DrivetrainParams(yaw_accel_radps2=1.0),  # the ramp fallback: limiter, bound, observer
 ]
 
 
-@pytest.mark.parametrize("drivetrain", LAGGING, ids=["lag-ramp", "dead-yaw-limit", "lag-gains"])
+@pytest.mark.parametrize(
+    "drivetrain", LAGGING, ids=["lag-ramp", "dead-yaw-limit", "lag-gains", "yaw-ramp"]
+)
 def test_batch_equals_the_control_cycle_behind_a_drivetrain_it_is_not_told_about(
     drivetrain,
 ) -> None:
@@ -255,3 +258,5 @@ def test_batch_equals_the_control_cycle_behind_a_drivetrain_it_is_not_told_about
         ), k
     np.testing.assert_allclose(np.array(batch.errors)[:, 0], scalar.position_error_m, atol=1e-9)
     assert any(row.mismatch for row in rows)  # the fallback ran
+    if drivetrain.yaw_accel_radps2 == 1.0:  # ... behind the ramp it measured
+        assert 1.0 in {row.response_ramp_radps2 for row in rows if row.mismatch}

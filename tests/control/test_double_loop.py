@@ -15,6 +15,7 @@ from rover_driver.control.double_loop import (
     heading_gains,
     paper_heading,
     saturation,
+    turn_accel_gain_scale,
 )
 from rover_driver.control.trajectories import Circle, FigureEight, PaperAperiodic, PaperPeriodic
 from rover_driver.tracking import summarize
@@ -312,33 +313,28 @@ def test_the_heading_gain_is_bounded_by_the_control_period() -> None:
 
 
 def test_the_stopping_bound_turns_no_faster_than_it_can_stop() -> None:
-    # K = 8 + 0/φ = 8, within √(2·12.8/0.4) = 8 (the turn-acceleration gain bound: unscaled)
-    params = ControllerParams(stopping_bound=True, k3=8.0, eta3=0.0)
-    controller = DoubleLoopController(params, max_yaw_accel_radps2=12.8)
-    assert controller.heading_gain == pytest.approx(8.0)
+    params = ControllerParams(stopping_bound=True, k3=3.0, eta3=0.5)
+    controller = DoubleLoopController(params, max_yaw_accel_radps2=2.0)
     # at rest facing +x, the reference 1 m ahead along +y: θ_d = π/2, θ_e = −π/2
     reference = Reference(0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
     out = controller.step(Pose2D(0.0, 0.0, 0.0, 0.0), reference, 0.02)
-    # k3·|θ_e| = 12.57 rad/s unbounded; √(2·12.8·π/2) = 6.342 rad/s bounded
+    # k3·|θ_e| + η3 = 5.21 rad/s unbounded; √(2·2·π/2) = 2.507 rad/s bounded
     assert out.theta_e == pytest.approx(-math.pi / 2)
-    assert out.omega == pytest.approx(math.sqrt(12.8 * math.pi) + out.theta_d_dot)
+    assert out.omega == pytest.approx(math.sqrt(2.0 * math.pi) + out.theta_d_dot)
+    # the fallback lowers the acceleration to a ramp it measured: √(2·0.5·π/2) = 1.2533
+    controller.reset()
+    controller.set_yaw_accel(0.5)
+    out = controller.step(Pose2D(0.0, 0.0, 0.0, 0.0), reference, 0.02)
+    assert out.omega == pytest.approx(math.sqrt(0.5 * math.pi) + out.theta_d_dot)
 
 
-def test_the_turn_acceleration_limit_bounds_both_loops_gains() -> None:
-    # K = 3 + 0.5/0.1 = 8; a = 2 rad/s² allows √(2·2/0.4) = √10 = 3.1623: k3, η3 × 0.3953;
-    # the position loop then at most K/3 = 1.0541 (from k1 = k2 = 2)
-    params = ControllerParams(stopping_bound=True, k3=3.0, eta3=0.5, boundary_layer_rad=0.1)
-    controller = DoubleLoopController(params, max_yaw_accel_radps2=2.0)
-    assert controller.heading_gain == pytest.approx(math.sqrt(10.0))
-    # at rest at the origin, the reference at rest 1 m ahead: x_e = −1, u1 = k1·1
-    out = controller.step(
-        Pose2D(0.0, 0.0, 0.0, 0.0), Reference(0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0), 0.02
-    )
-    assert out.u1 == pytest.approx(math.sqrt(10.0) / 3.0)
-    # no limit (inf), or the stopping bound off: the gains as configured
-    assert DoubleLoopController(params).heading_gain == pytest.approx(8.0)
-    off = ControllerParams(stopping_bound=False, k3=3.0, eta3=0.5)
-    assert DoubleLoopController(off, max_yaw_accel_radps2=2.0).heading_gain == pytest.approx(8.0)
+def test_the_turn_acceleration_gain_scale_has_the_worked_values() -> None:
+    # K = 8 behind a = 2 rad/s²: at most √(2·2/0.4) = √10 = 3.1623, the factor 0.39528
+    assert turn_accel_gain_scale(8.0, 2.0) == pytest.approx(math.sqrt(10.0) / 8.0)
+    assert turn_accel_gain_scale(8.0, 12.8) == 1.0  # √64 = 8: within it
+    assert turn_accel_gain_scale(8.0, math.inf) == 1.0
+    many = turn_accel_gain_scale(np.array([8.0, 8.0]), np.array([2.0, math.inf]), np)
+    np.testing.assert_allclose(many, [math.sqrt(10.0) / 8.0, 1.0])
 
 
 def test_an_estimated_disturbance_is_subtracted_from_omega() -> None:
