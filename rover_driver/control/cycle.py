@@ -20,12 +20,14 @@ reference ``lead_s`` = age (+ half a period with ``half_step_lead``) later, so c
 and reference meet at the time the command acts.
 
 Order within a period (full mode; the batch simulator does the same): the mismatch
-monitor takes the raw heading (and sets or lifts the fallback's heading gain); the pose
+monitor takes the raw heading (and sets or lifts the fallback's heading gain, and behind
+a measured turn ramp the limiter's and the stopping bound's turn acceleration); the pose
 filter predicts the pose from its last estimate with the commands, the observers' d̂ and
 ĝ, and blends in the measurement; the heading observer and the speed observer update on
 the filtered pose, each frozen by its anti-windup rules (:mod:`~rover_driver.control.
 observer`); the filtered pose is propagated over its age, the controller and the limiter
-run; the divergence watch sees the position error.
+run; the divergence and follow watches see the position error (the batch has neither:
+it does not stop).
 """
 
 from __future__ import annotations
@@ -249,10 +251,10 @@ class ControlCycle:
         """Enter, adjust or leave the mismatch fallback: the heading gain below the measured
         response time (and the controller keeps the position gains below it); behind a
         measured turn ramp, the limiter's and the stopping bound's turn acceleration lowered
-        to it and the gains within it, as if configured (the ramp then starts from the turn
-        rate the rover has, not the one last sent); the heading observer's estimate, which
-        the lagging rover wound up, dropped as it starts (it stays frozen while the
-        mismatch lasts)."""
+        to it and the gains within it (the ramp then starts from the turn rate the rover
+        has, not the one last sent); the heading observer's estimate, which the lagging
+        rover wound up, dropped as it starts (it stays frozen while the mismatch lasts,
+        unless the ramp alone, at the configured delay, explains the rover)."""
         monitor, observer = self._monitor, self._observer
         assert monitor is not None
         measured = monitor.measured

@@ -10,16 +10,19 @@ rover's turn response instead of trusting the config.
 
 Every ``SAMPLE_S`` it compares the heading change the rover made, Δθ_m, with the change
 each candidate response model predicts from the commands sent (:class:`~rover_driver.
-control.prediction.CommandHistory`): dead time d, then a first-order lag τ, on a grid
-(``DELAYS_S`` × ``LAGS_S``, the configured model first)::
+control.prediction.CommandHistory`): dead time d, then a turn ramp a (the rate moves
+towards the command by at most a·dt: an acceleration limit), then a first-order lag τ, on
+a grid (``DELAYS_S`` × (none, ``RAMPS_RADPS2``) × ``LAGS_S``, the configured model first)::
 
-    Δθ_c = ∫ ω_c dt,   ω_c = lag_τ(ω_sent(t − d))       (exact per held command)
-    r_c  = wrap(Δθ_m) − Δθ_c                             (rad)
+    Δθ_c = ∫ ω_c dt,   ω_c = lag_τ(ramp_a(ω_sent(t − d)))   (exact per held command)
+    r_c  = wrap(Δθ_m) − Δθ_c                                 (rad)
 
 and keeps, with forgetting λ = exp(−Δ/``WINDOW_S``), the least-squares misfit of each
 candidate after the best heading disturbance that is constant or drifts linearly over the
 window (a slope, a pulling wheel, a slowly varying disturbance: they add (c + c'·t)·Δ to
-every sample and must not count as a lag)::
+every sample and must not count as a lag), |c| within the heading observer's bound (a
+ramp's step response is the configured model plus a disturbance that starts at the whole
+step and drifts down: unbounded, it hid a 1 rad/s² ramp for a second)::
 
     J_c = S_rr − gᵀ M⁻¹ g,   g = [Σλ r·a, Σλ r·b],  M = [[Σλ a², Σλ a·b], [Σλ a·b, Σλ b²]]
     a = Δ,  b = Δ·(t_mid − t_now)
@@ -38,7 +41,10 @@ against ``MISMATCH_RMS_RAD``², each sustained ``SUSTAIN_S`` before the verdict 
   from 44 to 76 mm);
 * samples longer than ``SPARSE_SAMPLE_S`` (poses sparser than 10 Hz) need proportionally
   more: each turns further, and so does whatever the models leave out (at 5 Hz under the
-  suite's heading disturbance an ideal rover read as a 0.45 s lag).
+  suite's heading disturbance an ideal rover read as a 0.45 s lag);
+* a candidate with a ramp is taken over the best without one only if it beats it by
+  ``RAMP_EVIDENCE`` × the evidence and itself fits within ``RAMP_FIT`` of it, and kept
+  while it fits about as well (:meth:`ResponseMonitor._best`).
 
 Without excitation (a steady command: every candidate predicts the same) the verdict
 stands; it starts *unknown*. While a mismatch lasts the cycle (:mod:`rover_driver.control.
@@ -47,9 +53,12 @@ rover responds slower than configured: measured delay ≈ d s, lag ≈ τ s") an
 heading loop's gain below ``HEADING_RESPONSE_RATIO`` / T, T = d + τ, and below half the
 critical gain of the measured response (:func:`fallback_gain_scale`; without that half, a
 rover whose dead time dominates kept a limit cycle), and with it the position loop's
-(:func:`~rover_driver.control.double_loop.cascade_position_scale`).
-:class:`DivergenceWatch` turns a tracking error that keeps growing into a failsafe. Pure:
-times come in.
+(:func:`~rover_driver.control.double_loop.cascade_position_scale`); behind a measured ramp
+it also ramps the limiter's and the stopping bound's turn at it and keeps the gains within
+it (:func:`~rover_driver.control.double_loop.turn_accel_gain_scale`).
+:class:`DivergenceWatch` turns a tracking error that keeps growing into a failsafe, and
+:class:`FollowWatch` one that the fallback keeps bounded but never brings in. Pure: times
+come in.
 """
 
 from __future__ import annotations

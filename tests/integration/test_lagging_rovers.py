@@ -15,7 +15,7 @@ import pytest
 from rover_driver.app.config import load_config
 from rover_driver.app.simulation import SimulationSetup, simulate_over_link
 from rover_driver.app.stack import build_stack
-from rover_driver.control.trajectories import Circle
+from rover_driver.control.trajectories import Circle, FigureEight, Trajectory
 from rover_driver.links.mavlink import MavlinkLinkParams
 from rover_driver.links.mavlink_link import MavlinkLink
 from rover_driver.service import ExitReason, NullRecorder
@@ -81,12 +81,17 @@ EXACT_ESTIMATE = (
 )
 
 
-def _slow_turn_loop(tmp_path: Path, *estimate: str) -> TrackingTrace:
-    # the service's configs/sim-mavlink.toml controller and limits, the suite's circle
-    # (3 m radius at 1 m/s), lock-step over MAVLink on 127.0.0.1 (the issue-24 main: 0.76 m)
+#: the suite's circle (3 m radius at 1 m/s)
+CIRCLE = Circle(center_x_m=0.0, center_y_m=3.0, radius_m=3.0, speed_mps=1.0)
+
+
+def _slow_turn_loop(
+    tmp_path: Path, *estimate: str, trajectory: Trajectory = CIRCLE
+) -> TrackingTrace:
+    # the service's configs/sim-mavlink.toml controller and limits, lock-step over MAVLink
+    # on 127.0.0.1 (the issue-24 main: 0.76 m on the circle)
     config = load_config(ROOT / "configs" / "sim-mavlink.toml")
-    circle = Circle(center_x_m=0.0, center_y_m=3.0, radius_m=3.0, speed_mps=1.0)
-    setup = SimulationSetup(circle, 30.0, 50.0, config.controller, config.vehicle)
+    setup = SimulationSetup(trajectory, 30.0, 50.0, config.controller, config.vehicle)
     sim_args = ["--lockstep", "0.02", "--set", "simulator.plant.max_wheel_speed_radps=300"]
     for knob in (*SLOW_TURN_LOOP, *estimate):
         sim_args += ["--set", knob]
@@ -121,3 +126,12 @@ def test_the_slow_turn_loop_holds_with_the_ekfs_heading_offset_too(tmp_path: Pat
     assert _rms_after(trace) < 0.03
     assert float(np.std(error)) < 0.005
     assert float(np.sqrt(np.mean(np.diff(trace.omega[trace.t > 10.0]) ** 2))) < 0.005
+
+
+def test_the_slow_turn_loop_tracks_the_figure_eight(tmp_path: Path) -> None:
+    # the figure-eight starts 45° off the rover's heading: against this turn loop it ran a
+    # limit cycle, 0.77 m RMS, and still 0.41 m on 7c2a684, before the monitor's hysteresis,
+    # its bounded disturbance fit and its turn ramps (Kanayama's law, offline: 16 mm). Now
+    # 18 mm with the EKF's heading offset (8.5 mm without)
+    trace = _slow_turn_loop(tmp_path, trajectory=FigureEight())
+    assert _rms_after(trace) < 0.03
