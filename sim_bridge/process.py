@@ -12,6 +12,7 @@ stopped when the context exits.
 from __future__ import annotations
 
 import contextlib
+import random
 import socket
 import subprocess
 import sys
@@ -20,19 +21,49 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+#: where the kernel picks the source ports of unbound sockets (Linux's default range)
+_EPHEMERAL_FALLBACK = (32768, 60999)
+#: the free ports handed out are drawn below that range, from here up
+_LOWEST_PORT = 10000
 
-def free_udp_port() -> int:
-    """A UDP port of 127.0.0.1 that is free now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+
+def _ephemeral_range() -> tuple[int, int]:
+    try:
+        low, high = Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()
+        return int(low), int(high)
+    except (OSError, ValueError):
+        return _EPHEMERAL_FALLBACK
+
+
+def _free_port(kind: socket.SocketKind) -> int:
+    """A port of 127.0.0.1 that is free now, *outside* the ephemeral range. A port the
+    kernel handed out (bind to 0) is one it may hand out again: the simulated vehicle's
+    ``udpout:`` socket is bound on its first send to a random ephemeral port, and once in a
+    few thousand runs that was the port just picked for the driver to listen on (the
+    driver's probe then refused it as held by another process)."""
+    low, _ = _ephemeral_range()
+    rng = random.Random()
+    for _ in range(200):
+        port = rng.randrange(_LOWEST_PORT, max(low, _LOWEST_PORT + 1))
+        with socket.socket(socket.AF_INET, kind) as sock:
+            try:
+                sock.bind(("127.0.0.1", port))
+            except OSError:
+                continue  # taken: draw again
+            return port
+    with socket.socket(socket.AF_INET, kind) as sock:  # nothing free below the range
         sock.bind(("127.0.0.1", 0))
         return int(sock.getsockname()[1])
+
+
+def free_udp_port() -> int:
+    """A UDP port of 127.0.0.1 that is free now (see :func:`_free_port`)."""
+    return _free_port(socket.SOCK_DGRAM)
 
 
 def free_tcp_port() -> int:
-    """A TCP port of 127.0.0.1 that is free now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
+    """A TCP port of 127.0.0.1 that is free now (see :func:`_free_port`)."""
+    return _free_port(socket.SOCK_STREAM)
 
 
 @dataclass
