@@ -129,6 +129,19 @@ class BatchResult:
     commands: list[tuple[Array, Array]] = field(default_factory=list)  # (v, ω) per step, kept
 
 
+def _within_speed_and_wheels(v: Array, omega: Array, vehicle: VehicleParams) -> tuple[Array, Array]:
+    """(v, ω) clamped to the speed and yaw-rate limits, then both scaled so the faster wheel
+    keeps its limit: the limiter's first stages (``limit_speed``, ``limit_wheels``)."""
+    tv = np.clip(v, -vehicle.max_speed_mps, vehicle.max_speed_mps)
+    tw = np.clip(omega, -vehicle.max_yaw_rate_radps, vehicle.max_yaw_rate_radps)
+    w_max = vehicle.max_wheel_speed_radps
+    half_track = 0.5 * vehicle.track_width_m
+    fastest = (np.abs(tv) + np.abs(tw * half_track)) / vehicle.wheel_radius_m
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(fastest > w_max, w_max / fastest, 1.0)
+    return tv * scale, tw * scale
+
+
 def _step_towards(current: Array, target: Array, max_step: Array) -> Array:
     up = target > current + max_step
     down = target < current - max_step
@@ -245,7 +258,6 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
     errors: list[Array] = []
     commands: list[tuple[Array, Array]] = []
     r, track, w_max = vehicle.wheel_radius_m, vehicle.track_width_m, vehicle.max_wheel_speed_radps
-    half_track = 0.5 * track
     err = np.zeros(n)
     scored = 0
     # the commands sent, as the cycle keeps them (as far back as the oldest pose needs)
@@ -313,18 +325,13 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
             ramped_exactly = ramped & (measured_delay_s == 0.0) & (measured_lag_s == 0.0)
             reset = (accel != yaw_accel) & ramped  # from the turn rate the rover has
             if np.any(reset):
-                rate = monitor.measured_rates_radps()
-                rv = np.clip(last_v, -vehicle.max_speed_mps, vehicle.max_speed_mps)
-                rw = np.clip(rate, -vehicle.max_yaw_rate_radps, vehicle.max_yaw_rate_radps)
-                fastest_reset = (np.abs(rv) + np.abs(rw * half_track)) / r
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    shrink = np.where(fastest_reset > w_max, w_max / fastest_reset, 1.0)
-                last_v = np.where(reset, rv * shrink, last_v)
-                last_omega = np.where(reset, rw * shrink, last_omega)
+                rv, rw = _within_speed_and_wheels(last_v, monitor.measured_rates_radps(), vehicle)
+                last_v = np.where(reset, rv, last_v)
+                last_omega = np.where(reset, rw, last_omega)
             yaw_accel = accel
             fallback = np.minimum(
                 np.minimum(
-                    fallback_gain_scale(heading_gain, *monitor.measured_response_s(), np),
+                    fallback_gain_scale(heading_gain, measured_delay_s, measured_lag_s, np),
                     turn_accel_gain_scale(heading_gain, accel, np),
                 ),
                 1.0 - 1e-12,
@@ -464,13 +471,7 @@ def simulate_batch(  # noqa: PLR0912, PLR0915 - one pass mirrors the cycle line 
         if speed_observer is not None:  # v/ĝ is sent (the cycle's)
             v = np.where(scale == 1.0, v, v / scale)
         # --- limiter -----------------------------------------------------------------
-        tv = np.clip(v, -vehicle.max_speed_mps, vehicle.max_speed_mps)
-        tw = np.clip(omega, -vehicle.max_yaw_rate_radps, vehicle.max_yaw_rate_radps)
-        fastest = (np.abs(tv) + np.abs(tw * half_track)) / r
-        over = fastest > w_max
-        with np.errstate(divide="ignore", invalid="ignore"):
-            scale = np.where(over, w_max / fastest, 1.0)
-        tv, tw = tv * scale, tw * scale
+        tv, tw = _within_speed_and_wheels(v, omega, vehicle)
         v_step = (
             np.where(np.abs(tv) < np.abs(last_v), vehicle.max_decel_mps2, vehicle.max_accel_mps2)
             * dt

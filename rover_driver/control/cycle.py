@@ -207,7 +207,6 @@ class ControlCycle:
             else None
         )
         self._gain_scale = 1.0
-        self._ramped = False  # the fallback ramps the turn as the rover was measured to
         self._ramped_exactly = False  # ... after the configured delay
         self._saturated = False  # the last command was cut by a limit
 
@@ -263,14 +262,14 @@ class ControlCycle:
         limiter = self._limiter
         # the commands, ramped as the rover ramps, are then what it does, unless it was also
         # measured late: only then may the heading observer learn
-        self._ramped = accel < configured
+        ramped = accel < configured
         self._ramped_exactly = (
-            self._ramped and measured.delay_s == monitor.configured.delay_s and measured.lag_s == 0
+            ramped and measured.delay_s == monitor.configured.delay_s and measured.lag_s == 0
         )
         if accel != limiter.params.max_yaw_accel_radps2:
             limiter.params = dataclasses.replace(self._vehicle, max_yaw_accel_radps2=accel)
             self._controller.set_yaw_accel(accel)
-            if self._ramped:
+            if ramped:
                 rate = float(monitor.measured_rates_radps()[0])
                 limiter.reset(Twist(limiter.last.v, rate))
         if not mismatch:

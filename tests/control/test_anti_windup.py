@@ -151,21 +151,36 @@ def test_the_fallback_slows_the_position_loop_with_the_heading_loop() -> None:
         assert (out.u1, out.u2) == pytest.approx((u1, u2)), scale
 
 
+def _square_wave(
+    monitor: ResponseMonitor,
+    drivetrain: DrivetrainParams,
+    omega_radps: float,
+    half_period_s: float,
+    duration_s: float,
+) -> bool:
+    """Drive a rover behind ``drivetrain`` open loop with a ±``omega_radps`` turn-rate
+    square wave, commands and poses at 50 Hz (the plant at 200 Hz); the monitor's last
+    verdict."""
+    rover = Drivetrain(drivetrain)
+    history = CommandHistory()
+    theta, dt = 0.0, 0.005
+    mismatch, held = False, Twist(0.0, 0.0)
+    for k in range(round(duration_s / dt)):
+        t = k * dt
+        if k % 4 == 0:
+            omega = omega_radps if int(t / half_period_s) % 2 == 0 else -omega_radps
+            held = Twist(0.0, omega)
+            history.append(t, held.v, held.omega)
+            mismatch = monitor.update(theta, t, history)
+        theta += rover.step(t, held.v, held.omega, dt)[1] * dt
+    return mismatch
+
+
 def test_the_monitor_measures_the_lag_of_a_rover_that_lags() -> None:
     """A 0.15 s first-order lag under a turn-rate square wave: the monitor finds a lag of
     0.15 s (a grid point) and no dead time, and calls it a mismatch."""
     monitor = ResponseMonitor(configured_delay_s=0.0)
-    drivetrain = Drivetrain(DrivetrainParams(time_constant_s=0.15))
-    history = CommandHistory()
-    theta, dt = 0.0, 0.005
-    mismatch, held = False, Twist(0.0, 0.0)
-    for k in range(1200):  # 6 s
-        t = k * dt
-        if k % 4 == 0:  # 50 Hz commands and poses
-            held = Twist(0.0, 0.5 if int(t / 0.76) % 2 == 0 else -0.5)
-            history.append(t, held.v, held.omega)
-            mismatch = monitor.update(theta, t, history)
-        theta += drivetrain.step(t, held.v, held.omega, dt)[1] * dt
+    mismatch = _square_wave(monitor, DrivetrainParams(time_constant_s=0.15), 0.5, 0.76, 6.0)
     assert mismatch
     assert monitor.measured.lag_s == pytest.approx(0.15)
     assert monitor.measured.delay_s == 0.0
@@ -313,17 +328,7 @@ def test_the_monitor_measures_the_ramp_of_a_rover_that_ramps_its_turn() -> None:
     ramp, no dead time, no lag. (A ±1 rad/s wave reaches each step in 2 s: a 0.45 s lag
     then fits within 3.6× the evidence, and the monitor keeps to the lag.)"""
     monitor = ResponseMonitor(configured_delay_s=0.0, disturbance_bound_radps=0.5)
-    drivetrain = Drivetrain(DrivetrainParams(yaw_accel_radps2=1.0))
-    history = CommandHistory()
-    theta, dt = 0.0, 0.005
-    mismatch, held = False, Twist(0.0, 0.0)
-    for k in range(2000):  # 10 s
-        t = k * dt
-        if k % 4 == 0:  # 50 Hz commands and poses
-            held = Twist(0.0, 2.0 if int(t / 3.0) % 2 == 0 else -2.0)
-            history.append(t, held.v, held.omega)
-            mismatch = monitor.update(theta, t, history)
-        theta += drivetrain.step(t, held.v, held.omega, dt)[1] * dt
+    mismatch = _square_wave(monitor, DrivetrainParams(yaw_accel_radps2=1.0), 2.0, 3.0, 10.0)
     assert mismatch
     assert monitor.measured == Response(0.0, 0.0, 1.0)
     assert monitor.report().startswith(
