@@ -3,7 +3,8 @@
 The service's core (``pip install .``: pymavlink, python-can, numpy, mcap, pyserial, ...)
 drives a rover and records its logs. Figures, the live view and campaigns come with
 extras, so a companion computer does not carry them: ``[plot]`` (matplotlib), ``[live]``
-(foxglove-sdk), ``[campaign]`` (Dask); ``[all]`` is the three. A command that needs one
+(foxglove-sdk), ``[campaign]`` (Dask), ``[identify]`` (SciPy's least squares for
+``rover-driver identify``); ``[all]`` is the four. A command that needs one
 that is missing says which, in one line (:func:`need`), instead of a traceback."""
 
 from __future__ import annotations
@@ -16,7 +17,12 @@ from rover_driver.errors import MissingExtraError
 __all__ = ["EXTRAS", "need"]
 
 #: each extra and what it installs (pyproject.toml's [project.optional-dependencies])
-EXTRAS = {"plot": "matplotlib", "live": "foxglove-sdk", "campaign": "dask[distributed]"}
+EXTRAS = {
+    "plot": "matplotlib",
+    "live": "foxglove-sdk",
+    "campaign": "dask[distributed]",
+    "identify": "scipy",
+}
 
 
 def need(module: str, extra: str, what: str) -> ModuleType:

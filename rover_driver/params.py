@@ -206,5 +206,18 @@ def _within(number: float, meta: Mapping[str, Any]) -> bool:
     )
 
 
+def layered(base: Mapping[str, Any], layer: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` with ``layer`` on top: tables merge key by key, any other value of
+    ``layer`` replaces the base's (a config fragment such as ``identify -o`` writes)."""
+    result = _deep_copy(base)
+    for key, value in layer.items():
+        below = result.get(key)
+        if isinstance(value, Mapping) and isinstance(below, Mapping):
+            result[key] = layered(below, value)
+        else:
+            result[key] = _deep_copy(value) if isinstance(value, Mapping) else value
+    return result
+
+
 def _deep_copy(table: Mapping[str, Any]) -> dict[str, Any]:
     return {k: _deep_copy(v) if isinstance(v, Mapping) else v for k, v in table.items()}

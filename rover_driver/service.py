@@ -109,6 +109,10 @@ _NOT_YET_RUNNING = (DriverState.WAITING_FOR_LINK, DriverState.WAITING_FOR_POSE)
 WAITING_FOR_VEHICLE = "WAITING_FOR_VEHICLE"
 
 
+#: builds the run's control cycle (again when the vehicle's own limits tighten the config's)
+CycleFactory = Callable[[Trajectory, ControllerParams, VehicleParams, float], ControlCycle]
+
+
 def _doubling_s(attempt: int, *, first_s: float, cap_s: float) -> float:
     """The wait before retry ``attempt`` (1, 2, 3, ...): ``first_s``, doubling, at most
     ``cap_s`` — the reconnect backoff and the failsafe's resume holdoff."""
@@ -373,6 +377,7 @@ class Service:
         status_interval_s: float = 1.0,
         keep_trace: bool = False,
         recording_problem: Callable[[], str] | None = None,
+        cycle_factory: CycleFactory = ControlCycle,
     ) -> None:
         if not (math.isfinite(duration_s) and duration_s > 0.0):
             raise ValueError(f"duration_s must be finite and > 0, got {duration_s!r}")
@@ -394,7 +399,8 @@ class Service:
         self._period_s = 1.0 / params.rate_hz
         self.controller = controller
         self.vehicle = vehicle  # the config's, until the vehicle's own limits tighten it
-        self._cycle = ControlCycle(trajectory, controller, vehicle, self._period_s)
+        self._cycle_factory = cycle_factory  # ControlCycle; identify's ExcitationCycle
+        self._cycle = cycle_factory(trajectory, controller, vehicle, self._period_s)
         self._stop_requested = False
         self._state = DriverState.WAITING_FOR_LINK
         self._result = RunResult(ExitReason.FINISHED, LoopStats(), TrackingStats())
@@ -516,7 +522,9 @@ class Service:
             self.recorder.event(self.clock.now(), line)
         if vehicle != self.vehicle:
             self.vehicle = vehicle
-            self._cycle = ControlCycle(self.trajectory, self.controller, vehicle, self._period_s)
+            self._cycle = self._cycle_factory(
+                self.trajectory, self.controller, vehicle, self._period_s
+            )
             self.recorder.vehicle(vehicle)
 
     def _loop(self) -> None:
@@ -645,7 +653,7 @@ class Service:
         # the trajectory time at which the pose was measured, and its age on the local clock
         trajectory_t = sample.measured_s - self._t0_local - self.params.pose_latency_s
         measured_age = self._measured_age(now, sample)
-        if trajectory_t >= self.duration_s:
+        if trajectory_t >= self.duration_s or self._cycle.done:
             self._enter(DriverState.FINISHED, f"trajectory done at t = {trajectory_t:.3f} s")
             return self._cycle.hold(
                 self._run_t(now), self._state.name, pose, measured_age, loop_dt_s

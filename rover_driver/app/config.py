@@ -44,6 +44,7 @@ from rover_driver.app.trajectory_catalog import (
     resolve_duration_s,
 )
 from rover_driver.control.double_loop import ControllerParams, HeadingMode
+from rover_driver.control.excitation import IdentifyParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import PaperAperiodic, Trajectory
 from rover_driver.errors import ConfigError, OverrideError, TrajectoryError
@@ -62,6 +63,7 @@ from rover_driver.links.pose_gate import PoseGateParams
 from rover_driver.params import (
     apply_overrides,
     did_you_mean,
+    layered,
     load_toml,
     param,
     parse_section,
@@ -234,6 +236,7 @@ class Config:
     service: ServiceParams = field(default_factory=ServiceParams)
     simulator: SimulatorParams = field(default_factory=SimulatorParams)
     recording: RecordingParams = field(default_factory=RecordingParams)
+    identify: IdentifyParams = field(default_factory=IdentifyParams)
     link: LinkConfig = field(default_factory=LinkConfig)
     source: str = "<defaults>"
     base_dir: Path = field(default_factory=Path.cwd)
@@ -245,6 +248,7 @@ SECTIONS: dict[str, type] = {
     "service": ServiceParams,
     "simulator": SimulatorParams,
     "recording": RecordingParams,
+    "identify": IdentifyParams,
 }
 
 
@@ -252,17 +256,23 @@ def load_config(
     path: Path | str | None,
     overrides: Sequence[str] = (),
     labels: Mapping[str, str] | None = None,
+    layers: Sequence[Path | str] = (),
 ) -> Config:
     """Read, override (``section.key=value``) and validate a config file (None: defaults).
 
-    An error that an override causes names the override (``labels`` maps each to the flag
-    the user typed, e.g. ``--rate 5``), not the file."""
+    ``layers`` are more TOML files on top of it, in order (a fragment of ``identify -o``:
+    its tables merge into the file's key by key). An error that an override causes names
+    the override (``labels`` maps each to the flag the user typed, e.g. ``--rate 5``), not
+    the file. Relative paths in the config are relative to the first file's folder."""
     if path is None:
         table: dict[str, Any] = {}
         source, base_dir = "<defaults>", Path.cwd()
     else:
         path = Path(path)
         table, source, base_dir = load_toml(path), str(path), path.resolve().parent
+    for layer in layers:
+        table = layered(table, load_toml(Path(layer)))
+        source = f"{source} + {layer}"
     try:
         return parse_config(apply_overrides(table, overrides, source), source, base_dir)
     except ConfigError:

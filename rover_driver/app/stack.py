@@ -21,6 +21,8 @@ from sim_bridge.split_node import SplitSimNode, rover_nodes
 from rover_driver.app.config import Config, check_link, checked_trajectory_of, config_as_dict
 from rover_driver.app.links import configured_link, link_setup
 from rover_driver.clock import Clock, LockStepClock, MonotonicClock
+from rover_driver.control.cycle import ControlCycle
+from rover_driver.control.excitation import ExcitationCycle, ExcitationPlan, ExcitationTrajectory
 from rover_driver.errors import RecordingError
 from rover_driver.links.base import Link
 from rover_driver.links.can import CanLinkParams
@@ -170,13 +172,15 @@ def build_stack(
     on_status: Callable[[Status], None] | None = None,
     keep_trace: bool = False,
     live: Any = None,
+    excitation: ExcitationPlan | None = None,
 ) -> Iterator[Stack]:
     """The service for ``config``; the in-process simulated rover, if configured, runs
     for as long as the context does (real time on its own thread, or in lock-step). Without
     an explicit ``recorder`` the ``[recording]`` section decides (an MCAP log in ``logs/``
     by default); ``stack.log_path`` says where. ``live`` (a
     :class:`~rover_driver.recording.live.LiveView`) gets every message the file gets; it is
-    closed with the stack."""
+    closed with the stack. ``excitation`` (``identify``): the service drives that plan from
+    wherever the rover stands instead of tracking the configured trajectory."""
     check_link(config)
     lockstep = config.service.clock == "lockstep"
     clock: Clock = LockStepClock() if lockstep else MonotonicClock()
@@ -184,7 +188,12 @@ def build_stack(
     setup = link_setup(config, clock.now, "poll" if lockstep else "thread")
     link = configured_link(config, setup)
     link.pose_part.pose_gate = PoseGate(config.link.options.gate())
-    trajectory, duration_s = checked_trajectory_of(config)
+    if excitation is None:
+        trajectory, duration_s = checked_trajectory_of(config)
+        anchor, cycle_factory = config.trajectory.anchor, ControlCycle
+    else:
+        trajectory, duration_s = ExcitationTrajectory(excitation), excitation.longest_s
+        anchor, cycle_factory = "start_pose", ExcitationCycle
     recorder, log_path, recording_problem = _recording(config, clock, link, recorder, live)
     node = runner = hooks = None
     sim = config.simulator
@@ -203,13 +212,14 @@ def build_stack(
         vehicle=config.vehicle,
         params=config.service,
         clock=clock,
-        anchor=config.trajectory.anchor,
+        anchor=anchor,
         max_start_distance_m=config.trajectory.max_start_distance_m,
         hooks=hooks,
         recorder=recorder,
         on_status=on_status,
         keep_trace=keep_trace,
         recording_problem=recording_problem,
+        cycle_factory=cycle_factory,
     )
     stack = Stack(service, clock, duration_s, node, runner, log_path)
     try:

@@ -20,6 +20,7 @@ from rover_driver.cli import (
     check_config,
     demo,
     export,
+    identify,
     layout,
     link_check,
     logs,
@@ -56,6 +57,7 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "replay": Subcommand(logs.REPLAY_HELP, logs.add_replay_arguments, logs.run_replay),
     "report": _module(report),
     "export": _module(export),
+    "identify": _module(identify),
     "layout": _module(layout),
 }
 

@@ -7,7 +7,7 @@ import argparse
 from importlib import resources
 from pathlib import Path
 
-from rover_driver.cli.output import add_config_argument, config_path
+from rover_driver.cli.output import add_config_argument, config_layers, config_path
 from rover_driver.extras import need
 
 HELP = "write the Foxglove layout that shows a run (3D path, errors, commands, state, log)"
@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
         need("foxglove", "live", "layout --config")
         from rover_driver.recording.layout import layout_json  # noqa: PLC0415 - foxglove-sdk
 
-        text = layout_json(load_config(path).vehicle)
+        text = layout_json(load_config(path, layers=config_layers(args)).vehicle)
     args.output.write_text(text)
     print(f"Foxglove layout written to {args.output} (Foxglove: Layouts → Import from file)")
     return 0

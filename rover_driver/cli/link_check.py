@@ -23,7 +23,7 @@ import time
 
 from rover_driver.app.config import check_link, load_config, vehicle_problem
 from rover_driver.app.links import configured_link, link_setup
-from rover_driver.cli.output import add_config_argument, config_path
+from rover_driver.cli.output import add_config_argument, config_layers, config_path
 from rover_driver.console import stop_requests
 from rover_driver.control.kinematics import VehicleParams, within_limits
 from rover_driver.errors import LinkError, UsageError
@@ -83,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     overrides += [f"link.mavlink.set_guided={str(args.guided).lower()}"]
     overrides += [f"link.mavlink.arm={str(args.arm).lower()}"]
     labels = {"link.mavlink.set_guided=true": "--guided", "link.mavlink.arm=true": "--arm"}
-    config = load_config(config_path(args), overrides, labels)
+    config = load_config(config_path(args), overrides, labels, config_layers(args))
     if (args.guided or args.arm) and config.link.kind != "mavlink":
         raise UsageError("--guided and --arm need [link] kind = 'mavlink'")
     check_link(config)

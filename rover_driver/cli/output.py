@@ -29,21 +29,37 @@ FLAG_KEYS = {
 
 
 def add_config_argument(parser: argparse.ArgumentParser, *, required: bool, help: str) -> None:
-    """The config file, as ``FILE`` or ``--config FILE`` (both spellings on every command)."""
+    """The config file, as ``FILE`` or ``--config FILE`` (both spellings on every command);
+    ``--config`` again layers more files on top (``--config base.toml --config
+    FRAGMENT.toml``: the fragment's keys win)."""
     parser.add_argument("file", type=Path, nargs="?", metavar="FILE", help=help)
-    parser.add_argument("--config", type=Path, dest="config_option", metavar="FILE", help=help)
+    parser.add_argument(
+        "--config",
+        type=Path,
+        action="append",
+        default=[],
+        dest="config_option",
+        metavar="FILE",
+        help=f"{help}; again: layered on top, in order",
+    )
     parser.set_defaults(config_required=required)
 
 
 def config_path(args: argparse.Namespace) -> Path | None:
-    """The config file given as FILE or --config FILE (None: the built-in defaults)."""
-    positional, option = args.file, args.config_option
-    if positional is not None and option is not None and positional != option:
-        raise UsageError(f"two config files given: {positional} and --config {option}")
-    path: Path | None = positional if positional is not None else option
+    """The config file given as FILE or the first --config FILE (None: the built-in
+    defaults)."""
+    positional, options = args.file, list(args.config_option)
+    if positional is not None and options and [positional] != options:
+        raise UsageError(f"two config files given: {positional} and --config {options[0]}")
+    path: Path | None = positional if positional is not None else (options or [None])[0]
     if path is None and args.config_required:
         raise UsageError("a config file is needed: give FILE or --config FILE")
     return path
+
+
+def config_layers(args: argparse.Namespace) -> list[Path]:
+    """The files of the second and later ``--config`` flags, layered on the first."""
+    return list(args.config_option)[1:]
 
 
 def override_labels(args: argparse.Namespace) -> dict[str, str]:
@@ -109,7 +125,9 @@ def live_view_from_args(
 def config_from_args(args: argparse.Namespace) -> Config:
     """The config file (FILE or --config) with the command line's overrides on top (flags
     win over --set); an error names the flag that caused it."""
-    return load_config(config_path(args), flag_overrides(args), override_labels(args))
+    return load_config(
+        config_path(args), flag_overrides(args), override_labels(args), config_layers(args)
+    )
 
 
 def print_summary(summary: TrackingSummary, *, as_json: bool, heading: str) -> None:

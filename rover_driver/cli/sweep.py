@@ -19,7 +19,7 @@ from rover_driver.app import gain_grid
 from rover_driver.app.config import load_config
 from rover_driver.app.gain_grid import Scenario, combinations, parse_grid
 from rover_driver.app.trajectory_catalog import build_trajectory, resolve_duration_s
-from rover_driver.cli.output import ProgressBar, add_config_argument, config_path
+from rover_driver.cli.output import ProgressBar, add_config_argument, config_layers, config_path
 from rover_driver.control.drivetrain import DrivetrainParams
 from rover_driver.control.trajectories import Trajectory, start_off_path
 from rover_driver.errors import UsageError
@@ -162,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
         overrides.append(f"trajectory.duration_s={args.duration!r}")
     if args.rate is not None:
         overrides.append(f"service.rate_hz={args.rate!r}")
-    config = load_config(config_path(args), overrides)
+    config = load_config(config_path(args), overrides, layers=config_layers(args))
     grid = parse_grid(args.grid)
     shard = parse_shard(args.shard)
     if not 1 <= args.seeds <= 1000:

@@ -230,6 +230,12 @@ class ControlCycle:
             self._pose_filter.reset()
 
     @property
+    def done(self) -> bool:
+        """The cycle has nothing more to do before the trajectory's end (identify's
+        excitation, whose rests wait for the rover: :mod:`.excitation`)."""
+        return False
+
+    @property
     def divergence_reason(self) -> str | None:
         """Why the last row was ``diverging``: the error grew, or the fallback did not follow."""
         if self._follow.stalled:

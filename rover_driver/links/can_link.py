@@ -69,7 +69,7 @@ class _TimeUnwrapper:
 #: the vehicle's reports that mean it is not obeying (status flags, then states)
 _DISOBEYING_FLAGS = ("EmergencyStop", "MotorFault", "LocalisationLost")
 #: the feedback tolerance's part proportional to the setpoint
-_FEEDBACK_TOLERANCE_FRACTION = 0.3
+FEEDBACK_TOLERANCE_FRACTION = 0.3
 
 
 class CanLink(CanBusLink):
@@ -262,7 +262,7 @@ class CanLink(CanBusLink):
         commanded = self._commanded
         tolerance = self.params.feedback_tolerance_radps
         contradicts = any(
-            abs(measured - wanted) > tolerance + _FEEDBACK_TOLERANCE_FRACTION * abs(wanted)
+            abs(measured - wanted) > tolerance + FEEDBACK_TOLERANCE_FRACTION * abs(wanted)
             for measured, wanted in ((wheels.left, commanded.left), (wheels.right, commanded.right))
         )
         with self._lock:
