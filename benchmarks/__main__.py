@@ -13,6 +13,7 @@ from benchmarks import (
     can_processes,
     controller_step,
     envelope,
+    identify,
     link_combinations,
     live_view,
     mavlink_loop,
@@ -45,6 +46,7 @@ BENCHMARKS = (
     campaign_scaling,
     ardupilot_calibration,
     ardupilot_closed_loop,
+    identify,
     live_view,
 )
 

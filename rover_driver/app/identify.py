@@ -45,6 +45,7 @@ from rover_driver.control.identification import (
     rates_from_poses,
     respond,
 )
+from rover_driver.control.kinematics import VehicleParams
 from rover_driver.errors import ConfigError, RecordingError
 from rover_driver.extras import need
 from rover_driver.links.can import CanLinkParams
@@ -56,13 +57,17 @@ __all__ = [
     "Dataset",
     "Identified",
     "Part",
+    "can_feedback_window_s",
+    "config_fragment",
     "format_identified",
+    "fragment_of",
     "fragment_toml",
     "from_csv_dir",
     "from_log",
     "identified_as_dict",
     "identify",
     "identify_figure",
+    "values_toml",
 ]
 
 #: the two channels: forward speed (first-order lag) and turn rate (second order)
@@ -358,7 +363,11 @@ def fragment_values(result: Identified) -> dict[str, dict[str, float]]:
     :data:`LIMIT_MARGIN` of them) and ``[controller] actuator_delay_s`` (the turn channel's
     dead time plus its lag's delay: what the controller's lead and the mismatch monitor
     take as the rover's response)."""
-    speed, turn = result.speed, result.turn
+    return fragment_of(result.speed, result.turn)
+
+
+def fragment_of(speed: ChannelModel, turn: ChannelModel) -> dict[str, dict[str, float]]:
+    """:func:`fragment_values` of two channel models (fitted, or known)."""
     vehicle: dict[str, float] = {}
     for key, value in (
         ("max_accel_mps2", _limit(speed.accel)),
@@ -371,9 +380,46 @@ def fragment_values(result: Identified) -> dict[str, dict[str, float]]:
     return {"vehicle": vehicle, "controller": controller}
 
 
-def fragment_toml(result: Identified, *, when: datetime | None = None) -> str:
-    """The TOML fragment: the keys of :func:`fragment_values`, and the whole fit as
-    comments (the model forms have no config keys of their own)."""
+def values_toml(values: dict[str, dict[str, float]]) -> str:
+    """Config values as TOML tables (no comments)."""
+    lines: list[str] = []
+    for section, keys in values.items():
+        if keys:
+            lines += [f"[{section}]", *(f"{key} = {value!r}" for key, value in keys.items()), ""]
+    return "\n".join(lines)
+
+
+def can_feedback_window_s(speed: ChannelModel, vehicle: VehicleParams) -> float:
+    """How long the CAN link should let the wheels contradict their setpoint before it
+    calls it impersonation (``[link.can] feedback_window_s``): twice the time a wheel
+    needs to settle after a command (dead time + 3 × its lag's delay), plus the time its
+    own ramp takes to the largest wheel speed; at least the default 0.5 s."""
+    lag_s = speed.equivalent_delay_s - speed.delay_s
+    settle_s = speed.delay_s + 3.0 * lag_s
+    ramp_s = 0.0
+    if math.isfinite(speed.accel):
+        ramp_s = vehicle.max_wheel_speed_radps * vehicle.wheel_radius_m / speed.accel
+    return max(0.5, round(2.0 * settle_s + ramp_s, 2))
+
+
+def config_fragment(result: Identified, config: Config | None) -> dict[str, dict[str, float]]:
+    """:func:`fragment_values`, and on the project's CAN link (``config`` known: a live
+    identify) the wheel-feedback window its lagging wheels need."""
+    values = fragment_values(result)
+    if config is not None and config.link.kind == "can":
+        window_s = can_feedback_window_s(result.speed, config.vehicle)
+        values["link.can"] = {"feedback_window_s": window_s}
+    return values
+
+
+def fragment_toml(
+    result: Identified,
+    *,
+    values: dict[str, dict[str, float]] | None = None,
+    when: datetime | None = None,
+) -> str:
+    """The TOML fragment: ``values`` (default :func:`fragment_values`), and the whole fit
+    as comments (the model forms have no config keys of their own)."""
     stamp = (when or datetime.now(UTC)).strftime("%Y-%m-%d %H:%M UTC")
     lines = [
         f"# rover-driver identify, {stamp}: {result.source}",
@@ -383,8 +429,9 @@ def fragment_toml(result: Identified, *, when: datetime | None = None) -> str:
         lines.append(f"# {channel}: {describe(channel, item.model)}")
         held = ", ".join(f"{n} {s:.1%}" for n, s in item.held_out.items()) or "none"
         lines.append(f"#   fit {item.fit.share:.1%} of the range; held out: {held}")
-    values = fragment_values(result)
+    values = values if values is not None else fragment_values(result)
     notes = {
+        "feedback_window_s": "the wheels' settling and ramp time (impersonation check)",
         "max_accel_mps2": f"{LIMIT_MARGIN:g} × the speed's measured accel limit",
         "max_decel_mps2": f"{LIMIT_MARGIN:g} × its measured decel limit",
         "max_yaw_accel_radps2": f"{LIMIT_MARGIN:g} × the turn rate's measured limit",

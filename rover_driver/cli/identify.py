@@ -25,6 +25,7 @@ from rover_driver.cli.output import add_config_argument
 from rover_driver.errors import UsageError
 
 if TYPE_CHECKING:
+    from rover_driver.app.config import Config
     from rover_driver.app.identify import Dataset
 
 HELP = "measure the rover's speed and turn response (dead time, limits, lag); write the config"
@@ -75,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
     need("scipy", "identify", "identify")  # said before the vehicle moves, not after
     if args.plot is not None:
         need("matplotlib", "plot", "identify --plot")
+    config = None
     offline = args.from_csv is not None or args.from_log is not None
     if offline and (args.file is not None or args.config_option or args.set):
         raise UsageError("--from-csv and --from-log fit recorded data: no config, no --set")
@@ -88,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
         args.log = args.from_log
         data = identify.from_log(read_with_progress(args))
     else:
-        code, excited = _excite(args)
+        code, excited, config = _excite(args)
         if excited is None:
             return code
         data = excited
@@ -96,18 +98,21 @@ def run(args: argparse.Namespace) -> int:
     if not args.json:
         print(identify.format_identified(result))
     if args.output is not None:
-        args.output.write_text(identify.fragment_toml(result))
+        values = identify.config_fragment(result, config)
+        args.output.write_text(identify.fragment_toml(result, values=values))
         print(f"config fragment written to {args.output}")
     if args.plot is not None:
         figure = identify.identify_figure(data, result)
         figure.savefig(args.plot, dpi=110)
         print(f"figure written to {args.plot}")
     if args.json:  # last: a script reads the last line
-        print(json.dumps(identify.identified_as_dict(result), sort_keys=True))
+        out = identify.identified_as_dict(result)
+        out["fragment"] = identify.config_fragment(result, config)
+        print(json.dumps(out, sort_keys=True))
     return 0
 
 
-def _excite(args: argparse.Namespace) -> tuple[int, Dataset | None]:
+def _excite(args: argparse.Namespace) -> tuple[int, Dataset | None, Config]:
     """Drive the excitation on the configured vehicle; (exit code, its data or None)."""
     from rover_driver.app.config import vehicle_problem  # noqa: PLC0415
     from rover_driver.app.identify import excitation_for, from_log, plan_event  # noqa: PLC0415
@@ -146,5 +151,5 @@ def _excite(args: argparse.Namespace) -> tuple[int, Dataset | None]:
     print_run_result(result, as_json=False, heading="excitation", log_path=stack.log_path)
     if result.reason is not ExitReason.FINISHED or stack.log_path is None:
         print("identify: the excitation did not finish: nothing fitted")
-        return int(result.reason) or 1, None
-    return 0, from_log(read_log(stack.log_path))
+        return int(result.reason) or 1, None, config
+    return 0, from_log(read_log(stack.log_path)), config
