@@ -17,6 +17,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - Configure your own rover: your-rover.md
+  - Identify your rover: identify.md
   - Troubleshooting: troubleshooting.md
   - The controller: controller.md
   - Links:
