@@ -109,8 +109,18 @@ class Dataset:
 
 
 def _load_csv_sequence(path: Path, source: str) -> dict[str, Recording] | None:
-    """Both channels of one sequence file; None if its setpoint stream has a gap."""
-    rows = list(csv.DictReader(path.open(newline="")))
+    """Both channels of one sequence file; None if its setpoint stream has a gap. A file
+    that is not one (missing, a column missing, a value not a number, times out of order)
+    is a RecordingError naming it."""
+    try:
+        return _read_csv_sequence(path, source)
+    except (OSError, KeyError, ValueError, IndexError) as exc:
+        raise RecordingError(f"{path}: not a sequence file of this layout: {exc!r}") from exc
+
+
+def _read_csv_sequence(path: Path, source: str) -> dict[str, Recording] | None:
+    with path.open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
     if any(r["row_type"] == "cmd" and r["sending"] != "1" for r in rows):
         return None
     result = {}
@@ -138,7 +148,11 @@ def from_csv_dir(directory: Path, source: str = "estimate") -> Dataset:
     if not index.is_file():
         raise RecordingError(f"{directory}: no sequences.csv (not a recording folder)")
     channels: dict[str, list[Part]] = {c: [] for c in CHANNELS}
-    for entry in csv.DictReader(index.open(newline="")):
+    with index.open(newline="") as handle:
+        entries = list(csv.DictReader(handle))
+    for entry in entries:
+        if "sequence" not in entry or "file" not in entry:
+            raise RecordingError(f"{index}: needs the columns 'sequence' and 'file'")
         name = entry["sequence"]
         sequence = _load_csv_sequence(directory / entry["file"], source)
         if sequence is None:
@@ -174,6 +188,10 @@ def from_log(contents: LogContents) -> Dataset:
     if len(commands) < 10 or len(poses) < 10:
         raise RecordingError(f"{contents.path}: too few control periods or poses to fit")
     poses = poses[np.concatenate([[True], np.diff(poses[:, 0]) > 0.0])]
+    finite = np.all(np.isfinite(poses[:, :4]), axis=1)
+    poses, commands = poses[finite], commands[np.all(np.isfinite(commands), axis=1)]
+    if len(commands) < 10 or len(poses) < 10:
+        raise RecordingError(f"{contents.path}: too few finite control periods or poses")
     t, plan_t = poses[:, 0], poses[:, 4]
     speed, turn = rates_from_poses(t, poses[:, 1], poses[:, 2], poses[:, 3])
     plan = plan_of_log(contents)
@@ -280,10 +298,13 @@ def identify(data: Dataset) -> Identified:
     results = {}
     for channel in CHANNELS:
         parts = data.channels[channel]
-        fits = [
-            fit_channel([(p.recording, p.fit) for p in parts], second_order=second)
-            for second in (False, True)
-        ]
+        try:
+            fits = [
+                fit_channel([(p.recording, p.fit) for p in parts], second_order=second)
+                for second in (False, True)
+            ]
+        except ValueError as exc:  # too few samples to fit on
+            raise RecordingError(f"{data.source}: the {channel} cannot be fitted: {exc}") from exc
         second = fits[1].model
         oscillates = second.damping < 1.0 and second.natural_frequency_radps < RINGING_MAX_RADPS
         better = fits[1].rms <= SECOND_ORDER_GAIN * fits[0].rms

@@ -361,7 +361,7 @@ class ControlCycle:
         diverging = self._divergence.update(t, error_m) if self._divergence.error_m else None
         if self._follow.error_m and monitor is not None:
             diverging = self._follow.update(t, error_m, monitor.mismatch) or diverging
-        row = _row(
+        row = control_row(
             t,
             state,
             loop_dt_s,
@@ -404,10 +404,10 @@ class ControlCycle:
             self._limiter.reset()
         command = self._limiter.limit_values(0.0, 0.0, loop_dt_s)
         self._history.append(t, command.v, command.omega)
-        return _row(t, state, loop_dt_s, None, pose, pose_age_s, None, None, command)
+        return control_row(t, state, loop_dt_s, None, pose, pose_age_s, None, None, command)
 
 
-def _row(
+def control_row(
     t: float,
     state: str,
     loop_dt_s: float,
@@ -422,6 +422,7 @@ def _row(
     speed_scale: float | None = None,
     aimed: Reference | None = None,
 ) -> ControlRow:
+    """One period's row from its parts (None where the period did not get that far)."""
     p: tuple[float | None, ...] = _NO_POSE if pose is None else (pose.t, pose.x, pose.y, pose.theta)
     r = _NO_REFERENCE if reference is None else _reference_values(reference)
     o: tuple[float | bool | None, ...] = (

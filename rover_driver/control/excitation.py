@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rover_driver.control.angles import wrap_to_pi
-from rover_driver.control.cycle import ControlCycle, ControlRow, _row
+from rover_driver.control.cycle import ControlCycle, ControlRow, control_row
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.control.trajectories import Anchored, Trajectory
@@ -410,7 +410,7 @@ class ExcitationCycle(ControlCycle):
             )
         reference = self.trajectory.sample(plan_t)
         path, theta0 = _path_of(self.trajectory)
-        row = _row(t, state, loop_dt_s, plan_t, pose, pose_age_s, reference, None, command)
+        row = control_row(t, state, loop_dt_s, plan_t, pose, pose_age_s, reference, None, command)
         return row._replace(
             valid=True,
             theta_d=theta0 + path.heading(plan_t),  # the open-loop path's heading

@@ -141,3 +141,35 @@ def test_identify_recovers_a_random_rovers_response_over_its_link(config, plant,
         assert model["decel"] == pytest.approx(expected[channel], rel=0.1), channel
         assert result[channel]["held_out_share"]  # a chirp scored it
         assert math.isfinite(result[channel]["fit_share"])
+
+
+def test_a_folder_that_is_not_a_recording_is_one_clear_error(tmp_path, capsys):
+    assert main(["identify", "--from-csv", str(tmp_path)]) == 1
+    assert "no sequences.csv" in capsys.readouterr().err
+    (tmp_path / "sequences.csv").write_text("sequence,file\na_steps,seq_a.csv\n")
+    (tmp_path / "seq_a.csv").write_text("row_type,t_s\ncmd,not-a-number\n")
+    assert main(["identify", "--from-csv", str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert "seq_a.csv: not a sequence file of this layout" in err
+    assert "Traceback" not in err
+
+
+def test_identify_needs_a_vehicle_or_recorded_data(capsys):
+    assert main(["identify"]) == 2
+    assert "a config file is needed" in capsys.readouterr().err
+
+
+def test_a_rover_pushed_out_of_its_area_is_stopped_and_nothing_is_fitted(capsys):
+    # a 0.4 m/s push the excitation does not command: the rover drifts towards the edge
+    # of a 1 m area; the run stops it before it would leave (exit 4, the failsafe's)
+    argv = ["identify", "--config", str(SIM_CAN), "--quiet"]
+    for item in (
+        "simulator.plant.disturbance.v_constant_mps=0.4",
+        "identify.area_m=1.0",
+        "service.clock=lockstep",
+    ):
+        argv += ["--set", item]
+    assert main(argv) == 4
+    out = capsys.readouterr()
+    assert "would leave [identify] area_m = 1 m" in out.out + out.err
+    assert "nothing fitted" in out.out
