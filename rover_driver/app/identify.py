@@ -44,6 +44,7 @@ from rover_driver.control.identification import (
     fit_channel,
     rates_from_poses,
     respond,
+    score,
 )
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.errors import ConfigError, RecordingError
@@ -282,12 +283,6 @@ class Identified:
         return self.channels["turn"].model
 
 
-def _share(rec: Recording, model: ChannelModel, mask: np.ndarray) -> float:
-    error = respond(rec, model)[mask] - rec.response[mask]
-    span = float(np.ptp(rec.response[mask]))
-    return float(np.sqrt(np.mean(error**2))) / span if span > 0.0 else math.inf
-
-
 def identify(data: Dataset) -> Identified:
     """Both channels fitted on their fit samples and scored on the held-out ones. Each is
     fitted with a first-order lag and with a second-order one; the second is kept only if
@@ -310,9 +305,7 @@ def identify(data: Dataset) -> Identified:
         better = fits[1].rms <= SECOND_ORDER_GAIN * fits[0].rms
         fit = fits[1] if oscillates and better else fits[0]
         held_out = {
-            p.name: _share(p.recording, fit.model, p.held_out)
-            for p in parts
-            if p.held_out.sum() > 2
+            p.name: score(p.recording, fit.model, p.held_out) for p in parts if p.held_out.sum() > 2
         }
         results[channel] = ChannelResult(fit, held_out)
     return Identified(data.source, results)
@@ -355,9 +348,12 @@ def format_identified(result: Identified) -> str:
     return "\n".join(lines)
 
 
-def identified_as_dict(result: Identified) -> dict[str, Any]:
+def identified_as_dict(
+    result: Identified, fragment: dict[str, dict[str, float]] | None = None
+) -> dict[str, Any]:
     """The fits as plain data (``identify --json``): per channel the model's parameters
-    (SI; a slew limit never reached is null), the fit's RMS and share, the held-out shares."""
+    (SI; a slew limit never reached is null), the fit's RMS and share, the held-out shares;
+    and the ``fragment`` written (default :func:`fragment_values`)."""
     out: dict[str, Any] = {"source": result.source}
     for channel, item in result.channels.items():
         model = {
@@ -371,7 +367,7 @@ def identified_as_dict(result: Identified) -> dict[str, Any]:
             "fit_share": item.fit.share,
             "held_out_share": item.held_out,
         }
-    out["fragment"] = fragment_values(result)
+    out["fragment"] = fragment if fragment is not None else fragment_values(result)
     return out
 
 

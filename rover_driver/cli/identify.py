@@ -95,10 +95,10 @@ def run(args: argparse.Namespace) -> int:
             return code
         data = excited
     result = identify.identify(data)
+    values = identify.config_fragment(result, config)
     if not args.json:
         print(identify.format_identified(result))
     if args.output is not None:
-        values = identify.config_fragment(result, config)
         args.output.write_text(identify.fragment_toml(result, values=values))
         print(f"config fragment written to {args.output}")
     if args.plot is not None:
@@ -106,9 +106,7 @@ def run(args: argparse.Namespace) -> int:
         figure.savefig(args.plot, dpi=110)
         print(f"figure written to {args.plot}")
     if args.json:  # last: a script reads the last line
-        out = identify.identified_as_dict(result)
-        out["fragment"] = identify.config_fragment(result, config)
-        print(json.dumps(out, sort_keys=True))
+        print(json.dumps(identify.identified_as_dict(result, values), sort_keys=True))
     return 0
 
 

@@ -340,7 +340,10 @@ class ExcitationCycle(ControlCycle):
         period_s: float,
     ) -> None:
         super().__init__(trajectory, controller, vehicle, period_s)
-        self.plan = _path_of(trajectory)[0].plan
+        self._path, self._theta0 = _path_of(trajectory)
+        self.plan = self._path.plan
+        start = trajectory.sample(0.0)
+        self._centre = (start.x, start.y)  # the area's (again at each restart: anchored)
         inf = math.inf
         self._stepping = dataclasses.replace(
             vehicle, max_accel_mps2=inf, max_decel_mps2=inf, max_yaw_accel_radps2=inf
@@ -362,8 +365,12 @@ class ExcitationCycle(ControlCycle):
         return self._left_area or None
 
     def restart(self, trajectory: Trajectory | None = None) -> None:
-        """Tracking starts or resumes: the plan goes on where it was."""
+        """Tracking starts or resumes: the plan goes on where it was (the anchored path,
+        its heading and its start, the area's centre, are taken once here)."""
         super().restart(trajectory)
+        self._path, self._theta0 = _path_of(self.trajectory)
+        start = self.trajectory.sample(0.0)
+        self._centre = (start.x, start.y)
         self._left_area = ""
         self._last_t = None
         self._still.reset()
@@ -400,8 +407,7 @@ class ExcitationCycle(ControlCycle):
         command = limiter.limit_values(v, omega, loop_dt_s)
         limiter.params = self._vehicle  # braking (hold) stays within every limit
         self._history.append(t, command.v, command.omega)
-        centre = self.trajectory.sample(0.0)
-        distance_m = math.hypot(pose.x - centre.x, pose.y - centre.y)
+        distance_m = math.hypot(pose.x - self._centre[0], pose.y - self._centre[1])
         braking_m = command.v * command.v / (2.0 * self._vehicle.max_decel_mps2)
         if distance_m + braking_m >= self.plan.area_m and not self._left_area:
             self._left_area = (
@@ -409,11 +415,10 @@ class ExcitationCycle(ControlCycle):
                 f"to stop: it would leave [identify] area_m = {self.plan.area_m:g} m"
             )
         reference = self.trajectory.sample(plan_t)
-        path, theta0 = _path_of(self.trajectory)
         row = control_row(t, state, loop_dt_s, plan_t, pose, pose_age_s, reference, None, command)
         return row._replace(
             valid=True,
-            theta_d=theta0 + path.heading(plan_t),  # the open-loop path's heading
+            theta_d=self._theta0 + self._path.heading(plan_t),  # the open-loop path's heading
             v_desired=v,
             omega_desired=omega,
             diverging=bool(self._left_area),
