@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from rover_driver.control.angles import wrap_to_pi
-from rover_driver.control.drivetrain import lag_step, slew_step
+from rover_driver.control.drivetrain import lag_step, ramped_lag_step
 from rover_driver.control.kinematics import body_twist
 from rover_driver.control.unicycle import PlantState, measure, step
 from rover_driver.params import param
@@ -112,8 +112,9 @@ class SimulatedRover:
     Not thread-safe on its own; the bus nodes lock around it. Wheel commands are clamped
     to the motors' limit, wait ``command_delay_s`` and are then applied at the start of the
     first plant step that begins at or after their due time, ramped at most
-    ``max_wheel_accel_radps2`` and scaled by ``wheel_gain``. Over a step the wheels follow
-    their first-order response; the unicycle is advanced with their mean speeds plus the
+    ``max_wheel_accel_radps2`` (continuously within a step) and scaled by ``wheel_gain``.
+    Over a step the wheels follow their first-order response to the ramp, exactly
+    (:func:`rover_driver.control.drivetrain.ramped_lag_step`); the unicycle is advanced with their mean speeds plus the
     disturbance (exact for instant wheels, a very close approximation otherwise).
     """
 
@@ -155,17 +156,14 @@ class SimulatedRover:
         p = self.params
         while self._pending and self._pending[0][0] <= self.state.t + 1e-12:
             self._target = self._pending.popleft()[1]
-        ramp = p.max_wheel_accel_radps2 * dt
-        self._ramped = WheelSpeeds(
-            slew_step(self._ramped.left, self._target.left, ramp),
-            slew_step(self._ramped.right, self._target.right, ramp),
+        rate, tau = p.max_wheel_accel_radps2, p.wheel_time_constant_s
+        left_ramped, left_end, left_mean = ramped_lag_step(
+            self.wheels.left, self._ramped.left, self._target.left, rate, dt, tau, p.wheel_gain
         )
-        left_end, left_mean = wheel_response(
-            self.wheels.left, p.wheel_gain * self._ramped.left, dt, p.wheel_time_constant_s
+        right_ramped, right_end, right_mean = ramped_lag_step(
+            self.wheels.right, self._ramped.right, self._target.right, rate, dt, tau, p.wheel_gain
         )
-        right_end, right_mean = wheel_response(
-            self.wheels.right, p.wheel_gain * self._ramped.right, dt, p.wheel_time_constant_s
-        )
+        self._ramped = WheelSpeeds(left_ramped, right_ramped)
         v, omega = body_twist(left_mean, right_mean, p.wheel_radius_m, p.track_width_m)
         self.last_disturbance = self._disturbance(self.state.t)
         command = Twist(v + self.last_disturbance.v, omega + self.last_disturbance.omega)

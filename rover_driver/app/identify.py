@@ -198,7 +198,7 @@ def from_log(contents: LogContents) -> Dataset:
     plan = plan_of_log(contents)
     channels = {}
     for channel, column, response in (("speed", 1, speed), ("turn", 2, turn)):
-        rec = Recording(commands[:, 0], commands[:, column], t, response)
+        rec = Recording(commands[:, 0], commands[:, column], t, response, differenced=True)
         if plan is None:
             split = t[0] + FIT_SHARE * (t[-1] - t[0])
             channels[channel] = [Part("log", rec, t <= split, t > split)]

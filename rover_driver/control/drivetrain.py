@@ -26,7 +26,7 @@ from typing import Any
 from rover_driver.control.xp import SCALAR, Real
 from rover_driver.params import param
 
-__all__ = ["Drivetrain", "DrivetrainParams", "lag_step", "slew_step"]
+__all__ = ["Drivetrain", "DrivetrainParams", "lag_step", "ramped_lag_step", "slew_step"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,6 +69,48 @@ def lag_step(value: Real, goal: Real, dt: float, time_constant_s: float) -> tupl
     decay = math.exp(-dt / time_constant_s)
     offset = value - goal
     return goal + offset * decay, goal + offset * (time_constant_s / dt * (1.0 - decay))
+
+
+def _lag_linear(
+    value: float, start: float, slope: float, h: float, tau: float
+) -> tuple[float, float]:
+    """A first-order lag from ``value`` driven by ``start + slope·s`` for ``s`` in [0, h]:
+    (its value at ``h``, its integral over [0, h]), exact; ``tau = 0``: it is the input."""
+    if tau <= 0.0:
+        return start + slope * h, start * h + 0.5 * slope * h * h
+    follow = value - start + slope * tau  # the transient's amplitude
+    decay = math.exp(-h / tau)
+    end = start + slope * (h - tau) + follow * decay
+    return end, start * h + slope * h * (0.5 * h - tau) + follow * tau * (1.0 - decay)
+
+
+def ramped_lag_step(
+    value: float,
+    ramped: float,
+    target: float,
+    max_rate: float,
+    dt: float,
+    tau: float,
+    gain: float = 1.0,
+) -> tuple[float, float, float]:
+    """A motor controller's ramp into a first-order lag over ``dt``, both continuous: the
+    ramp moves from ``ramped`` towards a held ``target`` at ``max_rate`` per s (inf: at
+    once) and holds it once there; the lag follows ``gain`` × the ramp. Returns (the ramp's value at
+    the end, the lag's value at the end, the lag's mean over the step), exact.
+
+    Ramping the whole step's amount at its start (:func:`slew_step`, then
+    :func:`lag_step`) leads a limited response by half a step: a rover simulated at 10 ms
+    reads 5 ms less dead time than it has."""
+    gap = target - ramped
+    if gap == 0.0 or math.isinf(max_rate):
+        end, mean = lag_step(value, gain * target, dt, tau)
+        return target, end, mean
+    ramp_s = min(abs(gap) / max_rate, dt)
+    slope = math.copysign(max_rate, gap)
+    mid, area = _lag_linear(value, gain * ramped, gain * slope, ramp_s, tau)
+    reached = ramped + slope * ramp_s
+    end, rest = _lag_linear(mid, gain * reached, 0.0, dt - ramp_s, tau)
+    return reached, end, (area + rest) / dt
 
 
 class Drivetrain:

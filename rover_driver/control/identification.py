@@ -97,12 +97,19 @@ class ChannelModel:
 @dataclass(frozen=True)
 class Recording:
     """One channel of a recording: the commands as sent (a zero-order hold: ``command_t``
-    the send times, s) and the measured response at ``sample_t`` (s, the same clock)."""
+    the send times, s) and the measured response at ``sample_t`` (s, the same clock).
+
+    ``differenced``: the response is not measured at each instant but is the central
+    difference of a measured integral (rates from poses, :func:`rates_from_poses`): the
+    model is then read through the same difference of its own integral at the same
+    times, so it is compared like with like (at a 25–100 Hz pose rate the difference
+    leads a response's onset by about half a sample and flattens a ringing loop)."""
 
     command_t: np.ndarray
     command: np.ndarray
     sample_t: np.ndarray
     response: np.ndarray
+    differenced: bool = False
 
     def __post_init__(self) -> None:
         if len(self.command_t) != len(self.command) or len(self.sample_t) != len(self.response):
@@ -132,33 +139,45 @@ def _held_means(rec: Recording, grid_t: np.ndarray) -> np.ndarray:
     return np.where(first == last, held, means)
 
 
-def _slew(target: np.ndarray, accel: float, decel: float, dt: float) -> np.ndarray:
-    """A slew limit along a sequence: at most ``accel·dt`` a step while |value| grows (or
-    its sign changes), ``decel·dt`` while it shrinks; as ArduPilot's attitude control.
+def _slew(
+    target: np.ndarray, accel: float, decel: float, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """A continuous slew limit along a sequence of held targets, one per step of ``dt``:
+    the ramp's mean over each step, and its value at each step's end. It moves at most
+    ``accel`` per s while |value| grows (or its sign changes), ``decel`` while it shrinks;
+    as ArduPilot's attitude control.
 
     Run by run of equal targets: within one the rate is fixed (moving towards a target of
     larger magnitude, or across zero towards it, grows all the way; towards a smaller one
-    of the same sign shrinks all the way), so each run is one vectorised ramp."""
-    out = np.empty_like(target)
-    up, down = accel * dt, decel * dt
+    of the same sign shrinks all the way), so each run is one vectorised ramp. A lag is
+    driven by the mean: a ramp taken whole at each step's start leads by half a step (a
+    millisecond of dead time on a 2 ms grid)."""
+    out, ends = np.empty_like(target), np.empty_like(target)
     edges = np.concatenate([[0], np.flatnonzero(np.diff(target)) + 1, [len(target)]])
-    current = 0.0
+    current = 0.0  # the ramp's value at the run's start
     for i, j in zip(edges[:-1].tolist(), edges[1:].tolist(), strict=True):
         goal = float(target[i])
-        gap = goal - current
-        step = up if (abs(goal) > abs(current) or current * goal < 0.0) else down
-        if abs(gap) <= step:  # reached in the run's first step
-            out[i:j] = goal
-        else:
-            k = np.arange(1, j - i + 1)
-            out[i:j] = current + math.copysign(1.0, gap) * np.minimum(k * step, abs(gap))
-        current = float(out[j - 1])
-    return out
+        gap = abs(goal - current)
+        rate = accel if (abs(goal) > abs(current) or current * goal < 0.0) else decel
+        if gap == 0.0 or math.isinf(rate):
+            out[i:j] = ends[i:j] = goal
+            current = goal
+            continue
+        reach_s = gap / rate
+        # ∫₀ᵀ min(rate·s, gap) ds at each step's end, T = k·dt
+        end_s = dt * np.arange(0, j - i + 1)
+        area = np.where(end_s <= reach_s, 0.5 * rate * end_s**2, gap * end_s - 0.5 * gap * reach_s)
+        sign = math.copysign(1.0, goal - current)
+        out[i:j] = current + sign * np.diff(area) / dt
+        ends[i:j] = current + sign * np.minimum(rate * end_s[1:], gap)
+        current = float(ends[j - 1])
+    return out, ends
 
 
-def _lag(model: ChannelModel, limited: np.ndarray, dt: float) -> np.ndarray:
+def _lag(model: ChannelModel, limited: np.ndarray, ends: np.ndarray, dt: float) -> np.ndarray:
     """The linear lag's response at the grid points to ``limited`` held over each step
-    (exact zero-order-hold discretisation), starting at rest."""
+    (exact zero-order-hold discretisation), starting at rest; with no lag, the input's
+    value at each step's end (``ends``)."""
     signal = need("scipy.signal", "identify", "rover-driver identify")
     x = model.gain * limited
     if model.second_order:
@@ -169,7 +188,7 @@ def _lag(model: ChannelModel, limited: np.ndarray, dt: float) -> np.ndarray:
         a = math.exp(-dt / model.time_constant_s)
         y = signal.lfilter([0.0, 1.0 - a], [1.0, -a], x)
     else:
-        y = np.concatenate([[0.0], x[:-1]])
+        y = np.concatenate([[0.0], model.gain * ends[:-1]])
     return np.asarray(y, dtype=float)
 
 
@@ -184,11 +203,17 @@ def respond(rec: Recording, model: ChannelModel, grid_dt_s: float = GRID_DT_S) -
     steps = math.ceil((float(rec.sample_t[-1]) - start) / grid_dt_s) + 2
     grid_t = start + grid_dt_s * np.arange(steps + 1)
     held = _held_means(rec, grid_t)  # one per step
-    limited = _slew(held, model.accel, model.decel, grid_dt_s)
-    y = _lag(model, limited, grid_dt_s)  # y[k]: at grid_t[k] (after k - 1 steps' inputs)
+    limited, ends = _slew(held, model.accel, model.decel, grid_dt_s)
+    y = _lag(model, limited, ends, grid_dt_s)  # y[k]: at grid_t[k] (after k - 1 steps' inputs)
     at_grid = np.concatenate([y, [y[-1]]])
-    response: np.ndarray = np.interp(rec.sample_t - model.delay_s, grid_t, at_grid, left=0.0)
-    return response
+    read_t = rec.sample_t - model.delay_s
+    if not rec.differenced:
+        response: np.ndarray = np.interp(read_t, grid_t, at_grid, left=0.0)
+        return response
+    # the integral of the (piecewise linear) response, read late, then differenced as the
+    # recording was
+    integral = np.concatenate([[0.0], np.cumsum(0.5 * grid_dt_s * (at_grid[1:] + at_grid[:-1]))])
+    return np.asarray(np.gradient(np.interp(read_t, grid_t, integral, left=0.0), rec.sample_t))
 
 
 def score(rec: Recording, model: ChannelModel, mask: np.ndarray | None = None) -> float:
@@ -315,10 +340,11 @@ def fit_channel(
 
 def _up_to_last(rec: Recording, keep: np.ndarray) -> tuple[Recording, np.ndarray]:
     """``rec`` without the samples after the last one kept: the model need not run on."""
-    n = int(np.flatnonzero(keep)[-1]) + 1
+    # a differenced response keeps the sample after: the last one's difference is central
+    n = min(int(np.flatnonzero(keep)[-1]) + 1 + int(rec.differenced), len(keep))
     if n == len(keep):
         return rec, keep
-    return Recording(rec.command_t, rec.command, rec.sample_t[:n], rec.response[:n]), keep[:n]
+    return replace(rec, sample_t=rec.sample_t[:n], response=rec.response[:n]), keep[:n]
 
 
 def _max_slope(rec: Recording, keep: np.ndarray) -> float:

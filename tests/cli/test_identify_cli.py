@@ -131,10 +131,14 @@ def test_identify_recovers_a_random_rovers_response_over_its_link(config, plant,
         "speed": radius * wheel_accel,  # both wheels ramp together
         "turn": 2.0 * radius * wheel_accel / track,  # in place: opposite
     }
+    # the simulated rover applies a command at the first plant step (one loop period in
+    # lock-step) that starts at or after its due time: the dead time it has
+    effective_delay_s = math.ceil(plant["command_delay_s"] / period_s - 1e-9) * period_s
     for channel in ("speed", "turn"):
         model = result[channel]["model"]
         assert model["order"] == 1  # a wheel's lag: first order
         assert abs(model["delay_s"] - plant["command_delay_s"]) <= period_s, channel
+        assert model["delay_s"] == pytest.approx(effective_delay_s, abs=0.003), channel
         assert model["time_constant_s"] == pytest.approx(plant["wheel_time_constant_s"], rel=0.1)
         assert model["gain"] == pytest.approx(plant["wheel_gain"], rel=0.1)
         assert model["accel"] == pytest.approx(expected[channel], rel=0.1), channel

@@ -39,8 +39,42 @@ def test_a_slew_limit_ramps_a_step_at_its_rate():
     y = respond(rec, ChannelModel(accel=2.0))  # 1 m/s at 2 m/s²: a 0.5 s ramp
     t = rec.sample_t
     ramp = (t > 0.05) & (t < 0.45)
-    assert np.allclose(y[ramp], 2.0 * t[ramp], atol=2e-3)  # within a grid step
+    assert np.allclose(y[ramp], 2.0 * t[ramp], atol=1e-9)  # the continuous ramp
     assert np.allclose(y[t > 0.51], 1.0)
+
+
+def test_a_ramp_into_a_lag_is_the_continuous_one_and_the_dead_time_shifts_it_whole():
+    # 1.0 at 10 /s² into τ = 0.03 s: y(t) = 10·(t − τ·(1 − e^(−t/τ))) while ramping
+    # (t = 0.05 s: 0.25666); a ramp taken whole at each 2 ms step's start would lead it by
+    # 1 ms (0.008 more) and read as a millisecond less dead time
+    rec = Recording(np.array([0.0]), np.array([1.0]), np.array([0.05, 0.063, 0.3]), np.zeros(3))
+    y = respond(rec, ChannelModel(accel=10.0, time_constant_s=0.03))
+    assert y[0] == pytest.approx(10.0 * (0.05 - 0.03 * (1.0 - math.exp(-0.05 / 0.03))), abs=2e-4)
+    late = respond(rec, ChannelModel(delay_s=0.013, accel=10.0, time_constant_s=0.03))
+    assert late[1] == pytest.approx(y[0], abs=1e-9)
+
+
+def test_rates_differenced_from_poses_are_compared_with_the_model_differenced_alike():
+    # ArduPilot's turn loop (ωn 36.8 rad/s, ζ 0.14: it rings at 5.9 Hz) seen through
+    # heading differences at its 40 Hz stream's uneven 20/20/20/40 ms intervals: read as
+    # an instantaneous rate, the model misses the recording by a tenth of the step (7.7 %);
+    # differenced as the recording was, it is the recording
+    model = ChannelModel(
+        delay_s=0.001, accel=2.1, gain=1.0, natural_frequency_radps=36.8, damping=0.14
+    )
+    commands_t, commands = np.array([0.1, 1.1]), np.array([0.8, 0.0])
+    pose_t = np.cumsum(np.tile([0.02, 0.02, 0.02, 0.04], 20))
+    fine_t = np.arange(0.0, pose_t[-1] + 1e-9, 1e-4)
+    fine = respond(Recording(commands_t, commands, fine_t, np.zeros(len(fine_t))), model)
+    heading = np.concatenate([[0.0], np.cumsum(0.5 * 1e-4 * (fine[1:] + fine[:-1]))])
+    theta = np.interp(pose_t, fine_t, heading)
+    _, rate = rates_from_poses(pose_t, np.zeros(len(pose_t)), np.zeros(len(pose_t)), theta)
+    as_measured = Recording(commands_t, commands, pose_t, rate, differenced=True)
+    as_instant = Recording(commands_t, commands, pose_t, rate)
+    alike = np.abs(respond(as_measured, model) - rate).max()
+    instant = np.abs(respond(as_instant, model) - rate).max()
+    assert alike < 2e-3 * 0.8
+    assert instant > 0.05 * 0.8
 
 
 def test_a_first_order_lag_reaches_63_percent_after_one_time_constant():

@@ -42,6 +42,23 @@ def test_wheel_response_mean_is_the_integral_of_the_exact_curve() -> None:
     assert mean == pytest.approx(math.exp(-1))
 
 
+def test_a_ramping_wheel_is_the_continuous_ramp_into_its_lag_at_any_plant_step() -> None:
+    # 10 rad/s at 10 rad/s² into τ = 0.03 s, 0.05 s in (still ramping): the wheel is at
+    # a·(t − τ(1 − e^(−t/τ))) = 0.256663 rad/s and has turned a·(t²/2 − τt + τ²(1 − e^(−t/τ)))
+    # = 4.8001e-4 rad, so the rover (r = 0.1 m) is 4.8001e-5 m on; taking each step's
+    # whole ramp at its start would lead by half a step (a 10 ms plant: 0.0405 rad/s more)
+    a, tau, t = 10.0, 0.03, 0.05
+    decay = math.exp(-t / tau)
+    for dt in (0.01, 0.001):
+        rover = SimulatedRover(PlantParams(max_wheel_accel_radps2=a, wheel_time_constant_s=tau))
+        rover.command(WheelSpeeds(10.0, 10.0))
+        _drive(rover, t, dt=dt)
+        assert rover.wheels.left == pytest.approx(a * (t - tau * (1 - decay)), abs=1e-12)
+        turned = a * (t * t / 2 - tau * t + tau * tau * (1 - decay))
+        assert rover.wheel_angles_rad[0] == pytest.approx(turned, abs=1e-12)
+        assert rover.state.x == pytest.approx(0.1 * turned, abs=1e-12)
+
+
 def test_a_command_delay_holds_the_setpoint_back() -> None:
     rover = SimulatedRover(PlantParams(command_delay_s=0.05))
     rover.command(WheelSpeeds(10.0, 10.0))
