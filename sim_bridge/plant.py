@@ -114,8 +114,9 @@ class SimulatedRover:
     first plant step that begins at or after their due time, ramped at most
     ``max_wheel_accel_radps2`` (continuously within a step) and scaled by ``wheel_gain``.
     Over a step the wheels follow their first-order response to the ramp, exactly
-    (:func:`rover_driver.control.drivetrain.ramped_lag_step`); the unicycle is advanced with their mean speeds plus the
-    disturbance (exact for instant wheels, a very close approximation otherwise).
+    (:func:`rover_driver.control.drivetrain.ramped_lag_step`); the unicycle is advanced
+    with their mean speeds plus the disturbance (exact for instant wheels, a very close
+    approximation otherwise).
     """
 
     def __init__(self, params: PlantParams | None = None, start: Pose2D | None = None) -> None:
