@@ -16,7 +16,9 @@ estimated; past the newest command the newest one is assumed held. Pure: times c
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from collections import deque
+from operator import itemgetter
 from typing import Any
 
 from rover_driver.control.unicycle import advance
@@ -24,6 +26,7 @@ from rover_driver.control.xp import SCALAR, Real
 
 #: commands older than this before the newest are forgotten (s): no pose is that old
 HISTORY_S = 2.0
+_SENT_AT = itemgetter(0)
 
 
 class CommandHistory:
@@ -52,22 +55,17 @@ class CommandHistory:
     def command_at(self, t_s: float) -> tuple[Any, Any]:
         """The (v, ω) command in force at ``t_s`` ((0, 0) before the first: at rest)."""
         commands = self._commands
-        index = len(commands) - 1
-        while index >= 0 and commands[index][0] > t_s:
-            index -= 1
+        index = bisect_right(commands, t_s, key=_SENT_AT) - 1  # the last sent by t_s
         return (0.0, 0.0) if index < 0 else commands[index][1:]
 
     def segments(self, from_s: float, to_s: float) -> list[tuple[float, Any, Any]]:
         """(duration_s, v, ω) of each held command over [from_s, to_s), oldest first;
-        before the oldest command the rover stood still. Searched from the newest end:
-        a pose's age is a few periods, the history up to ``history_s`` long."""
+        before the oldest command the rover stood still."""
         out: list[tuple[float, Any, Any]] = []
         if not to_s > from_s:
             return out
         commands = self._commands
-        first = len(commands) - 1
-        while first >= 0 and commands[first][0] > from_s:  # the command in force at from_s
-            first -= 1
+        first = bisect_right(commands, from_s, key=_SENT_AT) - 1  # the one in force then
         t, v, omega = (from_s, 0.0, 0.0) if first < 0 else (from_s, *commands[first][1:])
         for index in range(first + 1, len(commands)):
             start_s, cmd_v, cmd_omega = commands[index]

@@ -143,7 +143,7 @@ def candidate_grid(configured_delay_s: float) -> tuple[Array, Array, Array]:
 
 
 def response_turns(
-    slewed: Array, lagged: Array, omega: Array, duration_s: float, ramps: Array, lags: Array
+    slewed: Array, lagged: Array, omega: Array, duration_s: Any, ramps: Array, lags: Array
 ) -> tuple[Array, Array, Array]:
     """(∫ response dt, the ramp's state and the response at the end) of candidates that
     ramp towards a command ``omega`` held ``duration_s`` at most ``ramps`` (rad/s², inf: at
@@ -152,7 +152,9 @@ def response_turns(
     response to a straight ramp u = s + (δ/t_r)·t is y = u − (δ/t_r)·τ + (y₀ − s +
     (δ/t_r)·τ)·e^{−t/τ}, to a level u the exponential approach."""
     gap = omega - slewed
-    rise = np.minimum(np.abs(gap), ramps * duration_s)
+    with np.errstate(invalid="ignore"):  # no ramp (inf) over 0 s: no rise
+        reach = np.where(duration_s > 0.0, ramps * duration_s, 0.0)
+    rise = np.minimum(np.abs(gap), reach)
     ramp_s = rise / ramps  # 0 where there is no ramp (a = inf)
     delta = np.copysign(rise, gap)
     level = slewed + delta
@@ -190,22 +192,30 @@ def predicted_turns(
     """(Δθ of each rover's candidates over [from_s, to_s), their (ramp, response) states at
     to_s), shape (rovers, candidates): each candidate's delayed command through its ramp
     and lag (``response`` = (delays, lags, ramps)), exact per held command (a float, or one
-    per rover), from the ``states`` at from_s."""
+    per rover), from the ``states`` at from_s.
+
+    Every candidate at once, one held command after another: the k-th command a
+    candidate's delayed window holds (its dead time shifts the window, so candidates of
+    different dead times hold different commands, and some hold fewer: the rest of theirs
+    last 0 s, which changes nothing)."""
     delays, lags, ramps = response
     slewed, lagged = states
-    turns = np.zeros_like(lagged)
-    slewed, lagged = slewed.copy(), lagged.copy()
-    for delay in np.unique(delays):
-        which = delays == delay
-        s, y, a, tau = slewed[:, which], lagged[:, which], ramps[which], lags[which]
-        turned = np.zeros_like(y)
-        for duration, _, omega in history.segments(from_s - delay, to_s - delay):
-            part, s, y = response_turns(
-                s, y, np.asarray(omega, dtype=float)[..., None], duration, a, tau
-            )
-            turned += part
-        turns[:, which], slewed[:, which], lagged[:, which] = turned, s, y
-    return turns, (slewed, lagged)
+    groups = [
+        (delays == delay, history.segments(from_s - delay, to_s - delay))
+        for delay in np.unique(delays).tolist()
+    ]
+    turned = np.zeros_like(lagged)
+    for k in range(max(len(segments) for _, segments in groups)):
+        duration = np.zeros(len(delays))
+        omega = np.zeros_like(lagged)
+        for which, segments in groups:
+            if k < len(segments):
+                held_s, _, held_omega = segments[k]
+                duration[which] = held_s
+                omega[:, which] = np.asarray(held_omega, dtype=float).reshape(-1, 1)
+        part, slewed, lagged = response_turns(slewed, lagged, omega, duration, ramps, lags)
+        turned += part
+    return turned, (slewed, lagged)
 
 
 _UNKNOWN, _MATCH, _MISMATCH = 0, 1, 2  # the verdicts as the arrays hold them
@@ -286,14 +296,14 @@ class ResponseMonitor:
         """Take the heading ``theta_meas`` (one per rover) measured at local time
         ``t_meas_s``; True while the (first) rover's response departs from the configured
         model (:attr:`measured` says how)."""
+        start = self._start
+        if start is not None and 0.0 <= t_meas_s - start[0] < SAMPLE_S:
+            return self.mismatch  # too soon to judge: nothing to do (most periods)
         theta = np.asarray(theta_meas, dtype=float).reshape(self.rovers)
         if not (np.all(np.isfinite(theta)) and math.isfinite(t_meas_s)):
             return self.mismatch
-        start = self._start
         if start is None or not 0.0 <= t_meas_s - start[0] <= WINDOW_S:
             self._start = (t_meas_s, theta)  # the first pose, or a gap: start again
-            return self.mismatch
-        if t_meas_s - start[0] < SAMPLE_S:
             return self.mismatch
         turns, (self._slewed, self._lagged) = predicted_turns(
             history,
