@@ -357,6 +357,12 @@ class MavlinkSimVehicle:
                 self._next_due[name] = max(next_t + interval, t)
                 due.append(name)
         if due:
+            # ATTITUDE first, as ArduPilot sends it: in the real SITL traffic
+            # (../shared/data/ardupilot-sitl-closed-loop) every LOCAL_POSITION_NED arrives
+            # after the ATTITUDE of its own time, so a GCS pairs them without carrying a yaw
+            # across a stream period (with the position first the driver paired each
+            # position with the attitude 20–40 ms before it)
+            due.sort(key=lambda name: name != "ATTITUDE")
             self._publish(due)
 
     # --- outgoing -----------------------------------------------------------------------

@@ -152,6 +152,26 @@ def test_a_40_hz_stream_comes_from_the_50_hz_loop_20_20_20_40_ms_apart() -> None
     assert sum(steady) / len(steady) == pytest.approx(25.0, abs=0.7)
 
 
+def test_each_position_comes_after_the_attitude_of_its_own_time_as_ardupilot_sends_them() -> None:
+    # real ArduPilot (../shared/data/ardupilot-sitl-closed-loop/fig8_1.mcap): at every
+    # LOCAL_POSITION_NED's arrival the latest ATTITUDE has its time_boot_ms (705 of 705), so
+    # the driver pairs them as they are; sent the other way round it paired each position
+    # with the attitude 20–40 ms older, carried forward by a yaw rate that lags 40 ms
+    vehicle, captured = _vehicle(stream_rate_hz=0.0)
+    interval = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+    vehicle._on_command(_Command(interval, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 25000))
+    vehicle._on_command(_Command(interval, mavlink.MAVLINK_MSG_ID_ATTITUDE, 25000))
+    for _ in range(50):
+        vehicle.advance(0.02)
+    latest_attitude_ms, paired = None, []
+    for name, fields in captured.sent:
+        if name == "attitude":
+            latest_attitude_ms = fields[0]
+        elif name == "local_position_ned":
+            paired.append(fields[0] == latest_attitude_ms)
+    assert len(paired) == 41 and all(paired)  # 1 s at 40 Hz, from the first loop on
+
+
 def test_default_telemetry_flows_without_any_request() -> None:
     vehicle, captured = _vehicle()  # MAV1_POSITION = MAV1_EXTRA1 = MAV1_EXT_STAT = 1 Hz
     vehicle.advance(2.05)
