@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from rover_driver.control.angles import wrap_to_pi
-from rover_driver.control.drivetrain import lag_step, ramped_lag_step
+from rover_driver.control.drivetrain import ramped_lag_step
 from rover_driver.control.kinematics import body_twist
 from rover_driver.control.unicycle import PlantState, measure, step
 from rover_driver.params import param
@@ -27,7 +27,6 @@ __all__ = [
     "SimulatedRover",
     "measure",
     "step",
-    "wheel_response",
 ]
 
 
@@ -94,16 +93,6 @@ class PlantParams:
     disturbance: DisturbanceParams = param(
         default_factory=DisturbanceParams, description="additive disturbances on v and ω"
     )
-
-
-def wheel_response(
-    current: float, command: float, dt: float, time_constant_s: float
-) -> tuple[float, float]:
-    """A first-order wheel driven by a held command over ``dt``: (speed at the end of the
-    step, mean speed over it), both exact; ``time_constant_s = 0`` is an instant wheel (the
-    drivetrain model's lag, :func:`rover_driver.control.drivetrain.lag_step`)."""
-    end, mean = lag_step(current, command, dt, time_constant_s)
-    return float(end), float(mean)
 
 
 class SimulatedRover:

@@ -4,8 +4,9 @@ import math
 
 import numpy as np
 import pytest
+from rover_driver.control.drivetrain import lag_step
 from rover_driver.types import Pose2D, WheelSpeeds
-from sim_bridge.plant import DisturbanceParams, PlantParams, SimulatedRover, wheel_response
+from sim_bridge.plant import DisturbanceParams, PlantParams, SimulatedRover
 
 
 def _drive(rover: SimulatedRover, seconds: float, dt: float = 0.001) -> None:
@@ -37,7 +38,7 @@ def test_first_order_wheels_reach_63_percent_after_one_time_constant() -> None:
 
 def test_wheel_response_mean_is_the_integral_of_the_exact_curve() -> None:
     # from 0 towards 1 over dt = τ: mean = 1 − (1 − e^{−1}) = e^{−1}
-    end, mean = wheel_response(0.0, 1.0, 0.5, 0.5)
+    end, mean = lag_step(0.0, 1.0, 0.5, 0.5)
     assert end == pytest.approx(1 - math.exp(-1))
     assert mean == pytest.approx(math.exp(-1))
 
