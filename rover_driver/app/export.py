@@ -4,22 +4,23 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rover_driver.errors import RecordingError
+from rover_driver.app.can_traffic import RecordedBus, recorded_buses
 from rover_driver.links.can_bus import write_can_log
-from rover_driver.links.can_codec import CanFrameRecord
-from rover_driver.recording import topics
 from rover_driver.recording.reader import LogContents
-from rover_driver.recording.schema import from_json
 
 
-def export_can(contents: LogContents, path: Path) -> int:
-    """Every frame of ``/can/rx`` (received) and ``/can/tx`` (sent), in time order, with the
-    log's times; how many were written."""
-    frames = [
-        (ns * 1e-9, from_json(CanFrameRecord, record).frame(), topic == topics.CAN_RX)
-        for ns, topic, record in sorted(contents.wire, key=lambda item: item[0])
-        if topic in (topics.CAN_RX, topics.CAN_TX)
-    ]
-    if not frames:
-        raise RecordingError(f"{contents.path}: no CAN traffic in the log (raw_wire off?)")
-    return write_can_log(path, frames)
+def export_can(contents: LogContents, path: Path) -> tuple[int, list[RecordedBus]]:
+    """Every CAN frame the run received and sent (``/can/*``, ``/odrive/*``), in time order,
+    with the log's times; each bus of a split run on two buses as its own channel (0, 1,
+    in :func:`~rover_driver.app.can_traffic.recorded_buses`' order). How many frames were
+    written, and the buses."""
+    buses = recorded_buses(contents)
+    frames = sorted(
+        (
+            (ns * 1e-9, frame, received, channel)
+            for channel, bus in enumerate(buses)
+            for ns, frame, received in bus.frames
+        ),
+        key=lambda item: item[0],
+    )
+    return write_can_log(path, frames), buses

@@ -26,6 +26,9 @@ def run(args: argparse.Namespace) -> int:
     from rover_driver.cli.logs import read_with_progress  # noqa: PLC0415
 
     contents = read_with_progress(args, wire=True)
-    count = export_can(contents, args.can)
+    count, buses = export_can(contents, args.can)
     print(f"{count} CAN frames from {args.log} written to {args.can}")
+    for channel, bus in enumerate(buses):
+        kinds = " and ".join(bus.kinds)
+        print(f"  channel {channel}: {bus.interface} {bus.channel} ({kinds}, {len(bus.frames)})")
     return 0

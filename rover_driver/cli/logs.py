@@ -21,7 +21,6 @@ from rover_driver.cli.output import (
 from rover_driver.control.double_loop import ControllerParams
 from rover_driver.control.kinematics import VehicleParams
 from rover_driver.errors import RecordingError, UsageError
-from rover_driver.links.can import CanLinkParams
 from rover_driver.params import apply_overrides, parse_section
 from rover_driver.recording import topics
 from rover_driver.recording.params import DEFAULT_MAX_RECORD_BYTES
@@ -228,12 +227,14 @@ def run_to_bus(args: argparse.Namespace, contents: LogContents) -> int:
         sent = play_mavlink(contents, connect, speed=args.speed, progress=progress)
         target = connect
     else:
-        can_params = recorded.get("params", {})
-        interface = args.interface or can_params.get("interface", "virtual")
-        channel = args.channel or can_params.get("channel", "rover")
-        params = CanLinkParams(interface=interface, channel=channel)
-        sent = play_can(contents, params, speed=args.speed, progress=progress)
-        target = f"{interface} {channel}"
+        sent, buses = play_can(
+            contents,
+            interface=args.interface,
+            channel=args.channel,
+            speed=args.speed,
+            progress=progress,
+        )
+        target = " and ".join(buses)
     bar.finish()
     print(f"played {sent} messages from {args.log} to {target} at {args.speed:g}×")
     return 0

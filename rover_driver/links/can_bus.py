@@ -158,14 +158,16 @@ def _describe(exc: BaseException) -> str:
     return str(exc) or type(exc).__name__
 
 
-def write_can_log(path: Path, frames: Iterable[tuple[float, CanFrame, bool]]) -> int:
-    """Write ``(timestamp_s, frame, received)`` to a CAN log file in the format python-can
-    picks from the suffix (``.asc``, ``.blf``, ``.log``, ``.csv``, ``.trc``, ...), so
-    ``python -m can.player``, ``cantools decode`` and ``cantools plot`` read it; how many."""
+def write_can_log(path: Path, frames: Iterable[tuple[float, CanFrame, bool, int]]) -> int:
+    """Write ``(timestamp_s, frame, received, channel)`` to a CAN log file in the format
+    python-can picks from the suffix (``.asc``, ``.blf``, ``.log``, ``.csv``, ``.trc``, ...),
+    so ``python -m can.player``, ``cantools decode`` and ``cantools plot`` read it; how many.
+    ``channel`` numbers the bus from 0 (BLF and ASC store it 1-based, python-can's readers
+    give it back from 0)."""
     count = 0
     try:
         with can.Logger(str(path)) as writer:
-            for timestamp_s, frame, received in frames:
+            for timestamp_s, frame, received, channel in frames:
                 writer.on_message_received(
                     can.Message(
                         timestamp=timestamp_s,
@@ -175,7 +177,7 @@ def write_can_log(path: Path, frames: Iterable[tuple[float, CanFrame, bool]]) ->
                         is_error_frame=frame.is_error_frame,
                         is_remote_frame=frame.is_remote_frame,
                         is_rx=received,
-                        channel=0,
+                        channel=channel,
                     )
                 )
                 count += 1

@@ -18,7 +18,6 @@ from rover_driver.app.player import play_can
 from rover_driver.app.stack import build_stack
 from rover_driver.cli import main
 from rover_driver.control.double_loop import ControllerParams
-from rover_driver.links.can import CanLinkParams
 from rover_driver.recording import topics
 from rover_driver.recording.reader import read_log
 
@@ -220,7 +219,7 @@ def _drive_fresh_service_from(original, tmp_path: Path, attempt: int):
 
     def play() -> None:
         try:
-            play_can(original, CanLinkParams(interface="virtual", channel=channel))
+            play_can(original, interface="virtual", channel=channel)
         except BaseException as exc:  # surfaced by the caller
             errors.append(exc)
 
