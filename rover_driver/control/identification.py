@@ -126,16 +126,19 @@ class Recording:
 def _held_means(rec: Recording, grid_t: np.ndarray) -> np.ndarray:
     """The mean of the command hold over each grid step [grid_t[k], grid_t[k + 1]): the
     command itself within one held value, else from its running integral (zero before the
-    first command, the last one held after it)."""
-    t = rec.command_t
+    first command, the last one held after it). A command that repeats the one before it
+    changes nothing: merged first, so a step that straddles only a repeat is held exactly
+    (commands sent off the grid would otherwise make every step its own slew run)."""
+    changes = np.concatenate([[True], np.diff(rec.command) != 0.0])
+    t, command = rec.command_t[changes], rec.command[changes]
     end = max(float(grid_t[-1]), float(t[-1])) + 1.0
     knots = np.concatenate([t, [end]])
-    integral = np.concatenate([[0.0], np.cumsum(rec.command * np.diff(knots))])
+    integral = np.concatenate([[0.0], np.cumsum(command * np.diff(knots))])
     means = np.diff(np.interp(grid_t, knots, integral, left=0.0)) / np.diff(grid_t)
     # exact within one held command (no rounding: the slew limit works run by run)
     first = np.searchsorted(t, grid_t[:-1], side="right") - 1
     last = np.searchsorted(t, grid_t[1:], side="left") - 1
-    held = np.where(first >= 0, rec.command[np.maximum(first, 0)], 0.0)
+    held = np.where(first >= 0, command[np.maximum(first, 0)], 0.0)
     return np.where(first == last, held, means)
 
 

@@ -8,8 +8,10 @@ import math
 import numpy as np
 import pytest
 from rover_driver.control.identification import (
+    GRID_DT_S,
     ChannelModel,
     Recording,
+    _held_means,
     fit_channel,
     rates_from_poses,
     respond,
@@ -171,3 +173,18 @@ def test_a_recording_refuses_bad_samples(field, value, why):
     }
     with pytest.raises(ValueError, match=why):
         Recording(**{**good, field: value})
+
+
+def test_a_command_repeated_off_the_grid_is_held_exactly() -> None:
+    # a link's setpoints logged at receive times that miss the 2 ms grid (every 10 ms ±
+    # 0.25 µs), the same value each time: every step after the first command holds 1.5
+    # exactly, as one command at t = 0.0003 s would (not the integral's difference, whose
+    # rounding would make each straddled step a slew run of its own)
+    command_t = 0.0003 + 0.01 * np.arange(100) + 2.5e-7 * (-1.0) ** np.arange(100)
+    rec = Recording(command_t, np.full(100, 1.5), np.linspace(0.0, 1.0, 11), np.zeros(11))
+    grid_t = np.arange(0.0, 1.0, GRID_DT_S)
+    means = _held_means(rec, grid_t)
+    assert means[0] == pytest.approx(1.5 * (GRID_DT_S - 0.0003) / GRID_DT_S, abs=1e-3)
+    assert np.all(means[1:] == 1.5)
+    single = Recording(command_t[:1], np.array([1.5]), rec.sample_t, rec.response)
+    assert np.array_equal(means, _held_means(single, grid_t))
