@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from rover_driver.app.config import Config
+from rover_driver.app.wheel_traffic import WHEELS, wheel_traces
 from rover_driver.control.excitation import ExcitationPlan, plan_excitation
 from rover_driver.control.identification import (
     ChannelFit,
@@ -77,7 +78,13 @@ CHANNELS = ("speed", "turn")
 SECOND_ORDER_GAIN = 0.9
 #: ... and only if it rings below this (rad/s): one at the fit's bound fits sampling noise
 RINGING_MAX_RADPS = 200.0
-_UNITS = {"speed": ("m/s", "m/s²"), "turn": ("rad/s", "rad/s²")}
+#: each wheel's own response, where the command link reports wheel speeds (from a log)
+WHEEL_CHANNELS = tuple(f"{wheel} wheel" for wheel in WHEELS)
+_UNITS = {
+    "speed": ("m/s", "m/s²"),
+    "turn": ("rad/s", "rad/s²"),
+    **{channel: ("rad/s", "rad/s²") for channel in WHEEL_CHANNELS},
+}
 #: a log without segments is fitted on its first share of time and scored on the rest
 FIT_SHARE = 0.6
 #: how the event that records a live identify's plan begins (JSON follows)
@@ -211,7 +218,46 @@ def from_log(contents: LogContents) -> Dataset:
         ]
         if not channels[channel][0].fit.any():
             raise RecordingError(f"{contents.path}: the log has none of the {channel} steps")
+    channels.update(_wheel_channels(contents, plan))
     return Dataset(str(contents.path), channels)
+
+
+def _wheel_channels(contents: LogContents, plan: ExcitationPlan | None) -> dict[str, list[Part]]:
+    """Each wheel's setpoints and reported speeds (:func:`wheel_traces`, from the log's
+    wire traffic) on the run's clock. A live identify's wheels are fitted on the speed
+    steps (both wheels step together, forward and back, from rest) and scored on both
+    chirps, a sample's plan time being that of the control period it arrived in (fitting
+    the turn steps too would run the model through the speed chirp between them on every
+    evaluation: 50× the time for the same parameters); a run's log as its speed is."""
+    traces = wheel_traces(contents)
+    if not traces or not contents.control:
+        return {}
+    # the log's times on the run's clock (the control periods carry both)
+    log_s = np.array(contents.control_ns, dtype=np.int64)
+    run_s = np.array([r.t for r in contents.control], dtype=float)
+    origin_ns = int(log_s[0])
+    offset_s = float(np.median(run_s - (log_s - origin_ns) * 1e-9))
+    plan_of_period = np.array(
+        [math.nan if r.trajectory_t is None else r.trajectory_t for r in contents.control]
+    )
+    channels = {}
+    for channel, trace in zip(WHEEL_CHANNELS, traces, strict=True):
+        command_t = trace.command_t - origin_ns * 1e-9 + offset_s
+        t = trace.sample_t - origin_ns * 1e-9 + offset_s
+        rec = Recording(command_t, trace.command, t, trace.response)
+        if plan is None:
+            split = t[0] + FIT_SHARE * (t[-1] - t[0])
+            channels[channel] = [Part("log", rec, t <= split, t > split)]
+            continue
+        period = np.searchsorted(run_s, t, side="right") - 1
+        plan_t = np.where(period >= 0, plan_of_period[np.maximum(period, 0)], math.nan)
+        speed, turn = (_roles(plan, exercised, plan_t) for exercised in CHANNELS)
+        nothing = np.zeros(len(t), bool)
+        channels[channel] = [
+            Part("speed steps", rec, speed == "fit", nothing),
+            Part("chirps", rec, nothing, (speed == "check") | (turn == "check")),
+        ]
+    return channels
 
 
 def _roles(plan: ExcitationPlan, channel: str, plan_t: np.ndarray) -> np.ndarray:
@@ -291,8 +337,7 @@ def identify(data: Dataset) -> Identified:
     and its RMS is at most :data:`SECOND_ORDER_GAIN` of the first's (a wheel's lag is first
     order, ArduPilot's turn-rate loop second)."""
     results = {}
-    for channel in CHANNELS:
-        parts = data.channels[channel]
+    for channel, parts in data.channels.items():
         try:
             fits = [
                 fit_channel([(p.recording, p.fit) for p in parts], second_order=second)
@@ -471,13 +516,13 @@ def identify_figure(data: Dataset, result: Identified) -> Any:
 
     columns = max(len(parts) for parts in data.channels.values())
     fig, axes = plt.subplots(
-        len(CHANNELS),
+        len(data.channels),
         columns,
-        figsize=(3.6 * columns, 6.0),
+        figsize=(3.6 * columns, 3.0 * len(data.channels)),
         squeeze=False,
         constrained_layout=True,
     )
-    for row, channel in enumerate(CHANNELS):
+    for row, channel in enumerate(data.channels):
         model = result.channels[channel].model
         unit = _UNITS[channel][0]
         parts = sorted(data.channels[channel], key=lambda p: not p.fit.any())

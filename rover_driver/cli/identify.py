@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         from rover_driver.cli.logs import read_with_progress  # noqa: PLC0415
 
         args.log = args.from_log
-        data = identify.from_log(read_with_progress(args))
+        data = identify.from_log(read_with_progress(args, wire=True))
     else:
         code, excited, config = _excite(args)
         if excited is None:
@@ -150,4 +150,4 @@ def _excite(args: argparse.Namespace) -> tuple[int, Dataset | None, Config]:
     if result.reason is not ExitReason.FINISHED or stack.log_path is None:
         print("identify: the excitation did not finish: nothing fitted")
         return int(result.reason) or 1, None, config
-    return 0, from_log(read_log(stack.log_path)), config
+    return 0, from_log(read_log(stack.log_path, wire=True)), config

@@ -145,6 +145,17 @@ def test_identify_recovers_a_random_rovers_response_over_its_link(config, plant,
         assert model["decel"] == pytest.approx(expected[channel], rel=0.1), channel
         assert result[channel]["held_out_share"]  # a chirp scored it
         assert math.isfinite(result[channel]["fit_share"])
+    # each wheel on its own, from the link's wheel setpoints and reported speeds (the
+    # project's RoverWheelFeedback, ODrive's encoder estimates): the plant's own figures
+    for channel in ("left wheel", "right wheel"):
+        model = result[channel]["model"]
+        assert model["order"] == 1, channel
+        assert model["delay_s"] == pytest.approx(effective_delay_s, abs=0.003), channel
+        assert model["time_constant_s"] == pytest.approx(plant["wheel_time_constant_s"], rel=0.1)
+        assert model["gain"] == pytest.approx(plant["wheel_gain"], rel=0.1), channel
+        assert model["accel"] == pytest.approx(wheel_accel, rel=0.1), channel
+        assert model["decel"] == pytest.approx(wheel_accel, rel=0.1), channel
+        assert result[channel]["held_out_share"]["chirps"] < 0.05, channel
 
 
 def test_a_folder_that_is_not_a_recording_is_one_clear_error(tmp_path, capsys):

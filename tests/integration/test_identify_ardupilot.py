@@ -65,3 +65,5 @@ def test_identify_on_the_simulated_ardupilot_ends_stopped_in_hold_and_disarmed(
     assert speed["gain"] == pytest.approx(1.02, rel=0.1)
     assert speed["time_constant_s"] == pytest.approx(0.14, rel=0.25)
     assert fragment.read_text().count("max_accel_mps2 = ") == 1
+    # MAVLink reports no wheel speeds: the body's two channels only
+    assert {"speed", "turn"} <= set(result) and "left wheel" not in result
