@@ -20,7 +20,7 @@ from rover_driver.links.can_codec import CanFrame, CanFrameRecord
 from rover_driver.recording.reader import LogContents
 from rover_driver.recording.schema import from_json
 
-__all__ = ["RecordedBus", "recorded_buses"]
+__all__ = ["RecordedBus", "recorded_buses", "recorded_frame"]
 
 
 @dataclass(frozen=True)
@@ -32,10 +32,23 @@ class RecordedBus:
     channel: str
     kinds: tuple[str, ...]
     frames: list[tuple[int, CanFrame, bool]]
+    unreadable: int = 0  # records on its topics that are not a frame (left out)
 
     @property
     def received(self) -> list[tuple[int, CanFrame]]:
         return [(ns, frame) for ns, frame, received in self.frames if received]
+
+
+def recorded_frame(record: Any) -> CanFrame | None:
+    """The frame of one wire record; None for a record that is not one (a damaged or
+    edited log: no id, a payload that is not hex)."""
+    if not isinstance(record, dict) or not isinstance(record.get("id"), int):
+        return None
+    try:
+        frame: CanFrame = from_json(CanFrameRecord, record).frame()
+    except (TypeError, ValueError):
+        return None
+    return frame
 
 
 def _can_kinds(contents: LogContents) -> list[str]:
@@ -69,14 +82,18 @@ def recorded_buses(contents: LogContents) -> list[RecordedBus]:
     buses = []
     for (interface, channel), kinds in grouped.items():
         topics = {f"/{kind}/{direction}" for kind in kinds for direction in ("rx", "tx")}
-        frames = [
-            (ns, from_json(CanFrameRecord, record).frame(), topic.endswith("/rx"))
-            for ns, topic, record in contents.wire
-            if topic in topics
-        ]
+        frames, unreadable = [], 0
+        for ns, topic, record in contents.wire:
+            if topic not in topics:
+                continue
+            frame = recorded_frame(record)
+            if frame is None:
+                unreadable += 1
+            else:
+                frames.append((ns, frame, topic.endswith("/rx")))
         if frames:
             frames.sort(key=lambda item: item[0])
-            buses.append(RecordedBus(interface, channel, tuple(kinds), frames))
+            buses.append(RecordedBus(interface, channel, tuple(kinds), frames, unreadable))
     if not buses:
         raise RecordingError(f"{contents.path}: no CAN frames in the log: {_what_it_has(contents)}")
     return buses

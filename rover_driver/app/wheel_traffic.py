@@ -17,12 +17,13 @@ from typing import Any
 
 import numpy as np
 
+from rover_driver.app.can_traffic import recorded_frame
+from rover_driver.errors import RecordingError
 from rover_driver.links.can import CanIdParams
-from rover_driver.links.can_codec import CanFrameRecord, Decoded, FrameKind, RoverCanCodec
+from rover_driver.links.can_codec import CanFrame, Decoded, FrameKind, RoverCanCodec
 from rover_driver.links.odrive import direction_sign, wheel_rad
 from rover_driver.links.odrive_codec import Command, OdriveCodec, OdriveMessage
 from rover_driver.recording.reader import LogContents
-from rover_driver.recording.schema import from_json
 
 __all__ = ["WHEELS", "WheelTrace", "wheel_traces"]
 
@@ -45,15 +46,14 @@ _Sample = tuple[float, str, float]  # (time_s, wheel, rad/s)
 
 
 def _project_can(
-    link: dict[str, Any], wire: list[tuple[float, bool, CanFrameRecord]]
+    link: dict[str, Any], wire: list[tuple[float, bool, CanFrame]]
 ) -> tuple[list[_Sample], list[_Sample]]:
-    ids = link.get("params", {}).get("ids", {})
-    codec = RoverCanCodec(CanIdParams(**ids))
+    codec = RoverCanCodec(CanIdParams(**link.get("params", {}).get("ids", {})))
     kinds = {True: FrameKind.WHEEL_FEEDBACK, False: FrameKind.WHEEL_SETPOINT}
     commands: list[_Sample] = []
     samples: list[_Sample] = []
-    for t, received, record in wire:
-        decoded = codec.decode(record.frame(), frozenset({kinds[received]}))
+    for t, received, frame in wire:
+        decoded = codec.decode(frame, frozenset({kinds[received]}))
         if not isinstance(decoded, Decoded):
             continue
         into = samples if received else commands
@@ -62,7 +62,7 @@ def _project_can(
 
 
 def _odrive(
-    link: dict[str, Any], wire: list[tuple[float, bool, CanFrameRecord]]
+    link: dict[str, Any], wire: list[tuple[float, bool, CanFrame]]
 ) -> tuple[list[_Sample], list[_Sample]]:
     params = link.get("params", {})
     codec = OdriveCodec(str(params.get("dbc_version", "0.6.10")))
@@ -80,8 +80,8 @@ def _odrive(
     }
     commands: list[_Sample] = []
     samples: list[_Sample] = []
-    for t, received, record in wire:
-        message = codec.decode(record.frame())
+    for t, received, frame in wire:
+        message = codec.decode(frame)
         command, signal = wanted[received]
         if not isinstance(message, OdriveMessage) or message.command != command:
             continue
@@ -105,13 +105,18 @@ def wheel_traces(contents: LogContents) -> list[WheelTrace]:
     if decoder is None:
         return []
     topics = {f"/{kind}/rx": True, f"/{kind}/tx": False}
-    wire = [
-        (ns * 1e-9, topics[topic], from_json(CanFrameRecord, record))
-        for ns, topic, record in contents.wire
-        if topic in topics
-    ]
+    wire = []
+    for ns, topic, record in contents.wire:
+        frame = recorded_frame(record) if topic in topics else None
+        if frame is not None:  # (a record that is no frame: left out, as export does)
+            wire.append((ns * 1e-9, topics[topic], frame))
     wire.sort(key=lambda item: item[0])
-    commands, samples = decoder(link, wire)
+    try:
+        commands, samples = decoder(link, wire)
+    except (TypeError, ValueError, KeyError) as exc:  # a recorded [link] that is not one
+        raise RecordingError(
+            f"{contents.path}: the recorded [link] is unreadable: {exc!r}"
+        ) from exc
     traces = []
     for wheel in WHEELS:
         c = np.array([(t, v) for t, w, v in commands if w == wheel], dtype=float).reshape(-1, 2)

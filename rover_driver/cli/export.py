@@ -31,4 +31,6 @@ def run(args: argparse.Namespace) -> int:
     for channel, bus in enumerate(buses):
         kinds = " and ".join(bus.kinds)
         print(f"  channel {channel}: {bus.interface} {bus.channel} ({kinds}, {len(bus.frames)})")
+        if bus.unreadable:
+            print(f"  channel {channel}: {bus.unreadable} records that are not a frame left out")
     return 0

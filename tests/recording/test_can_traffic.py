@@ -194,3 +194,23 @@ def test_a_can_run_recorded_without_raw_wire_says_so(tmp_path: Path, capsys) -> 
     assert "Traceback" not in err
     assert main(["replay", str(path), "--to-bus", "--channel", "nowhere"]) == 1
     assert "recording.raw_wire = false" in capsys.readouterr().err
+
+
+def test_records_that_are_not_frames_are_left_out_and_counted(tmp_path) -> None:
+    good = {"id": 0x112, "extended": False, "error_frame": False, "remote_frame": False}
+    good |= {"dlc": 2, "data": "0102"}
+    contents = LogContents(
+        tmp_path / "edited.mcap",
+        schemas={"/can/rx": "rover_driver.CanFrame", "/can/tx": "rover_driver.CanFrame"},
+        wire=[
+            (1, "/can/rx", good),
+            (2, "/can/rx", {"id": "0x112", "data": "0102"}),  # an id that is not a number
+            (3, "/can/rx", {**good, "data": "zz"}),  # a payload that is not hex
+            (4, "/can/tx", "garbage"),  # not a record at all
+        ],
+    )
+    (bus,) = recorded_buses(contents)
+    assert bus.unreadable == 3
+    assert [(ns, f.arbitration_id, f.data, rx) for ns, f, rx in bus.frames] == [
+        (1, 0x112, b"\x01\x02", True)
+    ]
