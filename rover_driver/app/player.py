@@ -36,11 +36,11 @@ def play_can(
     """Send the log's received CAN frames (``/can/rx``, ``/odrive/rx``) each on the bus it
     was received on (:func:`~rover_driver.app.can_traffic.recorded_buses`), or on
     ``interface`` / ``channel`` where given; how many, and the buses played onto."""
-    targets: dict[tuple[str, str], list[int]] = {}
+    targets: dict[tuple[str, str], None] = {}  # (interface, channel), in order, once each
     frames: list[tuple[int, tuple[tuple[str, str], CanFrame]]] = []
     for bus in recorded_buses(contents):
         key = (interface or bus.interface, channel or bus.channel)
-        targets.setdefault(key, [])
+        targets[key] = None
         frames += [(ns, (key, frame)) for ns, frame in bus.received]
     if not frames:
         raise RecordingError(f"{contents.path}: the log's CAN traffic has no received frames")

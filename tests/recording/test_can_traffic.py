@@ -40,6 +40,17 @@ def _record(tmp_path: Path, config_name: str, *extra: str) -> Path:
     return stack.log_path
 
 
+def _split_run(tmp_path: Path, pose_channel: str, wheel_channel: str) -> LogContents:
+    """A short split run (CAN pose, ODrive wheels) on the given buses, read with its wire."""
+    path = _record(
+        tmp_path,
+        "sim-can-pose-odrive.toml",
+        f'link.can.channel="{pose_channel}"',
+        f'link.odrive.channel="{wheel_channel}"',
+    )
+    return read_log(path, wire=True)
+
+
 @pytest.fixture(scope="module")
 def odrive_run(tmp_path_factory) -> tuple[Path, LogContents]:
     channel = f"odrive-traffic-{next(_channels)}"
@@ -82,15 +93,9 @@ def test_an_odrive_run_exports_to_blf_that_python_can_reads_and_odrives_dbc_deco
 
 def test_a_split_run_on_two_buses_exports_each_bus_as_its_own_channel(tmp_path: Path) -> None:
     n = next(_channels)
-    path = _record(
-        tmp_path,
-        "sim-can-pose-odrive.toml",
-        f'link.can.channel="pose-{n}"',
-        f'link.odrive.channel="wheels-{n}"',
-    )
-    contents = read_log(path, wire=True)
+    contents = _split_run(tmp_path, f"pose-{n}", f"wheels-{n}")
     out = tmp_path / "split.asc"
-    assert main(["export", str(path), "--can", str(out)]) == 0
+    assert main(["export", str(contents.path), "--can", str(out)]) == 0
     frames = list(can.LogReader(str(out)))
     pose_frames = contents.counts["/can/rx"] + contents.counts["/can/tx"]
     wheel_frames = contents.counts["/odrive/rx"] + contents.counts["/odrive/tx"]
@@ -108,13 +113,7 @@ def test_a_split_run_on_two_buses_exports_each_bus_as_its_own_channel(tmp_path: 
 
 def test_a_split_run_on_one_bus_is_one_channel_with_both_links_frames(tmp_path: Path) -> None:
     channel = f"shared-{next(_channels)}"
-    path = _record(
-        tmp_path,
-        "sim-can-pose-odrive.toml",
-        f'link.can.channel="{channel}"',
-        f'link.odrive.channel="{channel}"',
-    )
-    contents = read_log(path, wire=True)
+    contents = _split_run(tmp_path, channel, channel)
     (bus,) = recorded_buses(contents)
     assert bus.channel == channel and set(bus.kinds) == {"can", "odrive"}
     total = sum(contents.counts[f"/{k}/{d}"] for k in ("can", "odrive") for d in ("rx", "tx"))
@@ -144,13 +143,7 @@ def test_to_bus_plays_an_odrive_runs_received_frames_onto_the_bus(odrive_run) ->
 
 def test_play_can_sends_each_bus_of_a_split_run_onto_its_own_bus(tmp_path: Path) -> None:
     n = next(_channels)
-    path = _record(
-        tmp_path,
-        "sim-can-pose-odrive.toml",
-        f'link.can.channel="pose-play-{n}"',
-        f'link.odrive.channel="wheels-play-{n}"',
-    )
-    contents = read_log(path, wire=True)
+    contents = _split_run(tmp_path, f"pose-play-{n}", f"wheels-play-{n}")
     with (
         can.Bus(interface="virtual", channel=f"pose-play-{n}") as pose_bus,
         can.Bus(interface="virtual", channel=f"wheels-play-{n}") as wheel_bus,
